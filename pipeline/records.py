@@ -1,0 +1,204 @@
+"""Typed records that flow between pipeline stages, and the enum code tables stored on disk.
+
+Frames: ``city`` is the map's metric frame (metres); ``scene`` (a.k.a. normalized) is the frame
+centred at the AGENT's last observed point and rotated so the AGENT heads along +y:
+``scene_xy = R(rotation_rad) @ (city_xy - origin_city_xy)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from enum import IntEnum
+
+import numpy as np
+import numpy.typing as npt
+
+F32 = npt.NDArray[np.float32]
+F64 = npt.NDArray[np.float64]
+I64 = npt.NDArray[np.int64]
+I32 = npt.NDArray[np.int32]
+I16 = npt.NDArray[np.int16]
+I8 = npt.NDArray[np.int8]
+U8 = npt.NDArray[np.uint8]
+
+
+class AgentKind(IntEnum):
+    """OBJECT_TYPE of Argoverse 1 (codes stored as int8)."""
+
+    AGENT = 0
+    AV = 1
+    OTHERS = 2
+
+
+class TurnDirection(IntEnum):
+    """Lane turn_direction, coded as FTGN's lane feature: +1 RIGHT, -1 LEFT, 0 NONE."""
+
+    LEFT = -1
+    NONE = 0
+    RIGHT = 1
+
+
+@dataclass(frozen=True, eq=False)
+class RawSequence:
+    """One validated Argoverse forecasting CSV, in city coordinates.
+
+    Tracks are ordered AGENT, AV, then OTHERS by first appearance; rows are time-sorted.
+    """
+
+    sequence_id: str
+    """File stem (the Argoverse sequence id)."""
+    city: str
+    start_timestamp_s: float
+    """Absolute TIMESTAMP of the first row (s)."""
+    frame_time_s: F64
+    """(T,) float64 relative time of each frame (s), frame 0 at 0.0; T = obs + future steps."""
+    track_ids: tuple[str, ...]
+    """(A,) TRACK_ID per track, in track order."""
+    track_kind: I8
+    """(A,) AgentKind code per track."""
+    track_offsets: I32
+    """(A + 1,) row offsets of each track into the flat row arrays."""
+    frame: I16
+    """(R,) frame index (0 ≤ frame < T) of each row, grouped by track, ascending within a track."""
+    city_xy: F64
+    """(R, 2) float64 city-frame position (m) of each row."""
+
+
+@dataclass(frozen=True, eq=False)
+class LaneTable:
+    """The lanes of one city map (read-only; parsed once per process)."""
+
+    city: str
+    lane_id: I64
+    """(L,) lane ids, ascending."""
+    centerline_offsets: I32
+    """(L + 1,) point offsets into ``centerline_xy``."""
+    centerline_xy: F64
+    """(P, 2) float64 city-frame centerline points (m)."""
+    turn_direction: I8
+    """(L,) TurnDirection code."""
+    is_intersection: npt.NDArray[np.bool_]
+    has_traffic_control: npt.NDArray[np.bool_]
+    l_neighbor: I64
+    """(L,) left neighbour lane id, -1 if none."""
+    r_neighbor: I64
+    """(L,) right neighbour lane id, -1 if none."""
+    predecessor_offsets: I32
+    predecessors: I64
+    successor_offsets: I32
+    successors: I64
+
+    def __len__(self) -> int:
+        return int(self.lane_id.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class SceneRecord:
+    """One normalized scene: the unit the cache stores and the model consumes.
+
+    Nodes are the agent polylines (indices 0..A-1: AGENT = 0, AV = 1, then OTHERS by first
+    appearance) followed by the lane polylines (A..A+L-1, lanes in ascending lane id). Only agents
+    with ≥ 2 observed points are kept. All ``*_xy`` arrays are in the scene frame (m) unless named
+    ``city``.
+    """
+
+    scene_id: str
+    """Argoverse sequence id (file stem)."""
+    split: str
+    city: str
+    origin_city_xy: F64
+    """(2,) float64 city position (m) of the AGENT at the last observed frame."""
+    rotation_rad: float
+    """alpha: scene_xy = R(alpha) (city_xy - origin); the AGENT's heading maps to +y."""
+    start_timestamp_s: float
+    """Absolute TIMESTAMP (s) of the first row of the raw file."""
+    obs_time_s: F32
+    """(T_obs,) float32 relative time (s) of each observed frame (first frame at 0)."""
+    agent_kind: I8
+    """(A,) AgentKind code per agent node."""
+    agent_track_id: tuple[str, ...]
+    """(A,) raw TRACK_ID per agent node."""
+    agent_offsets: I32
+    """(A + 1,) point offsets of each agent into ``agent_xy`` / ``agent_frame``."""
+    agent_xy: F32
+    """(Pa, 2) float32 observed positions (m, scene frame), time-ordered within an agent."""
+    agent_frame: U8
+    """(Pa,) observed frame index (0..T_obs-1) of each agent point."""
+    lane_id: I64
+    """(L,) map lane id per lane node, ascending."""
+    lane_offsets: I32
+    """(L + 1,) point offsets of each lane into ``lane_xy``."""
+    lane_xy: F32
+    """(Pl, 2) float32 centerline waypoints (m, scene frame), 2..max_lane_points per lane."""
+    lane_turn: I8
+    """(L,) TurnDirection code."""
+    lane_intersection: I8
+    """(L,) +1 in an intersection, -1 otherwise (FTGN's lane feature)."""
+    lane_traffic_control: I8
+    """(L,) +1 with traffic control, -1 otherwise."""
+    future_xy: F32
+    """(T_fut, 2) float32 AGENT future positions (m, scene frame); (0, 2) for the test split."""
+    edge_offsets: I32
+    """(T_obs + 1,) offsets of each observed frame's edges into ``edge_src`` / ``edge_dst``."""
+    edge_src: I16
+    """(E,) node index; each undirected edge is stored once with edge_src <= edge_dst."""
+    edge_dst: I16
+    """(E,) node index; pairs are sorted and unique within a frame."""
+
+    @property
+    def num_agents(self) -> int:
+        return int(self.agent_kind.shape[0])
+
+    @property
+    def num_lanes(self) -> int:
+        return int(self.lane_id.shape[0])
+
+    @property
+    def num_nodes(self) -> int:
+        return self.num_agents + self.num_lanes
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.edge_src.shape[0])
+
+    def agent_points(self, k: int) -> F32:
+        return self.agent_xy[self.agent_offsets[k] : self.agent_offsets[k + 1]]
+
+    def lane_points(self, k: int) -> F32:
+        return self.lane_xy[self.lane_offsets[k] : self.lane_offsets[k + 1]]
+
+    def edges_at(self, t: int) -> tuple[I16, I16]:
+        lo, hi = self.edge_offsets[t], self.edge_offsets[t + 1]
+        return self.edge_src[lo:hi], self.edge_dst[lo:hi]
+
+    def to_city(self, scene_xy: npt.ArrayLike) -> F64:
+        """Map (..., 2) scene-frame points back to float64 city coordinates."""
+        return scene_to_city(
+            np.asarray(scene_xy, np.float64), self.origin_city_xy, self.rotation_rad
+        )
+
+    def equals(self, other: SceneRecord) -> bool:
+        """Field-by-field equality (arrays compared exactly, dtypes included)."""
+        for f in fields(self):
+            a, b = getattr(self, f.name), getattr(other, f.name)
+            if isinstance(a, np.ndarray):
+                if not isinstance(b, np.ndarray) or a.dtype != b.dtype or not np.array_equal(a, b):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+
+def rotation_matrix(angle_rad: float) -> F64:
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s], [s, c]], dtype=np.float64)
+
+
+def city_to_scene(city_xy: F64, origin_city_xy: F64, rotation_rad: float) -> F64:
+    """(..., 2) city → scene frame, float64."""
+    return (np.asarray(city_xy, np.float64) - origin_city_xy) @ rotation_matrix(rotation_rad).T
+
+
+def scene_to_city(scene_xy: F64, origin_city_xy: F64, rotation_rad: float) -> F64:
+    """(..., 2) scene → city frame, float64 (exact inverse of :func:`city_to_scene`)."""
+    return np.asarray(scene_xy, np.float64) @ rotation_matrix(rotation_rad) + origin_city_xy

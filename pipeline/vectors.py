@@ -1,0 +1,121 @@
+"""VectorNet-style vectorization of a scene's polylines (FTGN_SPEC §1.2, §1.4).
+
+The model's input row is DenseTNT's 128-wide vector, but only 22 of its columns are ever non-zero.
+:func:`vectorize` returns just those columns (``VectorSet.values``) together with the 128-wide
+column each one belongs to (:data:`VECTOR_COLUMNS`), so a consumer can scatter them into the wide
+layout (``wide[:, VECTOR_COLUMNS] = values``) or multiply by the matching slice of a weight matrix.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from ftgn.pipeline.records import F32, I32, AgentKind, SceneRecord
+
+VECTOR_WIDTH = 128
+"""Width of DenseTNT's vector row."""
+
+# name -> column of the 128-wide row. Agent columns first, then lane columns (FTGN_SPEC §1.4).
+AGENT_LAYOUT: dict[str, int] = {
+    "start_x": 0,
+    "start_y": 1,
+    "end_x": 2,
+    "end_y": 3,
+    "time_s": 4,
+    "is_av": 5,
+    "is_agent": 6,
+    "is_others": 7,
+    "polyline_index": 8,
+    "step_index": 9,
+}
+LANE_LAYOUT: dict[str, int] = {
+    "prepre_y": 110, "prepre_x": 111, "intersection": 118, "turn": 119, "traffic_control": 120,
+    "polyline_index": 121, "step_index": 122, "lane_flag": 123, "end_y": 124, "end_x": 125,
+    "start_y": 126, "start_x": 127,
+}  # fmt: skip
+VECTOR_COLUMNS: tuple[int, ...] = tuple(AGENT_LAYOUT.values()) + tuple(LANE_LAYOUT.values())
+"""128-wide column of each compact column, in compact order."""
+_COL = {col: i for i, col in enumerate(VECTOR_COLUMNS)}
+AGENT_COL = {name: _COL[c] for name, c in AGENT_LAYOUT.items()}
+"""agent feature name -> compact column."""
+LANE_COL = {name: _COL[c] for name, c in LANE_LAYOUT.items()}
+"""lane feature name -> compact column."""
+
+
+@dataclass(frozen=True, eq=False)
+class VectorSet:
+    """All vectors of one scene, polyline after polyline (agents first, then lanes)."""
+
+    values: F32
+    """(V, len(VECTOR_COLUMNS)) float32 compact vector features."""
+    polyline_offsets: I32
+    """(N + 1,) row offsets of each node's vectors; node k owns rows [off[k], off[k+1])."""
+    num_agents: int
+
+    @property
+    def num_polylines(self) -> int:
+        return int(self.polyline_offsets.shape[0] - 1)
+
+    def wide(self) -> F32:
+        """(V, 128) float32 DenseTNT layout."""
+        out = np.zeros((self.values.shape[0], VECTOR_WIDTH), np.float32)
+        out[:, VECTOR_COLUMNS] = self.values
+        return out
+
+
+def _segments(offsets: I32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For polylines given by point offsets: (end point index, step index, polyline) per vector."""
+    counts = np.diff(offsets)
+    nvec = np.maximum(counts - 1, 0)
+    poly = np.repeat(np.arange(counts.shape[0]), nvec)
+    first_vec = np.cumsum(nvec) - nvec
+    step = np.arange(int(nvec.sum())) - np.repeat(first_vec, nvec) + 1
+    end = offsets[:-1][poly] + step
+    return end, step, poly
+
+
+def vectorize(scene: SceneRecord) -> VectorSet:
+    """Vectors of every node: consecutive observed points (agents) and waypoints (lanes)."""
+    ncol = len(VECTOR_COLUMNS)
+    a_end, a_step, a_poly = _segments(scene.agent_offsets)
+    agents = np.zeros((a_end.shape[0], ncol), np.float32)
+    xy = scene.agent_xy
+    agents[:, AGENT_COL["start_x"]] = xy[a_end - 1, 0]
+    agents[:, AGENT_COL["start_y"]] = xy[a_end - 1, 1]
+    agents[:, AGENT_COL["end_x"]] = xy[a_end, 0]
+    agents[:, AGENT_COL["end_y"]] = xy[a_end, 1]
+    agents[:, AGENT_COL["time_s"]] = scene.obs_time_s[scene.agent_frame[a_end]]
+    kind = scene.agent_kind[a_poly]
+    agents[:, AGENT_COL["is_av"]] = kind == AgentKind.AV
+    agents[:, AGENT_COL["is_agent"]] = kind == AgentKind.AGENT
+    agents[:, AGENT_COL["is_others"]] = kind == AgentKind.OTHERS
+    agents[:, AGENT_COL["polyline_index"]] = a_poly
+    agents[:, AGENT_COL["step_index"]] = a_step
+
+    l_end, l_step, l_poly = _segments(scene.lane_offsets)
+    lanes = np.zeros((l_end.shape[0], ncol), np.float32)
+    w = scene.lane_xy
+    start, end = w[l_end - 1], w[l_end]
+    prepre = np.where((l_step >= 2)[:, None], w[np.maximum(l_end - 2, 0)], 2 * start - end)
+    lanes[:, LANE_COL["start_x"]] = start[:, 0]
+    lanes[:, LANE_COL["start_y"]] = start[:, 1]
+    lanes[:, LANE_COL["end_x"]] = end[:, 0]
+    lanes[:, LANE_COL["end_y"]] = end[:, 1]
+    lanes[:, LANE_COL["prepre_x"]] = prepre[:, 0]
+    lanes[:, LANE_COL["prepre_y"]] = prepre[:, 1]
+    lanes[:, LANE_COL["lane_flag"]] = 1.0
+    lanes[:, LANE_COL["step_index"]] = l_step
+    lanes[:, LANE_COL["polyline_index"]] = scene.num_agents + l_poly
+    lanes[:, LANE_COL["traffic_control"]] = scene.lane_traffic_control[l_poly]
+    lanes[:, LANE_COL["turn"]] = scene.lane_turn[l_poly]
+    lanes[:, LANE_COL["intersection"]] = scene.lane_intersection[l_poly]
+
+    nvec = np.concatenate([np.diff(scene.agent_offsets) - 1, np.diff(scene.lane_offsets) - 1])
+    offsets = np.zeros(nvec.shape[0] + 1, np.int32)
+    np.cumsum(nvec, out=offsets[1:])
+    return VectorSet(
+        values=np.concatenate([agents, lanes]),
+        polyline_offsets=offsets,
+        num_agents=scene.num_agents,
+    )
