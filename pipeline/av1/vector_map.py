@@ -1,0 +1,160 @@
+"""Argoverse 1 vector-map XML (``pruned_argoverse_<CITY>_<ID>_vector_map.xml``) → LaneTable.
+
+Layout: ``<ArgoverseVectorMap>`` holds ``<node id x y [height]>`` elements and ``<way lane_id>``
+elements whose children are ``<tag k v>`` (has_traffic_control, turn_direction, is_intersection,
+l_neighbor_id, r_neighbor_id, predecessor*, successor*) and ``<nd ref>`` node references in
+centerline order.
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+from ftgn.pipeline.errors import MapError
+from ftgn.pipeline.records import LaneTable, TurnDirection
+
+MAP_FILE_PATTERN = re.compile(r"pruned_argoverse_(?P<city>[A-Z]+)_(?P<map_id>\d+)_vector_map\.xml$")
+_TURN = {"NONE": TurnDirection.NONE, "LEFT": TurnDirection.LEFT, "RIGHT": TurnDirection.RIGHT}
+_BOOL = {"True": True, "False": False, "true": True, "false": False}
+
+
+def find_map_files(maps_dir: str | Path) -> dict[str, Path]:
+    """City name → vector-map file in ``maps_dir`` (by the release's file-name pattern)."""
+    found: dict[str, Path] = {}
+    root = Path(maps_dir)
+    if not root.is_dir():
+        raise MapError("map directory not found; expected a folder of vector-map XML", path=root)
+    for p in sorted(root.iterdir()):
+        m = MAP_FILE_PATTERN.search(p.name)
+        if m:
+            found[m.group("city")] = p
+    return found
+
+
+def _optional_id(value: str | None, path: Path, lane: str, key: str) -> int:
+    if value is None or value == "None":
+        return -1
+    try:
+        return int(value)
+    except ValueError:
+        raise MapError(
+            f"lane {lane}: {key}={value!r}; expected a lane id or None", path=path, field=key
+        ) from None
+
+
+def read_vector_map(path: str | Path, city: str) -> LaneTable:
+    """Parse one city's vector map. Lanes come out sorted by lane id."""
+    p = Path(path)
+    try:
+        root = ET.parse(p).getroot()
+    except ET.ParseError as exc:
+        line, col = exc.position
+        raise MapError(
+            f"malformed XML at line {line}, column {col} ({exc.msg}); expected a complete "
+            "ArgoverseVectorMap document",
+            path=p,
+            row=line,
+        ) from None
+    except OSError as exc:
+        raise MapError(f"cannot read file ({exc.strerror})", path=p) from None
+    nodes: dict[str, tuple[float, float]] = {}
+    for node in root.iter("node"):
+        try:
+            nodes[node.attrib["id"]] = (float(node.attrib["x"]), float(node.attrib["y"]))
+        except (KeyError, ValueError):
+            raise MapError(
+                f"node {node.attrib!r}; expected attributes id, x, y with numeric x, y",
+                path=p,
+                field="node",
+            ) from None
+    lanes: list[tuple[int, list[tuple[float, float]], dict[str, object]]] = []
+    for way in root.iter("way"):
+        lane = way.attrib.get("lane_id", "")
+        try:
+            lane_id = int(lane)
+        except ValueError:
+            raise MapError(
+                f"way lane_id={lane!r}; expected an integer", path=p, field="lane_id"
+            ) from None
+        attrs: dict[str, object] = {"predecessor": [], "successor": []}
+        points: list[tuple[float, float]] = []
+        for child in way:
+            if child.tag == "nd":
+                ref = child.attrib.get("ref")
+                if ref not in nodes:
+                    raise MapError(
+                        f"lane {lane_id} references missing node {ref!r}; expected a node id "
+                        "defined in the map",
+                        path=p,
+                        field="nd",
+                    )
+                points.append(nodes[ref])
+            elif child.tag == "tag":
+                k, v = child.attrib.get("k"), child.attrib.get("v")
+                if k in ("predecessor", "successor"):
+                    attrs[k].append(_optional_id(v, p, lane, k))  # type: ignore[union-attr]
+                elif k is not None:
+                    attrs[k] = v
+        if len(points) < 2:
+            raise MapError(
+                f"lane {lane_id} has {len(points)} centerline node(s); expected at least 2",
+                path=p,
+                field="nd",
+            )
+        lanes.append((lane_id, points, attrs))
+    if not lanes:
+        raise MapError("no lanes (way elements); expected at least one", path=p)
+    lanes.sort(key=lambda item: item[0])
+    ids = np.array([lane[0] for lane in lanes], np.int64)
+    if np.any(np.diff(ids) == 0):
+        dup = int(ids[np.argmax(np.diff(ids) == 0)])
+        raise MapError(f"lane id {dup} appears twice; expected unique lane ids", path=p)
+    counts = np.array([len(lane[1]) for lane in lanes], np.int64)
+    offsets = np.zeros(len(lanes) + 1, np.int32)
+    np.cumsum(counts, out=offsets[1:])
+
+    def tag(lane_id: int, attrs: dict[str, object], key: str, table: dict[str, object]) -> object:
+        value = attrs.get(key, "NONE" if key == "turn_direction" else "False")
+        if value not in table:
+            raise MapError(
+                f"lane {lane_id}: {key}={value!r}; expected one of {sorted(table)}",
+                path=p,
+                field=key,
+            )
+        return table[value]  # type: ignore[index]
+
+    def links(key: str) -> tuple[np.ndarray, np.ndarray]:
+        lists = [[i for i in lane[2][key] if i >= 0] for lane in lanes]  # type: ignore[attr-defined]
+        off = np.zeros(len(lists) + 1, np.int32)
+        np.cumsum([len(v) for v in lists], out=off[1:])
+        flat = np.array([i for v in lists for i in v], np.int64)
+        return off, flat
+
+    pred_off, preds = links("predecessor")
+    succ_off, succs = links("successor")
+    return LaneTable(
+        city=city,
+        lane_id=ids,
+        centerline_offsets=offsets,
+        centerline_xy=np.array([pt for lane in lanes for pt in lane[1]], np.float64),
+        turn_direction=np.array([tag(i, a, "turn_direction", _TURN) for i, _, a in lanes], np.int8),
+        is_intersection=np.array([tag(i, a, "is_intersection", _BOOL) for i, _, a in lanes], bool),
+        has_traffic_control=np.array(
+            [tag(i, a, "has_traffic_control", _BOOL) for i, _, a in lanes], bool
+        ),
+        l_neighbor=np.array(
+            [_optional_id(a.get("l_neighbor_id"), p, str(i), "l_neighbor_id") for i, _, a in lanes],  # type: ignore[arg-type]
+            np.int64,
+        ),
+        r_neighbor=np.array(
+            [_optional_id(a.get("r_neighbor_id"), p, str(i), "r_neighbor_id") for i, _, a in lanes],  # type: ignore[arg-type]
+            np.int64,
+        ),
+        predecessor_offsets=pred_off,
+        predecessors=preds,
+        successor_offsets=succ_off,
+        successors=succs,
+    )

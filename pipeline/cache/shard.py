@@ -1,0 +1,228 @@
+"""Encode scene records into one Zarr v3 shard group, and decode a shard back.
+
+Layout and dtypes come from ``schemas/shard_v1.json``. Ragged levels are flat arrays whose
+per-item counts live in the parent level; every array is a single chunk so a reader decodes a
+whole shard with one call per array and slices in numpy.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+from ftgn.pipeline.errors import CorruptShardError
+from ftgn.pipeline.records import SceneRecord
+from ftgn.schemas import load_schema
+from zarr.codecs import BloscCodec
+
+SHARD_SCHEMA = load_schema("shard_v1")
+SCHEMA_VERSION: int = SHARD_SCHEMA["version"]
+ARRAYS: dict[str, dict[str, Any]] = SHARD_SCHEMA["arrays"]
+CITY_CODES: dict[str, int] = SHARD_SCHEMA["enums"]["city"]
+CITY_NAMES: dict[int, str] = {v: k for k, v in CITY_CODES.items()}
+SHARD_INFO = "shard.json"
+"""Sidecar written last inside a shard: its scene ids, checksums and counts."""
+
+
+def _offsets(counts: np.ndarray) -> np.ndarray:
+    out = np.zeros(counts.shape[0] + 1, np.int64)
+    np.cumsum(counts, out=out[1:])
+    return out
+
+
+def _text(items: Sequence[str]) -> np.ndarray:
+    return np.frombuffer("\n".join(items).encode("utf-8"), np.uint8)
+
+
+def _untext(blob: np.ndarray) -> list[str]:
+    return blob.tobytes().decode("utf-8").split("\n") if blob.size else []
+
+
+def scene_columns(
+    scenes: Sequence[SceneRecord], aug_scale: np.ndarray, aug_offset: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Concatenate records into the flat arrays of the shard schema (pure)."""
+
+    def cat(name: str, dtype: str) -> np.ndarray:
+        parts = [np.asarray(getattr(s, name)) for s in scenes]
+        return np.concatenate(parts).astype(dtype, copy=False)
+
+    cols: dict[str, np.ndarray] = {
+        "scene_id": _text([s.scene_id for s in scenes]),
+        "city": np.array([CITY_CODES[s.city] for s in scenes], np.int8),
+        "origin_city_xy": np.stack([s.origin_city_xy for s in scenes]).astype(np.float64),
+        "rotation_rad": np.array([s.rotation_rad for s in scenes], np.float64),
+        "start_timestamp_s": np.array([s.start_timestamp_s for s in scenes], np.float64),
+        "obs_time_s": np.stack([s.obs_time_s for s in scenes]).astype(np.float32),
+        "future_xy": np.stack([s.future_xy for s in scenes]).astype(np.float32),
+        "scene_num_agents": np.array([s.num_agents for s in scenes], np.uint16),
+        "scene_num_lanes": np.array([s.num_lanes for s in scenes], np.uint16),
+        "frame_num_edges": np.stack([np.diff(s.edge_offsets) for s in scenes]).astype(np.uint16),
+        "agent_kind": cat("agent_kind", "int8"),
+        "agent_num_points": np.concatenate([np.diff(s.agent_offsets) for s in scenes]).astype(
+            np.uint8
+        ),
+        "agent_track_id": _text([t for s in scenes for t in s.agent_track_id]),
+        "agent_xy": cat("agent_xy", "float32").reshape(-1, 2),
+        "agent_frame": cat("agent_frame", "uint8"),
+        "lane_id": cat("lane_id", "int64"),
+        "lane_num_points": np.concatenate([np.diff(s.lane_offsets) for s in scenes]).astype(
+            np.uint8
+        ),
+        "lane_turn": cat("lane_turn", "int8"),
+        "lane_intersection": cat("lane_intersection", "int8"),
+        "lane_traffic_control": cat("lane_traffic_control", "int8"),
+        "lane_xy": cat("lane_xy", "float32").reshape(-1, 2),
+        "edge_src": cat("edge_src", "int16"),
+        "edge_dst": cat("edge_dst", "int16"),
+        "aug_scale": aug_scale.astype(np.float32),
+        "aug_offset": aug_offset.astype(np.float32),
+    }
+    return cols
+
+
+def _codec(dtype: np.dtype, level: int) -> BloscCodec:
+    # Byte shuffle groups the exponent bytes of floats and the high bytes of ints together.
+    return BloscCodec(cname="zstd", clevel=level, shuffle="shuffle", typesize=dtype.itemsize)
+
+
+def write_shard(
+    path: Path, columns: dict[str, np.ndarray], attrs: dict[str, Any], level: int
+) -> None:
+    """Write every column as a one-chunk array of a new Zarr v3 group at ``path``."""
+    group = zarr.open_group(str(path), mode="w", zarr_format=3, attributes=attrs)
+    for name in ARRAYS:
+        data = np.ascontiguousarray(columns[name], dtype=ARRAYS[name]["dtype"])
+        arr = group.create_array(
+            name,
+            shape=data.shape,
+            dtype=data.dtype,
+            chunks=tuple(max(1, n) for n in data.shape),
+            compressors=[_codec(data.dtype, level)],
+            fill_value=0,
+            config={"write_empty_chunks": True},
+        )
+        if data.size:
+            arr[...] = data
+
+
+def array_checksums(path: Path) -> dict[str, str]:
+    """sha256 of each array's stored files (metadata and chunks), plus the group metadata."""
+    out: dict[str, str] = {}
+    root = Path(path)
+    for name in [*sorted(ARRAYS), ""]:
+        base = root / name if name else root
+        files = sorted(base.rglob("*")) if name else [root / "zarr.json"]
+        h = hashlib.sha256()
+        for f in files:
+            if f.is_file():
+                h.update(f.relative_to(root).as_posix().encode() + b"\0")
+                h.update(f.read_bytes())
+        out[name or "zarr.json"] = h.hexdigest()
+    return out
+
+
+def combined_checksum(checksums: dict[str, str]) -> str:
+    h = hashlib.sha256()
+    for name in sorted(checksums):
+        h.update(f"{name}={checksums[name]}\n".encode())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class ShardData:
+    """A decoded shard: its flat arrays and the offsets that slice them into scenes."""
+
+    columns: dict[str, np.ndarray]
+    attrs: dict[str, Any]
+    scene_ids: list[str]
+    track_ids: list[str]
+    agent_start: np.ndarray
+    lane_start: np.ndarray
+    apoint_offsets: np.ndarray
+    lpoint_offsets: np.ndarray
+    edge_offsets: np.ndarray
+    node_start: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.scene_ids)
+
+    def scene(self, i: int, split: str) -> SceneRecord:
+        c = self.columns
+        a0, a1 = int(self.agent_start[i]), int(self.agent_start[i + 1])
+        l0, l1 = int(self.lane_start[i]), int(self.lane_start[i + 1])
+        p0, p1 = int(self.apoint_offsets[a0]), int(self.apoint_offsets[a1])
+        q0, q1 = int(self.lpoint_offsets[l0]), int(self.lpoint_offsets[l1])
+        fe = c["frame_num_edges"][i].astype(np.int32)
+        e_off = np.zeros(fe.shape[0] + 1, np.int32)
+        np.cumsum(fe, out=e_off[1:])
+        e0 = int(self.edge_offsets[i])
+        e1 = e0 + int(e_off[-1])
+        return SceneRecord(
+            scene_id=self.scene_ids[i],
+            split=split,
+            city=CITY_NAMES[int(c["city"][i])],
+            origin_city_xy=c["origin_city_xy"][i].copy(),
+            rotation_rad=float(c["rotation_rad"][i]),
+            start_timestamp_s=float(c["start_timestamp_s"][i]),
+            obs_time_s=c["obs_time_s"][i].copy(),
+            agent_kind=c["agent_kind"][a0:a1],
+            agent_track_id=tuple(self.track_ids[a0:a1]),
+            agent_offsets=(self.apoint_offsets[a0 : a1 + 1] - p0).astype(np.int32),
+            agent_xy=c["agent_xy"][p0:p1],
+            agent_frame=c["agent_frame"][p0:p1],
+            lane_id=c["lane_id"][l0:l1],
+            lane_offsets=(self.lpoint_offsets[l0 : l1 + 1] - q0).astype(np.int32),
+            lane_xy=c["lane_xy"][q0:q1],
+            lane_turn=c["lane_turn"][l0:l1],
+            lane_intersection=c["lane_intersection"][l0:l1],
+            lane_traffic_control=c["lane_traffic_control"][l0:l1],
+            future_xy=c["future_xy"][i].copy(),
+            edge_offsets=e_off,
+            edge_src=c["edge_src"][e0:e1],
+            edge_dst=c["edge_dst"][e0:e1],
+        )
+
+    def augmentation(self, i: int, variant: int) -> tuple[float, np.ndarray]:
+        """(scale, (N, 2) offsets) of variant ``variant`` of local scene ``i``."""
+        n0, n1 = int(self.node_start[i]), int(self.node_start[i + 1])
+        scale = float(self.columns["aug_scale"][i, variant])
+        return scale, self.columns["aug_offset"][n0:n1, variant]
+
+
+def read_shard(path: Path) -> ShardData:
+    """Decode every array of a shard (one zarr call per array)."""
+    try:
+        group = zarr.open_group(str(path), mode="r", zarr_format=3)
+        columns = {name: np.asarray(group[name][...]) for name in ARRAYS}
+        attrs = dict(group.attrs)
+    except Exception as exc:  # zarr raises many types for damaged stores
+        raise CorruptShardError(
+            f"cannot decode shard ({type(exc).__name__}: {exc})", path=path
+        ) from None
+    for name, spec in ARRAYS.items():
+        if str(columns[name].dtype) != spec["dtype"]:
+            raise CorruptShardError(
+                f"array dtype {columns[name].dtype}; expected {spec['dtype']}",
+                path=path,
+                field=name,
+            )
+    agents = columns["scene_num_agents"].astype(np.int64)
+    lanes = columns["scene_num_lanes"].astype(np.int64)
+    return ShardData(
+        columns=columns,
+        attrs=attrs,
+        scene_ids=_untext(columns["scene_id"]),
+        track_ids=_untext(columns["agent_track_id"]),
+        agent_start=_offsets(agents),
+        lane_start=_offsets(lanes),
+        apoint_offsets=_offsets(columns["agent_num_points"].astype(np.int64)),
+        lpoint_offsets=_offsets(columns["lane_num_points"].astype(np.int64)),
+        edge_offsets=_offsets(columns["frame_num_edges"].astype(np.int64).sum(axis=1)),
+        node_start=_offsets(agents + lanes),
+    )
