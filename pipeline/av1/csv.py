@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import polars as pl
+
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.records import AgentKind, RawSequence
@@ -59,7 +60,7 @@ def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
         _locate_parse_error(data, path, exc)
         raise AssertionError("unreachable") from exc  # _locate_parse_error always raises
     if df.height == 0:
-        raise CsvFormatError("header only, no data rows", path=path, row=2)
+        raise CsvFormatError("header only; expected at least one data row", path=path, row=2)
     return df
 
 
@@ -133,7 +134,7 @@ def parse_sequence(
         if bad.any():
             i = int(np.argmax(bad))
             raise CsvFormatError(
-                f"value {col[i]!r} is not finite; expected a finite float",
+                f"value {float(col[i])!r} is not finite; expected a finite float",
                 path=path, row=i + 2, field=name,
             )  # fmt: skip
     # String columns as numpy object arrays: elementwise numpy beats per-call polars overhead on
@@ -148,7 +149,7 @@ def parse_sequence(
     if back.any():
         i = int(np.argmax(back)) + 1
         raise SequenceError(
-            f"rows are not sorted by TIMESTAMP ({ts[i]!r} after {ts[i - 1]!r}); "
+            f"rows are not sorted by TIMESTAMP ({float(ts[i])!r} after {float(ts[i - 1])!r}); "
             "expected time-sorted rows",
             path=path, row=i + 2, field="TIMESTAMP",
         )  # fmt: skip
@@ -203,7 +204,7 @@ def parse_sequence(
     if dup.any():
         i = int(rows[int(np.argmax(dup)) + 1])
         raise SequenceError(
-            f"duplicate row for track {ids[i]!r} at TIMESTAMP {ts[i]!r}; "
+            f"duplicate row for track {ids[i]!r} at TIMESTAMP {float(ts[i])!r}; "
             "expected one row per (TRACK_ID, TIMESTAMP)",
             path=path, row=i + 2, field="TRACK_ID",
         )  # fmt: skip

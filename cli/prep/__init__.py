@@ -1,0 +1,22 @@
+"""``ftgn-prep``: raw Argoverse data → verified, versioned Zarr shard caches."""
+
+from __future__ import annotations
+
+import typer
+
+from ftgn.cli.prep import build_cache, synth, versions
+
+app = typer.Typer(
+    name="ftgn-prep",
+    help="Build, inspect and verify ftgn's Zarr shard caches of Argoverse forecasting data.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("synth")(synth.synth)
+app.command("build-cache")(build_cache.build_cache)
+app.command("versions")(versions.versions)
+
+
+def main() -> None:
+    app()

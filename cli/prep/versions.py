@@ -1,0 +1,35 @@
+"""``ftgn-prep versions``: the dataset versions under a cache root."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from ftgn.cli.common import cli_errors, console
+from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.errors import CacheError
+
+
+@cli_errors
+def versions(root: Annotated[Path, typer.Argument(help="Cache root.")]) -> None:
+    """List every complete version under ROOT (the LATEST one marked)."""
+    found = mf.list_versions(root)
+    if not found:
+        raise CacheError("no cache versions here", path=root)
+    latest_file = root / mf.LATEST
+    latest = latest_file.read_text().strip() if latest_file.is_file() else None
+    table = Table(title=f"cache versions in {root}")
+    for col in ("", "version", "code", "splits (scenes)", "quarantined", "variants", "shard size"):
+        table.add_column(col)
+    for v in found:
+        m = mf.read_manifest(v)
+        splits = ", ".join(f"{s} {info['scenes']}" for s, info in sorted(m["splits"].items()))
+        table.add_row(
+            "*" if v.name == latest else "", v.name, m["code_version"], splits,
+            str(len(m["quarantine"])), str(m["config"]["augment"]["variants"]),
+            str(m["config"]["scenes_per_shard"]),
+        )  # fmt: skip
+    console.print(table)

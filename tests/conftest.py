@@ -1,0 +1,38 @@
+"""Shared fixtures: the tiny committed fixtures and the real samples in ../shared/data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ftgn.pipeline.config import SceneConfig
+
+TESTS = Path(__file__).parent
+TINY = TESTS / "data" / "av1_tiny"
+SHARED_DATA = TESTS.parent.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session")
+def tiny_root() -> Path:
+    return TINY
+
+
+@pytest.fixture(scope="session")
+def tiny_maps() -> Path:
+    return TINY / "map_files"
+
+
+@pytest.fixture(scope="session")
+def scene_config() -> SceneConfig:
+    return SceneConfig()
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """The real Argoverse samples next to the checkout (never copied into the repository)."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip(
+            f"real Argoverse samples not found at {SHARED_DATA} (see shared/data/README.md)"
+        )
+    return SHARED_DATA

@@ -1,0 +1,136 @@
+"""The AV1 CSV reader: the tiny fixtures, the real too-short sample, and a table of bad inputs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ftgn.pipeline.av1.csv import COLUMNS, read_sequence
+from ftgn.pipeline.errors import CsvFormatError, SequenceError
+from ftgn.pipeline.records import AgentKind
+from ftgn.schemas import load_schema
+
+GOOD = Path(__file__).parent / "data" / "av1_tiny" / "train" / "data" / "101.csv"
+
+
+def test_schema_file_drives_columns() -> None:
+    assert [c["name"] for c in load_schema("av1_csv")["columns"]] == list(COLUMNS)
+
+
+def test_reads_tiny_sequence(scene_config) -> None:
+    raw = read_sequence(GOOD, "train", scene_config)
+    assert raw.sequence_id == "101"
+    assert raw.city == "MIA"
+    assert raw.frame_time_s.shape == (50,)
+    assert raw.frame_time_s[0] == 0.0
+    assert np.allclose(np.diff(raw.frame_time_s), 0.1, atol=0.01)
+    assert raw.track_kind.tolist()[:2] == [AgentKind.AGENT, AgentKind.AV]
+    # AGENT first, AV second, then OTHERS by first appearance (the step-3 one before step 4).
+    assert raw.track_ids[2].endswith("555") and raw.track_ids[3].endswith("733")
+    counts = np.diff(raw.track_offsets)
+    assert counts.tolist() == [50, 50, 1, 27, 2]
+    for k in range(len(raw.track_ids)):
+        f = raw.frame[raw.track_offsets[k] : raw.track_offsets[k + 1]]
+        assert np.all(np.diff(f) > 0)
+
+
+def test_test_split_has_20_steps(tiny_root, scene_config) -> None:
+    raw = read_sequence(tiny_root / "test_obs" / "data" / "201.csv", "test", scene_config)
+    assert raw.frame_time_s.shape == (20,)
+    with pytest.raises(SequenceError, match="expected 50"):
+        read_sequence(tiny_root / "test_obs" / "data" / "201.csv", "val", scene_config)
+
+
+def test_real_too_short_file_rejected(shared_data, scene_config) -> None:
+    path = shared_data / "av1" / "too_short_0.csv"
+    with pytest.raises(SequenceError) as info:
+        read_sequence(path, "train", scene_config)
+    msg = str(info.value)
+    assert "too_short_0.csv" in msg and "2 distinct timestamps" in msg and "expected 50" in msg
+
+
+def _lines() -> list[str]:
+    return GOOD.read_text().splitlines()
+
+
+def _replace_cell(row: int, col: str, value: str) -> str:
+    lines = _lines()
+    cells = lines[row - 1].split(",")
+    cells[COLUMNS.index(col)] = value
+    lines[row - 1] = ",".join(cells)
+    return "\n".join(lines) + "\n"
+
+
+def _drop_rows(pred) -> str:  # type: ignore[no-untyped-def]
+    lines = _lines()
+    return "\n".join([lines[0]] + [ln for ln in lines[1:] if not pred(ln)]) + "\n"
+
+
+def _agent_type(new: str) -> str:
+    return "\n".join(ln.replace(",AGENT,", f",{new},") for ln in _lines()) + "\n"
+
+
+def _second_agent() -> str:
+    return "\n".join(ln.replace("733,OTHERS", "733,AGENT") for ln in _lines()) + "\n"
+
+
+def _timestamps(fn) -> str:  # type: ignore[no-untyped-def]
+    lines = _lines()
+    out = [lines[0]]
+    for ln in lines[1:]:
+        cells = ln.split(",")
+        cells[0] = repr(fn(float(cells[0])))
+        out.append(",".join(cells))
+    return "\n".join(out) + "\n"
+
+
+_first_ts = float(_lines()[1].split(",")[0])
+
+BAD_CASES = [
+    ("empty", b"", CsvFormatError, "empty file", None, None),
+    ("header_only", (",".join(COLUMNS) + "\n").encode(), CsvFormatError, "header only", 2, None),
+    ("missing_column", "\n".join(ln.rsplit(",", 1)[0] for ln in _lines()).encode(),
+     CsvFormatError, "missing columns ['CITY_NAME']", 1, None),
+    ("extra_column", "\n".join(ln + ",1" for ln in _lines()).encode(),
+     CsvFormatError, "unexpected columns", 1, None),
+    ("non_numeric", _replace_cell(7, "X", "abc").encode(), CsvFormatError, "'abc' is not a number", 7, "X"),
+    ("nan", _replace_cell(5, "Y", "nan").encode(), CsvFormatError, "not finite", 5, "Y"),
+    ("inf", _replace_cell(9, "X", "inf").encode(), CsvFormatError, "not finite", 9, "X"),
+    ("no_agent", _agent_type("OTHERS").encode(), SequenceError, "0 AGENT tracks", None, "OBJECT_TYPE"),
+    ("two_agents", _second_agent().encode(), SequenceError, "2 AGENT tracks", None, "OBJECT_TYPE"),
+    ("no_av", _drop_rows(lambda ln: ",AV," in ln).encode(), SequenceError, "0 AV tracks", None, None),
+    ("unknown_type", _replace_cell(3, "OBJECT_TYPE", "BUS").encode(), SequenceError, "unknown object type 'BUS'", 3, "OBJECT_TYPE"),
+    ("agent_gap", _drop_rows(lambda ln: ",AGENT," in ln and ln.startswith(_lines()[40].split(",")[0])).encode(),
+     SequenceError, "AGENT has no row at step", None, None),
+    ("unknown_city", "\n".join(ln.replace(",MIA", ",NYC") for ln in _lines()).encode(),
+     SequenceError, "city ['NYC']; expected one of", None, "CITY_NAME"),
+    ("duplicate", ("\n".join([*_lines()[:5], _lines()[4], *_lines()[5:]]) + "\n").encode(),
+     SequenceError, "duplicate row", 6, "TRACK_ID"),
+    ("unsorted", ("\n".join([_lines()[0], *_lines()[5:9], *_lines()[1:5], *_lines()[9:]]) + "\n").encode(),
+     SequenceError, "not sorted by TIMESTAMP", None, "TIMESTAMP"),
+    ("not_10hz", _timestamps(lambda t: _first_ts + (t - _first_ts) * 1.5).encode(),
+     SequenceError, "not 10 Hz", None, "TIMESTAMP"),
+    ("non_utf8", GOOD.read_bytes()[:200] + b"\xff\xfe" + GOOD.read_bytes()[200:], CsvFormatError, "not valid UTF-8 (byte 0xff at offset 200)", 3, None),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("data", "error", "text", "row", "field"),
+    [case[1:] for case in BAD_CASES],
+    ids=[case[0] for case in BAD_CASES],
+)
+def test_bad_input_table(tmp_path, scene_config, data, error, text, row, field) -> None:
+    path = tmp_path / "42.csv"
+    path.write_bytes(data)
+    with pytest.raises(error) as info:
+        read_sequence(path, "train", scene_config)
+    exc = info.value
+    assert text in str(exc)
+    assert exc.path == str(path) and str(path) in str(exc)
+    if row is not None:
+        assert exc.row == row
+    if field is not None:
+        assert exc.field == field
+    assert "expected" in str(exc)

@@ -1,0 +1,246 @@
+"""Scene building: FTGN_SPEC §7 invariants, rigid-transform properties, brute-force references."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.graph import temporal_edges
+from ftgn.pipeline.maps import LaneIndex, MapStore
+from ftgn.pipeline.records import AgentKind, LaneTable, RawSequence, rotation_matrix
+from ftgn.pipeline.scene import build_scene, normalize
+from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, vectorize
+
+CFG = SceneConfig()
+
+
+@pytest.fixture(scope="module")
+def tiny_scene(tiny_root, tiny_maps):
+    raw = read_sequence(tiny_root / "train" / "data" / "101.csv", "train", CFG)
+    index = MapStore.from_dir(tiny_maps)["MIA"]
+    return raw, index, build_scene(raw, index, "train", CFG)
+
+
+# ----------------------------------------------------------------------------- invariants
+
+
+def test_agent_at_origin_heading_plus_y(tiny_scene) -> None:
+    _, _, s = tiny_scene
+    agent = s.agent_points(0)
+    assert agent.shape == (20, 2)
+    assert np.allclose(agent[-1], 0.0, atol=1e-6)
+    d = agent[-2] + agent[-1] - agent[-6] - agent[-5]
+    assert abs(d[0]) < 1e-4 and d[1] > 0
+    assert s.future_xy.shape == (30, 2) and s.future_xy[-1, 1] > 0
+
+
+def test_inverse_transform_recovers_city(tiny_scene) -> None:
+    raw, _, s = tiny_scene
+    seq = normalize(raw, CFG)
+    back = s.to_city(seq.agent_xy)
+    assert np.abs(back - seq.agent_city_xy).max() < 1e-9
+    assert np.abs(s.to_city(s.agent_xy) - seq.agent_city_xy).max() < 1e-5
+    agent_city = raw.city_xy[: raw.track_offsets[1]]
+    assert np.abs(s.to_city(s.future_xy) - agent_city[20:]).max() < 1e-5
+
+
+def test_agent_order_and_dropped_single_point_track(tiny_scene) -> None:
+    raw, _, s = tiny_scene
+    assert s.agent_kind.tolist() == [
+        AgentKind.AGENT,
+        AgentKind.AV,
+        AgentKind.OTHERS,
+        AgentKind.OTHERS,
+    ]
+    # The track seen once (step 3) is dropped; the one seen at steps 10-11 is kept.
+    assert raw.track_ids[2] not in s.agent_track_id
+    assert np.diff(s.agent_offsets).tolist() == [20, 20, 16, 2]
+
+
+def test_vectors_chain_and_layout(tiny_scene) -> None:
+    _, _, s = tiny_scene
+    v = vectorize(s)
+    off = v.polyline_offsets
+    agent = v.values[off[0] : off[1]]
+    assert agent.shape[0] == 19
+    assert np.array_equal(agent[:-1, [AGENT_COL["end_x"], AGENT_COL["end_y"]]],
+                          agent[1:, [AGENT_COL["start_x"], AGENT_COL["start_y"]]])  # fmt: skip
+    assert agent[:, AGENT_COL["is_agent"]].all() and not agent[:, AGENT_COL["is_av"]].any()
+    assert agent[:, AGENT_COL["step_index"]].tolist() == list(range(1, 20))
+    for k in range(s.num_agents, s.num_nodes):
+        lane = v.values[off[k] : off[k + 1]]
+        start = lane[:, [LANE_COL["start_x"], LANE_COL["start_y"]]]
+        end = lane[:, [LANE_COL["end_x"], LANE_COL["end_y"]]]
+        pre = lane[:, [LANE_COL["prepre_x"], LANE_COL["prepre_y"]]]
+        assert np.array_equal(end[:-1], start[1:])
+        assert np.allclose(pre[0], 2 * start[0] - end[0])
+        assert np.array_equal(pre[1:], start[:-1])
+        assert (lane[:, LANE_COL["polyline_index"]] == k).all()
+        assert (lane[:, LANE_COL["lane_flag"]] == 1).all()
+    wide = v.wide()
+    assert wide.shape == (v.values.shape[0], 128)
+    assert np.array_equal(wide[:, 127], v.values[:, LANE_COL["start_x"]])
+
+
+def test_lanes_sorted_by_id_with_attributes(tiny_scene) -> None:
+    _, _index, s = tiny_scene
+    assert np.all(np.diff(s.lane_id) > 0)
+    assert set(s.lane_intersection.tolist()) <= {-1, 1}
+    turn = dict(zip(s.lane_id.tolist(), s.lane_turn.tolist(), strict=True))
+    assert turn.get(9600900) == 1  # the RIGHT turn lane
+
+
+def test_lane_query_matches_brute_force(tiny_scene) -> None:
+    raw, index, s = tiny_scene
+    seq = normalize(raw, CFG)
+    b, r = index.bboxes, CFG.lane_query_radius_m
+    x, y = seq.agent_city_xy[:, :1], seq.agent_city_xy[:, 1:]
+    hit = ((b[:, 0] <= x + r) & (b[:, 2] >= x - r) & (b[:, 1] <= y + r) & (b[:, 3] >= y - r)).any(0)
+    assert np.array_equal(index.table.lane_id[hit], s.lane_id)
+
+
+# ----------------------------------------------------------------------------- edges
+
+
+def brute_force_edges(s) -> list[set[tuple[int, int]]]:  # type: ignore[no-untyped-def]
+    """The spec's edge rule written as plain loops."""
+    frames: list[set[tuple[int, int]]] = [set() for _ in range(len(s.obs_time_s))]
+    lanes = [s.lane_points(k).astype(np.float64) for k in range(s.num_lanes)]
+    for k in range(s.num_agents):
+        pts = s.agent_points(k).astype(np.float64)
+        fr = s.agent_frame[s.agent_offsets[k] : s.agent_offsets[k + 1]]
+        for p, t in zip(pts, fr, strict=True):
+            frames[t].add((0, k))
+            for lk, w in enumerate(lanes):
+                if np.sqrt(((w - p) ** 2).sum(1)).min() < CFG.edge_distance_m:
+                    frames[t].add((k, s.num_agents + lk))
+    return frames
+
+
+def check_edges(s) -> None:  # type: ignore[no-untyped-def]
+    ref = brute_force_edges(s)
+    for t in range(len(s.obs_time_s)):
+        src, dst = s.edges_at(t)
+        got = list(zip(src.tolist(), dst.tolist(), strict=True))
+        assert got == sorted(set(got)), "sorted and unique"
+        assert all(a <= b for a, b in got)
+        assert set(got) == {(min(a, b), max(a, b)) for a, b in ref[t]}
+        assert (0, 0) in got
+        assert not any(a >= s.num_agents and b >= s.num_agents for a, b in got), "no lane-lane"
+        assert all(a == 0 or b >= s.num_agents or a == b == 0 for a, b in got if b < s.num_agents)
+
+
+def test_edges_match_brute_force(tiny_scene) -> None:
+    check_edges(tiny_scene[2])
+
+
+# ----------------------------------------------------------------------------- properties
+
+
+@st.composite
+def scenario(draw):  # type: ignore[no-untyped-def]
+    """A random sequence and a map whose lanes all lie within 45 m of the AGENT's path, so the
+    axis-aligned lane query selects all of them in any rotated frame."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n_others = draw(st.integers(0, 5))
+    t = np.arange(50) * 0.1
+    heading = rng.uniform(-np.pi, np.pi)
+    speed = draw(st.floats(0.5, 15.0))
+    yaw_rate = rng.uniform(-0.2, 0.2)
+    ang = heading + yaw_rate * t
+    agent = np.cumsum(np.stack([np.cos(ang), np.sin(ang)], 1) * speed * 0.1, 0) + rng.uniform(
+        1000, 3000, 2
+    )
+    tracks = [(AgentKind.AGENT, agent, np.arange(50))]
+    tracks.append(
+        (AgentKind.AV, agent + rng.normal(0, 8, 2) + rng.normal(0, 0.1, (50, 2)), np.arange(50))
+    )
+    for _ in range(n_others):
+        lo = int(rng.integers(0, 18))
+        hi = int(rng.integers(lo + 1, 50))
+        frames = np.arange(lo, hi)
+        pos = agent[frames] + rng.normal(0, 15, 2) + rng.normal(0, 0.2, (frames.size, 2))
+        tracks.append((AgentKind.OTHERS, pos, frames))
+    kind = np.array([k for k, _, _ in tracks], np.int8)
+    offsets = np.zeros(len(tracks) + 1, np.int32)
+    np.cumsum([f.size for _, _, f in tracks], out=offsets[1:])
+    raw = RawSequence(
+        sequence_id="1", city="MIA", start_timestamp_s=100.0, frame_time_s=t,
+        track_ids=tuple(f"t{i}" for i in range(len(tracks))), track_kind=kind, track_offsets=offsets,
+        frame=np.concatenate([f for _, _, f in tracks]).astype(np.int16),
+        city_xy=np.concatenate([p for _, p, _ in tracks]),
+    )  # fmt: skip
+    n_lanes = draw(st.integers(1, 12))
+    pts, counts = [], []
+    for _ in range(n_lanes):
+        m = int(rng.integers(2, 11))
+        start = agent[int(rng.integers(0, 50))] + rng.uniform(-30, 30, 2)
+        step = rng.normal(0, 3, 2)
+        pts.append(start + np.arange(m)[:, None] * step)
+        counts.append(m)
+    ids = np.sort(rng.choice(10_000_000, n_lanes, replace=False)).astype(np.int64)
+    off = np.zeros(n_lanes + 1, np.int32)
+    np.cumsum(counts, out=off[1:])
+    empty = np.zeros(n_lanes + 1, np.int32)
+    table = LaneTable(
+        city="MIA", lane_id=ids, centerline_offsets=off, centerline_xy=np.concatenate(pts),
+        turn_direction=rng.integers(-1, 2, n_lanes).astype(np.int8),
+        is_intersection=rng.random(n_lanes) < 0.3, has_traffic_control=rng.random(n_lanes) < 0.3,
+        l_neighbor=np.full(n_lanes, -1), r_neighbor=np.full(n_lanes, -1),
+        predecessor_offsets=empty, predecessors=np.zeros(0, np.int64),
+        successor_offsets=empty, successors=np.zeros(0, np.int64),
+    )  # fmt: skip
+    return raw, table
+
+
+def transformed(raw: RawSequence, table: LaneTable, theta: float, shift: np.ndarray):  # type: ignore[no-untyped-def]
+    r = rotation_matrix(theta)
+    return (
+        replace(raw, city_xy=raw.city_xy @ r.T + shift),
+        replace(table, centerline_xy=table.centerline_xy @ r.T + shift),
+    )
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenario(), st.floats(-np.pi, np.pi), st.tuples(st.floats(-500, 500), st.floats(-500, 500)))
+def test_rigid_transform_gives_same_scene(data, theta, shift) -> None:
+    raw, table = data
+    a = build_scene(raw, LaneIndex.build(table), "train", CFG)
+    raw2, table2 = transformed(raw, table, theta, np.array(shift))
+    b = build_scene(raw2, LaneIndex.build(table2), "train", CFG)
+    assert np.array_equal(a.lane_id, b.lane_id) and a.num_lanes == table.lane_id.shape[0]
+    for name in ("agent_xy", "lane_xy", "future_xy"):
+        assert np.abs(getattr(a, name) - getattr(b, name)).max() < 1e-5, name
+    assert np.array_equal(a.edge_offsets, b.edge_offsets)
+    assert np.array_equal(a.edge_src, b.edge_src) and np.array_equal(a.edge_dst, b.edge_dst)
+    # The inverse transform of each scene recovers its own raw coordinates.
+    seq = normalize(raw2, CFG)
+    assert np.abs(b.to_city(seq.agent_xy) - seq.agent_city_xy).max() < 1e-9
+    check_edges(b)
+
+
+@settings(max_examples=25, deadline=None)
+@given(scenario(), st.integers(0, 3))
+def test_quarter_turns_keep_lane_selection_on_real_maps(data, quarter) -> None:
+    """With arbitrary lanes the axis-aligned query is invariant under 90° turns only."""
+    raw, table = data
+    a = build_scene(raw, LaneIndex.build(table), "train", replace(CFG, lane_query_radius_m=5.0))
+    raw2, table2 = transformed(raw, table, quarter * np.pi / 2, np.array([17.0, -3.0]))
+    b = build_scene(raw2, LaneIndex.build(table2), "train", replace(CFG, lane_query_radius_m=5.0))
+    assert np.array_equal(a.lane_id, b.lane_id)
+
+
+def test_edges_function_directly_handles_no_lanes() -> None:
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 5.0], [6.0, 5.0]])
+    off, src, dst = temporal_edges(
+        xy, np.array([0, 2, 4], np.int32), np.array([0, 1, 0, 1], np.uint8),
+        np.zeros((0, 2)), np.zeros(1, np.int32), CFG,
+    )  # fmt: skip
+    assert off.tolist()[:3] == [0, 2, 4]
+    assert list(zip(src.tolist(), dst.tolist(), strict=True)) == [(0, 0), (0, 1), (0, 0), (0, 1)]
