@@ -36,3 +36,13 @@ def shared_data() -> Path:
             f"real Argoverse samples not found at {SHARED_DATA} (see shared/data/README.md)"
         )
     return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def synth_raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A small synthetic dataset in the Argoverse 1 release layout (shared by the session)."""
+    from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
+
+    out = tmp_path_factory.mktemp("synth") / "raw"
+    write_dataset(out, SynthConfig(scenes=40, seed=3))
+    return out

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from ftgn.pipeline.augment import derive_params
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.av1.vector_map import find_map_files
@@ -227,10 +228,16 @@ def build_shard(task: ShardTask) -> ShardResult:
 
 def _result_json(r: ShardResult) -> dict[str, Any]:
     return {
-        "split": r.split, "index": r.index, "path": r.path, "scene_ids": list(r.scene_ids),
-        "cities": r.cities, "checksums": r.checksums, "checksum": r.checksum,
-        "quarantine": list(r.quarantine), "bytes": r.bytes, "seconds": r.seconds,
-    }  # fmt: skip
+        "split": r.split,
+        "index": r.index,
+        "path": r.path,
+        "scene_ids": list(r.scene_ids),
+        "cities": r.cities,
+        "checksums": r.checksums,
+        "checksum": r.checksum,
+        "quarantine": list(r.quarantine),
+        "bytes": r.bytes,
+    }  # fmt: skip  (no timings: a sidecar is content, byte-identical across builds)
 
 
 def finished_shard(task: ShardTask) -> ShardResult | None:
@@ -251,7 +258,7 @@ def finished_shard(task: ShardTask) -> ShardResult | None:
         split=side["split"], index=side["index"], path=side["path"],
         scene_ids=tuple(side["scene_ids"]), cities=side["cities"], checksums=side["checksums"],
         checksum=side["checksum"], quarantine=tuple(side["quarantine"]), bytes=side["bytes"],
-        seconds=side["seconds"], reused=True,
+        seconds=0.0, reused=True,
     )  # fmt: skip
 
 

@@ -21,12 +21,11 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
+import ftgn
 import ftgn.schemas
 from ftgn.pipeline.config import canonical_json
 from ftgn.pipeline.errors import CacheError
 from ftgn.schemas import load_schema
-
-import ftgn
 
 MANIFEST = "manifest.json"
 LATEST = "LATEST"
@@ -35,14 +34,22 @@ MANIFEST_SCHEMA = load_schema("manifest_v1")
 MANIFEST_VERSION: int = MANIFEST_SCHEMA["version"]
 
 
+SHARD_CODE = (
+    "records.py", "config.py", "scene.py", "graph.py", "maps.py", "augment.py", "vectors.py",
+    "av1/csv.py", "av1/vector_map.py", "av2/*.py", "cache/shard.py", "cache/build.py",
+)  # fmt: skip
+"""The pipeline modules whose code decides shard content (relative to ftgn.pipeline)."""
+
+
 @cache
 def code_version() -> str:
-    """Package version plus a hash of the pipeline's source and schemas: any change to the code
-    that writes shards yields a new dataset version."""
+    """Package version plus a hash of the code that decides shard content and of the schemas:
+    a change there yields a new dataset version; a change to, say, the renderer does not."""
     h = hashlib.sha256()
     pkg_root = Path(__file__).resolve().parents[1]
     schema_root = Path(ftgn.schemas.__file__).resolve().parent
-    files = sorted(pkg_root.rglob("*.py")) + sorted(schema_root.glob("*.json"))
+    files = sorted({f for pattern in SHARD_CODE for f in pkg_root.glob(pattern)})
+    files += sorted(schema_root.glob("*.json"))
     for f in files:
         h.update(f.name.encode() + b"\0" + f.read_bytes())
     return f"{ftgn.__version__}+{h.hexdigest()[:12]}"

@@ -15,10 +15,11 @@ from typing import Any
 
 import numpy as np
 import zarr
+from zarr.codecs import BloscCodec
+
 from ftgn.pipeline.errors import CorruptShardError
 from ftgn.pipeline.records import SceneRecord
 from ftgn.schemas import load_schema
-from zarr.codecs import BloscCodec
 
 SHARD_SCHEMA = load_schema("shard_v1")
 SCHEMA_VERSION: int = SHARD_SCHEMA["version"]

@@ -1,0 +1,54 @@
+# ftgn — run `make` (or `make help`) for the list of targets.
+SHELL := /bin/bash
+.DEFAULT_GOAL := help
+
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEMO ?= demo
+DEMO_SCENES ?= 10000
+DEMO_WORKERS ?= 2
+DEMO_TRAIN_MINUTES ?= 6
+
+.PHONY: help setup demo test check lint format bench clean
+
+help: ## Show this help.
+	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-8s\033[0m %s\n", $$1, $$2}'
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	# The CPU build of torch first: an unpinned torch would pull a multi-GB CUDA build.
+	$(BIN)/python -m pip install -q torch==2.13.0
+	$(BIN)/python -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+setup: $(STAMP) ## Create .venv and install ftgn with its dev tools.
+
+demo: $(STAMP) ## Synthesize demo data, build, inspect and verify the cache, render a scene.
+	$(BIN)/ftgn-prep synth $(DEMO)/raw --scenes $(DEMO_SCENES) --seed 0
+	$(BIN)/ftgn-prep build-cache $(DEMO)/raw --maps $(DEMO)/raw/map_files --out $(DEMO)/cache --workers $(DEMO_WORKERS) --augment-variants 4
+	$(BIN)/ftgn-prep stats $(DEMO)/cache --plot $(DEMO)/stats.png
+	$(BIN)/ftgn-prep verify $(DEMO)/cache
+	$(BIN)/ftgn-prep render $(DEMO)/cache --split val --scene 0 --out $(DEMO)/scene.png
+	@echo "demo: scene picture at $(DEMO)/scene.png, histograms at $(DEMO)/stats.png"
+
+test: $(STAMP) ## Run the test suite.
+	$(BIN)/pytest -q
+
+lint: $(STAMP) ## ruff lint and format check.
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: $(STAMP) ## Apply ruff formatting and safe fixes.
+	$(BIN)/ruff check --fix .
+	$(BIN)/ruff format .
+
+check: lint test ## Lint, then test.
+
+bench: $(STAMP) ## Benchmarks (speed, size, memory) on generated demo data; prints tables.
+	$(BIN)/python -m bench.run
+
+clean: ## Remove demo outputs and caches (keeps .venv).
+	rm -rf $(DEMO) .pytest_cache .ruff_cache .hypothesis

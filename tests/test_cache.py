@@ -1,0 +1,234 @@
+"""The shard cache: round trip, determinism, resume, versioning and quarantine."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache.build import build_cache, plan_build
+from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.config import AugmentConfig, CacheConfig, SceneConfig
+from ftgn.pipeline.errors import CorruptShardError, VersionMismatchError
+from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.scene import build_scene
+
+CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
+
+
+def shard_files(version_root: Path) -> dict[str, bytes]:
+    """Every file of a version except the lock, by relative path."""
+    return {
+        p.relative_to(version_root).as_posix(): p.read_bytes()
+        for p in sorted(version_root.rglob("*"))
+        if p.is_file() and p.name != ".lock"
+    }
+
+
+@pytest.fixture(scope="module")
+def built(synth_raw, tmp_path_factory):  # type: ignore[no-untyped-def]
+    root = tmp_path_factory.mktemp("cache")
+    report = build_cache(synth_raw, synth_raw / "map_files", root, workers=1, config=CFG)
+    return root, report
+
+
+def test_round_trip_equals_in_memory_scene_and_city_coordinates(built, synth_raw) -> None:
+    root, report = built
+    maps = MapStore.from_dir(synth_raw / "map_files")
+    for split, folder in (("train", "train"), ("val", "val"), ("test", "test_obs")):
+        cache = open_cache(root, split)
+        assert len(cache) == len(list((synth_raw / folder / "data").glob("*.csv")))
+        for i in range(len(cache)):
+            s = cache.scene(i)
+            path = synth_raw / folder / "data" / f"{s.scene_id}.csv"
+            raw = read_sequence(path, split, CFG.scene)
+            ref = build_scene(raw, maps[raw.city], split, CFG.scene)
+            assert s.equals(ref), s.scene_id
+            # Inverse transform of the cached float32 points reproduces the raw city coordinates.
+            agent_city = raw.city_xy[: raw.track_offsets[1]]
+            assert np.abs(s.to_city(s.agent_points(0)) - agent_city[:20]).max() < 1e-5
+            if split != "test":
+                assert np.abs(s.to_city(s.future_xy) - agent_city[20:]).max() < 1e-5
+            else:
+                assert s.future_xy.shape == (0, 2)
+
+
+def test_bytes_per_scene_and_manifest(built) -> None:
+    root, report = built
+    _, manifest = mf.resolve_version(root), mf.read_manifest(report.version_root)
+    assert manifest["version_id"] == report.version_id
+    assert (root / mf.LATEST).read_text().strip() == report.version_root.name
+    total = sum(s["num_scenes"] for info in manifest["splits"].values() for s in info["shards"])
+    assert total == report.scenes == 40
+    assert all(
+        s["path"].startswith(split)
+        for split, info in manifest["splits"].items()
+        for s in info["shards"]
+    )
+
+
+def test_same_bytes_for_any_worker_count(built, synth_raw, tmp_path) -> None:
+    root, report = built
+    other = build_cache(synth_raw, synth_raw / "map_files", tmp_path, workers=2, config=CFG)
+    assert other.version_id == report.version_id
+    assert shard_files(other.version_root) == shard_files(report.version_root)
+
+
+def test_rerun_reuses_everything(built, synth_raw) -> None:
+    root, report = built
+    again = build_cache(synth_raw, synth_raw / "map_files", root, workers=1, config=CFG)
+    assert again.up_to_date and all(r.reused for r in again.results)
+
+
+def test_augmentation_variants_are_deterministic(built) -> None:
+    root, _ = built
+    cache = open_cache(root, "train")
+    a, b = cache.augmentation(0, 0), cache.augmentation(0, 1)
+    assert CFG.augment.scale_min <= a.scale < CFG.augment.scale_max
+    assert a.scale != b.scale
+    s = cache.scene(0)
+    assert a.offsets.shape == (s.num_nodes, 2)
+    short = np.concatenate([np.diff(s.agent_offsets) - 1, np.diff(s.lane_offsets) - 1]) < 3
+    assert np.all(a.offsets[short] == 0) and np.any(a.offsets[~short] != 0)
+
+
+def test_resume_after_kill_matches_clean_build(built, synth_raw, tmp_path) -> None:
+    _, report = built
+    cmd = [
+        sys.executable, "-c", "from ftgn.cli.prep import main; main()", "build-cache",
+        str(synth_raw), "--maps", str(synth_raw / "map_files"), "--out", str(tmp_path),
+        "--workers", "2", "--scenes-per-shard", "6", "--augment-variants", "2",
+    ]  # fmt: skip
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+    vroot = tmp_path / report.version_root.name
+    deadline = time.monotonic() + 120
+    # Kill the whole process group (main and workers) as soon as one shard is finished and
+    # others are in flight.
+    while time.monotonic() < deadline and proc.poll() is None:
+        if vroot.is_dir() and list(vroot.glob("*/shard-*.zarr")):
+            break
+        time.sleep(0.002)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    if (vroot / mf.MANIFEST).exists():
+        pytest.skip("the build finished before it could be interrupted")
+    with pytest.raises(Exception):  # noqa: B017 - an interrupted version is not readable
+        open_cache(vroot, "train")
+    resumed = build_cache(synth_raw, synth_raw / "map_files", tmp_path, workers=2, config=CFG)
+    assert any(r.reused for r in resumed.results)
+    assert shard_files(resumed.version_root) == shard_files(report.version_root)
+    assert not list(resumed.version_root.rglob("*.incomplete-*"))
+
+
+def _config_variants() -> list[tuple[str, CacheConfig]]:
+    base = CacheConfig()
+    out = []
+    for f in dataclasses.fields(CacheConfig):
+        value = getattr(base, f.name)
+        if dataclasses.is_dataclass(value):
+            for g in dataclasses.fields(value):
+                old = getattr(value, g.name)
+                new = {bool: (lambda v: not v), int: (lambda v: v + 1), float: (lambda v: v * 1.01 + 0.01),
+                       str: (lambda v: "agent" if v != "agent" else "all_agents"),
+                       tuple: (lambda v: (*v, "XYZ"))}[type(old)](old)  # fmt: skip
+                out.append(
+                    (
+                        f"{f.name}.{g.name}",
+                        dataclasses.replace(
+                            base, **{f.name: dataclasses.replace(value, **{g.name: new})}
+                        ),
+                    )
+                )
+        else:
+            out.append((f.name, dataclasses.replace(base, **{f.name: value + 1})))
+    return out
+
+
+def test_any_config_field_or_input_byte_changes_version_id(tiny_root, tmp_path) -> None:
+    raw = tmp_path / "raw"
+    shutil.copytree(tiny_root, raw)
+    maps = raw / "map_files"
+    base = plan_build(raw, maps, tmp_path / "c", None, CacheConfig()).version_id
+    seen = {base}
+    for name, cfg in _config_variants():
+        vid = plan_build(raw, maps, tmp_path / "c", None, cfg).version_id
+        assert vid not in seen, name
+        seen.add(vid)
+    for target in (
+        raw / "train" / "data" / "101.csv",
+        maps / "pruned_argoverse_MIA_10316_vector_map.xml",
+    ):
+        data = bytearray(target.read_bytes())
+        data[-3] = (data[-3] + 1) % 256
+        target.write_bytes(bytes(data))
+        vid = plan_build(raw, maps, tmp_path / "c", None, CacheConfig()).version_id
+        assert vid not in seen, target.name
+        seen.add(vid)
+    assert plan_build(raw, maps, tmp_path / "c", None, CacheConfig()).version_id in seen  # stable
+
+
+def test_new_version_explained_or_refused(tiny_root, tmp_path) -> None:
+    root = tmp_path / "cache"
+    first = build_cache(tiny_root, tiny_root / "map_files", root, config=CacheConfig())
+    changed = CacheConfig(scene=SceneConfig(edge_distance_m=2.5))
+    with pytest.raises(VersionMismatchError, match="edge_distance_m"):
+        build_cache(
+            tiny_root, tiny_root / "map_files", root, config=changed, refuse_new_version=True
+        )
+    second = build_cache(tiny_root, tiny_root / "map_files", root, config=changed)
+    assert second.version_id != first.version_id
+    assert any("edge_distance_m: 2.0 → 2.5" in why for why in second.previous)
+    assert [p.name for p in mf.list_versions(root)] == sorted(
+        [first.version_root.name, second.version_root.name]
+    )
+    assert open_cache(root, "train").version_id == second.version_id  # LATEST
+
+
+def test_quarantine_keeps_good_scenes(shared_data, tiny_root, tmp_path) -> None:
+    raw = tmp_path / "raw"
+    shutil.copytree(tiny_root, raw)
+    clean = build_cache(
+        tiny_root, tiny_root / "map_files", tmp_path / "clean", config=CacheConfig()
+    )
+    shutil.copy(shared_data / "av1" / "too_short_0.csv", raw / "train" / "data" / "too_short_0.csv")
+    report = build_cache(raw, raw / "map_files", tmp_path / "dirty", config=CacheConfig())
+    assert [q["file"] for q in report.quarantined] == ["train/data/too_short_0.csv"]
+    q = report.quarantined[0]
+    assert (
+        q["kind"] == "SequenceError"
+        and "too_short_0.csv" in q["reason"]
+        and "expected 50" in q["reason"]
+    )
+    lines = (report.version_root / mf.QUARANTINE).read_text().splitlines()
+    assert len(lines) == 1 and "too_short_0.csv" in lines[0]
+    assert mf.read_manifest(report.version_root)["quarantine"] == report.quarantined
+    for split in ("train", "test"):
+        a, b = open_cache(clean.version_root, split), open_cache(report.version_root, split)
+        assert len(a) == len(b)
+        assert all(a.scene(i).equals(b.scene(i)) for i in range(len(a)))
+
+
+def test_reader_refuses_corrupt_shard(built, tmp_path) -> None:
+    _, report = built
+    copy = tmp_path / "v"
+    shutil.copytree(report.version_root, copy)
+    chunk = copy / "train" / "shard-00000.zarr" / "lane_xy" / "c" / "0" / "0"
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    chunk.write_bytes(bytes(data))
+    cache = open_cache(copy, "train")
+    with pytest.raises(CorruptShardError, match=r"shard-00000.zarr: array 'lane_xy'"):
+        cache.scene(0)
+    assert cache.scene(len(cache) - 1).scene_id  # other shards still read
