@@ -154,10 +154,10 @@ def parse_sequence(
             path=path, row=i + 2, field="TIMESTAMP",
         )  # fmt: skip
 
-    cities = np.unique(text["CITY_NAME"])
-    if cities.shape[0] != 1 or cities[0] not in cfg.cities:
+    cities = sorted(set(text["CITY_NAME"].tolist()))
+    if len(cities) != 1 or cities[0] not in cfg.cities:
         raise SequenceError(
-            f"city {cities.tolist()}; expected one of {list(cfg.cities)}",
+            f"city {cities}; expected one of {list(cfg.cities)}",
             path=path, field="CITY_NAME",
         )  # fmt: skip
     city = str(cities[0])
@@ -175,10 +175,14 @@ def parse_sequence(
 
     frame, rel_time = frame_indices(ts, expected_steps, cfg, path)
 
-    # Track codes in order of first appearance.
+    # Track codes in order of first appearance (a dict beats sorting object arrays).
     ids = text["TRACK_ID"]
-    uniq_ids, first_row, code = np.unique(ids, return_index=True, return_inverse=True)
+    seen: dict[str, int] = {}
+    code = np.fromiter((seen.setdefault(t, len(seen)) for t in ids.tolist()), np.int64, len(ids))
+    uniq_ids = np.array(list(seen), dtype=object)
     ntracks = uniq_ids.shape[0]
+    # Codes count up in order of appearance, so code k first occurs where the running max hits k.
+    first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(ntracks))
     track_kind = kind[first_row]
     mixed = kind != track_kind[code]
     if mixed.any():

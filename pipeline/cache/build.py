@@ -16,7 +16,7 @@ import shutil
 import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -147,10 +147,6 @@ _MAPS: MapStore | None = None
 def _init_worker(map_files: dict[str, str], max_points: int) -> None:
     global _MAPS
     _MAPS = MapStore({c: Path(p) for c, p in map_files.items()}, max_points)
-
-
-def _hash_files(paths: Sequence[str]) -> list[str]:
-    return [mf.file_digest(Path(p)) for p in paths]
 
 
 def scenes_for_files(
@@ -323,11 +319,9 @@ def run_local(
 
 
 def hash_inputs(paths: Sequence[Path], workers: int) -> list[str]:
-    if workers <= 1 or len(paths) < 256:
-        return _hash_files([str(p) for p in paths])
-    chunks = [[str(p) for p in paths[i : i + 256]] for i in range(0, len(paths), 256)]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        return [h for part in pool.map(_hash_files, chunks) for h in part]
+    """Content hashes of the inputs; threads suffice, hashlib releases the GIL."""
+    with ThreadPoolExecutor(max_workers=max(workers, 1)) as pool:
+        return list(pool.map(mf.file_digest, paths, chunksize=64))
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -1,0 +1,149 @@
+"""Pipeline benchmarks: parse, scene building, build-cache scaling, bytes per scene, worker RSS."""
+
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import polars as pl
+
+from ftgn.pipeline.av1.csv import POLARS_SCHEMA, read_sequence
+from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.scene import build_scene
+
+Row = tuple[str, str, str]
+"""(measurement, value, note)."""
+
+
+def ensure_data(root: Path, scenes: int, seed: int = 0) -> Path:
+    """Synthetic raw data under ``root/raw-<scenes>`` (generated once, then reused)."""
+    raw = root / f"raw-{scenes}"
+    if not (raw / "map_files").is_dir():
+        from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
+
+        tmp = root / f".raw-{scenes}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        t0 = time.perf_counter()
+        write_dataset(tmp, SynthConfig(scenes=scenes, seed=seed))
+        print(f"  synthesized {scenes} scenes in {time.perf_counter() - t0:.1f} s", flush=True)
+        tmp.rename(raw)
+    return raw
+
+
+def train_files(raw: Path, limit: int | None = None) -> list[Path]:
+    files = sorted((raw / "train" / "data").glob("*.csv"))
+    return files[:limit] if limit else files
+
+
+def bench_parse_and_build(raw: Path, n: int) -> list[Row]:
+    """Single-core rates: bare polars parse, validated read, and the full scene chain."""
+    files = train_files(raw, n)
+    blobs = [f.read_bytes() for f in files]
+    t0 = time.perf_counter()
+    for b in blobs:
+        pl.read_csv(io.BytesIO(b), schema=POLARS_SCHEMA)
+    parse = len(blobs) / (time.perf_counter() - t0)
+    cfg = SceneConfig()
+    maps = MapStore.from_dir(raw / "map_files")
+    t0 = time.perf_counter()
+    for city in maps:
+        maps[city]
+    map_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    raws = [read_sequence(f, "train", cfg) for f in files]
+    read = len(files) / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    scenes = [build_scene(r, maps[r.city], "train", cfg) for r in raws]
+    stages = len(files) / (time.perf_counter() - t0)
+    end_to_end = 1.0 / (1.0 / read + 1.0 / stages)
+    lanes = sorted(s.num_lanes for s in scenes)[len(scenes) // 2]
+    agents = sorted(s.num_agents for s in scenes)[len(scenes) // 2]
+    return [
+        ("bare polars parse (1 core)", f"{parse:,.0f} files/s", f"{len(files)} train CSVs from memory"),
+        ("read + validate (1 core)", f"{read:,.0f} scenes/s", "read_sequence from disk"),
+        ("normalize/lanes/edges (1 core)", f"{stages:,.0f} scenes/s", f"median {agents} agents, {lanes} lanes"),
+        ("scene building, CSV → record (1 core)", f"{end_to_end:,.0f} scenes/s", "target ≥ 250; official FTGN ~12"),
+        ("map parse + index, both cities", f"{map_s:.2f} s", "once per process"),
+    ]  # fmt: skip
+
+
+def _build(raw: Path, out: Path, workers: int, variants: int, spm: int) -> dict:
+    """Run build-cache in a child process; its wall time and the peak RSS of it and its workers."""
+    shutil.rmtree(out, ignore_errors=True)
+    code = (
+        "import json, resource, sys, time\n"
+        "from pathlib import Path\n"
+        "from ftgn.pipeline.cache.build import build_cache\n"
+        "from ftgn.pipeline.config import AugmentConfig, CacheConfig\n"
+        "raw, out, w, k, m = Path(sys.argv[1]), Path(sys.argv[2]), *map(int, sys.argv[3:6])\n"
+        "t0 = time.perf_counter()\n"
+        "r = build_cache(raw, raw / 'map_files', out, splits=['train'], workers=w,\n"
+        "                config=CacheConfig(scenes_per_shard=m, augment=AugmentConfig(variants=k)))\n"
+        "dt = time.perf_counter() - t0\n"
+        "print(json.dumps({'seconds': dt, 'scenes': r.scenes,\n"
+        "  'bytes': sum(x.bytes for x in r.results),\n"
+        "  'self_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,\n"
+        "  'child_rss_mb': resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))\n"
+    )
+    cmd = [sys.executable, "-c", code, str(raw), str(out), str(workers), str(variants), str(spm)]
+    res = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def bench_build_cache(raw: Path, small_raw: Path, work: Path, spm: int = 512) -> list[Row]:
+    rows: list[Row] = []
+    t0 = time.perf_counter()
+    for p in [*train_files(raw), *(raw / "map_files").iterdir()]:
+        p.read_bytes()
+    warm = time.perf_counter() - t0
+    files = train_files(raw)
+    blobs_t0 = time.perf_counter()
+    for f in files:
+        pl.read_csv(f, schema=POLARS_SCHEMA)
+    bare = time.perf_counter() - blobs_t0
+    rows.append(
+        (
+            "bare polars parse of the same files",
+            f"{bare:.1f} s",
+            f"{len(files)} files (page cache warm, {warm:.1f} s read)",
+        )
+    )
+    results = {}
+    for workers in (1, 2):
+        r = _build(raw, work / f"cache-w{workers}", workers, 0, spm)
+        results[workers] = r
+        rate = r["scenes"] / r["seconds"]
+        rss = r["self_rss_mb"] if workers == 1 else r["child_rss_mb"]
+        rows.append((f"build-cache, {workers} worker(s)", f"{rate:,.0f} scenes/s",
+                     f"{r['seconds']:.1f} s for {r['scenes']} scenes ({r['seconds'] / bare:.1f}× bare parse); "
+                     f"peak RSS per worker {rss:.0f} MB"))  # fmt: skip
+    rows.append(("build-cache scaling 1 → 2 workers",
+                 f"{results[1]['seconds'] / results[2]['seconds']:.2f}×", "2 cores"))  # fmt: skip
+    r0 = results[1]
+    rows.append(
+        (
+            "bytes per scene, no variants",
+            f"{r0['bytes'] / r0['scenes']:,.0f} B",
+            "target ≤ 15 KB; official ~51 KB",
+        )
+    )
+    r4 = _build(raw, work / "cache-k4", 2, 4, spm)
+    rows.append(
+        (
+            "bytes per scene, 4 augmentation variants",
+            f"{r4['bytes'] / r4['scenes']:,.0f} B",
+            "parameters, not copies",
+        )
+    )
+    small = _build(small_raw, work / "cache-small", 2, 0, spm)
+    rows.append(("peak worker RSS, 10× smaller dataset", f"{small['child_rss_mb']:.0f} MB",
+                 f"vs {results[2]['child_rss_mb']:.0f} MB at full size: bounded by the shard"))  # fmt: skip
+    for d in work.glob("cache-*"):
+        shutil.rmtree(d, ignore_errors=True)
+    return rows
