@@ -18,6 +18,7 @@ import hashlib
 from dataclasses import dataclass
 
 import numpy as np
+
 from ftgn.pipeline.config import AugmentConfig
 from ftgn.pipeline.records import F32
 from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, VectorSet

@@ -11,6 +11,7 @@ sorted and unique within its frame; consumers symmetrize.
 from __future__ import annotations
 
 import numpy as np
+
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.records import F64, I16, I32, U8
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.graph import temporal_edges
 from ftgn.pipeline.maps import LaneIndex

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from ftgn.pipeline.records import F32, I32, AgentKind, SceneRecord
 
 VECTOR_WIDTH = 128

@@ -13,6 +13,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
+
 from ftgn.pipeline.errors import MapError
 from ftgn.pipeline.records import LaneTable, TurnDirection
 
