@@ -232,3 +232,14 @@ def test_reader_refuses_corrupt_shard(built, tmp_path) -> None:
     with pytest.raises(CorruptShardError, match=r"shard-00000.zarr: array 'lane_xy'"):
         cache.scene(0)
     assert cache.scene(len(cache) - 1).scene_id  # other shards still read
+
+
+def test_shard_of_only_bad_files_is_empty_not_fatal(tiny_root, tmp_path) -> None:
+    raw = tmp_path / "raw"
+    shutil.copytree(tiny_root, raw)
+    (raw / "train" / "data" / "999.csv").write_text("TIMESTAMP,TRACK_ID\n")
+    report = build_cache(raw, raw / "map_files", tmp_path / "c", config=CacheConfig(scenes_per_shard=1))
+    assert [q["file"] for q in report.quarantined] == ["train/data/999.csv"]
+    cache = open_cache(report.version_root, "train")
+    assert cache.num_shards == 3 and len(cache) == 2
+    assert [cache.scene(i).scene_id for i in range(2)] == ["101", "102"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from ftgn.cli.prep import build_cache, synth, versions
+from ftgn.cli.prep import build_cache, inspect, render, stats, synth, verify, versions
 
 app = typer.Typer(
     name="ftgn-prep",
@@ -15,6 +15,10 @@ app = typer.Typer(
 )
 app.command("synth")(synth.synth)
 app.command("build-cache")(build_cache.build_cache)
+app.command("inspect")(inspect.inspect)
+app.command("stats")(stats.stats)
+app.command("verify")(verify.verify)
+app.command("render")(render.render)
 app.command("versions")(versions.versions)
 
 

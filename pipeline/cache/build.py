@@ -183,6 +183,8 @@ def build_shard(task: ShardTask) -> ShardResult:
         scenes,
         np.stack(scales) if scales else np.zeros((0, k), np.float32),
         np.concatenate(offsets) if offsets else np.zeros((0, k, 2), np.float32),
+        obs_steps=task.config.scene.obs_steps,
+        future_steps=task.config.scene.for_split(task.split).future_steps,
     )
     split_dir = Path(task.version_root) / task.split
     split_dir.mkdir(parents=True, exist_ok=True)

@@ -45,36 +45,50 @@ def _untext(blob: np.ndarray) -> list[str]:
 
 
 def scene_columns(
-    scenes: Sequence[SceneRecord], aug_scale: np.ndarray, aug_offset: np.ndarray
+    scenes: Sequence[SceneRecord],
+    aug_scale: np.ndarray,
+    aug_offset: np.ndarray,
+    *,
+    obs_steps: int,
+    future_steps: int,
 ) -> dict[str, np.ndarray]:
-    """Concatenate records into the flat arrays of the shard schema (pure)."""
+    """Concatenate records into the flat arrays of the shard schema (pure).
+
+    A shard whose files were all quarantined has no scenes; its arrays are then empty but keep
+    their inner shapes.
+    """
+
+    def stack(values: list[np.ndarray], inner: tuple[int, ...]) -> np.ndarray:
+        return np.stack(values) if values else np.zeros((0, *inner))
 
     def cat(name: str, dtype: str) -> np.ndarray:
         parts = [np.asarray(getattr(s, name)) for s in scenes]
-        return np.concatenate(parts).astype(dtype, copy=False)
+        return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(0, dtype)
 
     cols: dict[str, np.ndarray] = {
         "scene_id": _text([s.scene_id for s in scenes]),
         "city": np.array([CITY_CODES[s.city] for s in scenes], np.int8),
-        "origin_city_xy": np.stack([s.origin_city_xy for s in scenes]).astype(np.float64),
+        "origin_city_xy": stack([s.origin_city_xy for s in scenes], (2,)).astype(np.float64),
         "rotation_rad": np.array([s.rotation_rad for s in scenes], np.float64),
         "start_timestamp_s": np.array([s.start_timestamp_s for s in scenes], np.float64),
-        "obs_time_s": np.stack([s.obs_time_s for s in scenes]).astype(np.float32),
-        "future_xy": np.stack([s.future_xy for s in scenes]).astype(np.float32),
+        "obs_time_s": stack([s.obs_time_s for s in scenes], (obs_steps,)).astype(np.float32),
+        "future_xy": stack([s.future_xy for s in scenes], (future_steps, 2)).astype(np.float32),
         "scene_num_agents": np.array([s.num_agents for s in scenes], np.uint16),
         "scene_num_lanes": np.array([s.num_lanes for s in scenes], np.uint16),
-        "frame_num_edges": np.stack([np.diff(s.edge_offsets) for s in scenes]).astype(np.uint16),
-        "agent_kind": cat("agent_kind", "int8"),
-        "agent_num_points": np.concatenate([np.diff(s.agent_offsets) for s in scenes]).astype(
-            np.uint8
+        "frame_num_edges": stack([np.diff(s.edge_offsets) for s in scenes], (obs_steps,)).astype(
+            np.uint16
         ),
+        "agent_kind": cat("agent_kind", "int8"),
+        "agent_num_points": np.concatenate(
+            [np.zeros(0, np.int64)] + [np.diff(s.agent_offsets) for s in scenes]
+        ).astype(np.uint8),
         "agent_track_id": _text([t for s in scenes for t in s.agent_track_id]),
         "agent_xy": cat("agent_xy", "float32").reshape(-1, 2),
         "agent_frame": cat("agent_frame", "uint8"),
         "lane_id": cat("lane_id", "int64"),
-        "lane_num_points": np.concatenate([np.diff(s.lane_offsets) for s in scenes]).astype(
-            np.uint8
-        ),
+        "lane_num_points": np.concatenate(
+            [np.zeros(0, np.int64)] + [np.diff(s.lane_offsets) for s in scenes]
+        ).astype(np.uint8),
         "lane_turn": cat("lane_turn", "int8"),
         "lane_intersection": cat("lane_intersection", "int8"),
         "lane_traffic_control": cat("lane_traffic_control", "int8"),

@@ -1,0 +1,130 @@
+"""``ftgn-prep inspect``: one raw CSV → the scene build-cache would store, summarized (and drawn)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich import box
+from rich.table import Table
+
+from ftgn.cli.common import cli_errors, console
+from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.cache.shard import scene_columns
+from ftgn.pipeline.cache.stats import shard_scene_values
+from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.errors import ConfigError, InputError
+from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.records import AgentKind, SceneRecord
+from ftgn.pipeline.scene import build_scene
+
+SPLIT_OF_DIR = {"train": "train", "val": "val", "test_obs": "test", "test": "test"}
+
+
+def detect_split(file: Path) -> str:
+    """The split named by the nearest parent folder (train / val / test_obs), else ``val``."""
+    for parent in file.resolve().parents:
+        if parent.name in SPLIT_OF_DIR:
+            return SPLIT_OF_DIR[parent.name]
+    return "val"
+
+
+def find_maps(file: Path) -> Path:
+    """The release's ``map_files`` folder next to one of the file's parents."""
+    for parent in file.resolve().parents:
+        if (parent / "map_files").is_dir():
+            return parent / "map_files"
+    raise ConfigError(f"no map_files folder above {file}; pass --maps")
+
+
+def scene_summary(scene: SceneRecord) -> dict[str, float]:
+    """Per-scene numbers exactly as ``stats`` computes them (one-scene shard columns, no
+    augmentation variants)."""
+    no_scale = np.zeros((1, 0), np.float32)
+    no_offset = np.zeros((scene.num_nodes, 0, 2), np.float32)
+    cols = scene_columns(
+        [scene], no_scale, no_offset, obs_steps=scene.obs_time_s.shape[0],
+        future_steps=scene.future_xy.shape[0],
+    )  # fmt: skip
+    return {
+        name: float(v[0]) if v.size else float("nan")
+        for name, v in shard_scene_values(cols).items()
+    }
+
+
+def edge_table(scene: SceneRecord) -> Table:
+    table = Table(title="temporal edges per observed frame", box=box.SIMPLE_HEAD, padding=(0, 1))
+    for col in ("t", "time (s)", "agents", "edges", "agent–agent", "agent–lane"):
+        table.add_column(col, justify="right")
+    a = scene.num_agents
+    for t in range(scene.obs_time_s.shape[0]):
+        src, dst = scene.edges_at(t)
+        lane = int((dst >= a).sum())
+        table.add_row(
+            str(t), f"{scene.obs_time_s[t]:.1f}", str(int((scene.agent_frame == t).sum())),
+            str(src.size), str(src.size - lane), str(lane),
+        )  # fmt: skip
+    return table
+
+
+@cli_errors
+def inspect(
+    file: Annotated[Path, typer.Argument(help="One Argoverse 1 forecasting CSV.")],
+    maps: Annotated[
+        Path | None,
+        typer.Option(help="Folder of vector maps (default: a map_files folder above FILE)."),
+    ] = None,
+    split: Annotated[
+        str | None,
+        typer.Option(help="train, val or test (default: from FILE's parent folders, else val)."),
+    ] = None,
+    png: Annotated[Path | None, typer.Option(help="Also draw the scene to this PNG.")] = None,
+    t: Annotated[int, typer.Option("--t", help="Observed frame whose edges --png draws.")] = 19,
+) -> None:
+    """Build one file's scene as build-cache would, and summarize it; a bad file exits non-zero
+    with the reason the cache would quarantine it for."""
+    split = split or detect_split(file)
+    config = SceneConfig()
+    raw = read_sequence(file, split, config)
+    try:
+        index = MapStore.from_dir(maps or find_maps(file), config.max_lane_points)[raw.city]
+        scene = build_scene(raw, index, split, config)
+    except InputError as exc:
+        if exc.path is None:  # name the file, as the quarantine record does
+            raise type(exc)(exc.reason, path=file, row=exc.row, field=exc.field) from None
+        raise
+    kinds = np.bincount(scene.agent_kind.astype(np.int64), minlength=3)
+    values = scene_summary(scene)
+    info = Table.grid(padding=(0, 2))
+    info.add_column(style="bold")
+    info.add_column()
+    rows = [
+        ("sequence", f"{scene.scene_id}  ({file})"),
+        ("city / split", f"{scene.city} / {split}"),
+        ("tracks", f"{len(raw.track_ids)} in the file"),
+        ("kept agents", f"{scene.num_agents} (AGENT {kinds[AgentKind.AGENT]}, AV {kinds[AgentKind.AV]}, "
+                        f"OTHERS {kinds[AgentKind.OTHERS]}; ≥ 2 observed points)"),
+        ("lanes", f"{scene.num_lanes} ({int((scene.lane_intersection > 0).sum())} in intersections)"),
+        ("vectors", f"{int(values['vectors'])} ({int(np.diff(scene.agent_offsets).sum()) - scene.num_agents} agent, "
+                    f"{int(np.diff(scene.lane_offsets).sum()) - scene.num_lanes} lane)"),
+        ("edges", f"{scene.num_edges} over {scene.obs_time_s.shape[0]} observed frames"),
+        ("AGENT speed", f"{values['agent_speed_mps']:.2f} m/s at the last observed step"),
+    ]  # fmt: skip
+    if scene.future_xy.shape[0]:
+        rows.append(
+            (
+                "AGENT future",
+                f"{values['future_displacement_m']:.1f} m in {scene.future_xy.shape[0]} steps",
+            )
+        )
+    for k, v in rows:
+        info.add_row(k, v)
+    console.print(info, highlight=False)
+    console.print(edge_table(scene))
+    if png is not None:
+        from ftgn.pipeline.render import render_scene
+
+        out = render_scene(scene, png, t=t)
+        console.print(f"[green]wrote[/] {out}", highlight=False)

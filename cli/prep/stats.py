@@ -1,0 +1,77 @@
+"""``ftgn-prep stats``: what a cache version holds, as tables, JSON or histograms."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.table import Table
+
+from ftgn.cli.common import cli_errors, console, err_console
+from ftgn.pipeline.cache.stats import PER_SCENE, cache_stats
+
+QUANTITIES = (*((k, f"{k} / scene") for k in PER_SCENE),
+              ("agent_speed_mps", "AGENT speed (m/s)"),
+              ("future_displacement_m", "AGENT future disp. (m)"))  # fmt: skip
+
+
+def _dist(split: dict[str, Any], key: str) -> dict[str, Any]:
+    return split["per_scene"][key] if key in PER_SCENE else split[key]
+
+
+def tables(stats: dict[str, Any]) -> list[Table]:
+    splits = Table(title=f"cache {stats['version']}")
+    for col in ("split", "scenes", "shards", "cities", "MB", "bytes/scene"):
+        splits.add_column(col, justify="left" if col == "cities" else "right")
+    for name, s in stats["splits"].items():
+        cities = ", ".join(f"{c} {n}" for c, n in s["cities"].items())
+        per = f"{s['bytes_per_scene']:,.0f}" if s["bytes_per_scene"] else "-"
+        splits.add_row(
+            name, str(s["scenes"]), str(s["shards"]), cities, f"{s['bytes'] / 1e6:.2f}", per
+        )
+    dists = Table(title="per-scene distributions")
+    for col in ("split", "quantity", "min", "median", "p95", "max"):
+        dists.add_column(col, justify="left" if col in ("split", "quantity") else "right")
+    for name, s in stats["splits"].items():
+        for key, label in QUANTITIES:
+            d = _dist(s, key)
+            if d.get("count"):
+                dists.add_row(
+                    name, label, *(f"{d[q]:.1f}" for q in ("min", "median", "p95", "max"))
+                )
+    out = [splits, dists]
+    q = stats["quarantine"]
+    if q["total"]:
+        quarantine = Table(title=f"quarantined files ({q['total']})")
+        quarantine.add_column("kind")
+        quarantine.add_column("files", justify="right")
+        for kind, n in q["by_kind"].items():
+            quarantine.add_row(kind, str(n))
+        out.append(quarantine)
+    return out
+
+
+@cli_errors
+def stats(
+    root: Annotated[Path, typer.Argument(help="Cache root or version folder.")],
+    json_out: Annotated[
+        bool, typer.Option("--json", help="Print the statistics as JSON to stdout.")
+    ] = False,
+    plot: Annotated[Path | None, typer.Option(help="Also draw the histograms to this PNG.")] = None,
+) -> None:
+    """Scenes per split and city, per-scene sizes, AGENT speed and displacement, quarantine."""
+    result = cache_stats(root)
+    if json_out:
+        typer.echo(json.dumps(result, indent=1, sort_keys=True))
+    else:
+        for table in tables(result):
+            console.print(table)
+        if not result["quarantine"]["total"]:
+            console.print("no quarantined files")
+    if plot is not None:
+        from ftgn.pipeline.render import render_histograms
+
+        out = render_histograms(result, plot)
+        (err_console if json_out else console).print(f"[green]wrote[/] {out}", highlight=False)

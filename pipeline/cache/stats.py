@@ -1,0 +1,134 @@
+"""Summary statistics of a cache version, computed from the decoded shard columns.
+
+Per-scene quantities come straight from the count arrays (``scene_num_agents``, ``lane_num_points``,
+``frame_num_edges`` ...) with numpy reductions, one pass per shard and no per-scene Python loop, so
+10k scenes take about a second. Only the arrays a statistic needs are decoded.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zarr
+
+from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache.shard import ARRAYS, CITY_NAMES
+from ftgn.pipeline.errors import CorruptShardError
+
+HIST_BINS = 20
+NEEDED = (
+    "city", "scene_num_agents", "scene_num_lanes", "frame_num_edges", "agent_num_points",
+    "lane_num_points", "agent_xy", "agent_frame", "obs_time_s", "future_xy",
+)  # fmt: skip
+PER_SCENE = ("agents", "lanes", "vectors", "edges")
+
+
+def read_columns(path: Path, names: tuple[str, ...] = NEEDED) -> dict[str, np.ndarray]:
+    """Decode just ``names`` of a shard, with the schema's dtypes."""
+    try:
+        group = zarr.open_group(str(path), mode="r", zarr_format=3)
+        cols = {n: np.asarray(group[n][...]) for n in names}
+    except Exception as exc:  # zarr raises many types for damaged stores
+        raise CorruptShardError(
+            f"cannot decode shard ({type(exc).__name__}: {exc}); run `ftgn-prep verify`", path=path
+        ) from None
+    for n, data in cols.items():
+        if str(data.dtype) != ARRAYS[n]["dtype"]:
+            raise CorruptShardError(f"dtype {data.dtype}; expected {ARRAYS[n]['dtype']}", path=path)
+    return cols
+
+
+def shard_scene_values(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per-scene values of one shard: counts, AGENT speed (m/s) and future displacement (m)."""
+    n_agents = c["scene_num_agents"].astype(np.int64)
+    n_lanes = c["scene_num_lanes"].astype(np.int64)
+    s = n_agents.shape[0]
+    agent_scene = np.repeat(np.arange(s), n_agents)
+    lane_scene = np.repeat(np.arange(s), n_lanes)
+    a_vec = c["agent_num_points"].astype(np.float64) - 1
+    l_vec = c["lane_num_points"].astype(np.float64) - 1
+    vectors = np.bincount(agent_scene, a_vec, s) + np.bincount(lane_scene, l_vec, s)
+    # The AGENT is each scene's first agent; its last two observed points give the speed.
+    a_start = np.concatenate([[0], np.cumsum(n_agents)])
+    p_end = np.concatenate([[0], np.cumsum(c["agent_num_points"].astype(np.int64))])
+    has = n_agents > 0
+    last = p_end[a_start[:-1][has] + 1] - 1
+    xy, frame, t_s = c["agent_xy"].astype(np.float64), c["agent_frame"], c["obs_time_s"]
+    rows = np.flatnonzero(has)
+    dt = t_s[rows, frame[last]].astype(np.float64) - t_s[rows, frame[last - 1]]
+    dist = np.linalg.norm(xy[last] - xy[last - 1], axis=1)
+    speed = np.full(s, np.nan)
+    speed[rows] = np.where(dt > 0, dist / np.where(dt > 0, dt, 1.0), np.nan)
+    fut = c["future_xy"]
+    disp = np.linalg.norm(fut[:, -1].astype(np.float64), axis=1) if fut.shape[1] else np.zeros(0)
+    return {
+        "agents": n_agents, "lanes": n_lanes, "vectors": vectors.astype(np.int64),
+        "edges": c["frame_num_edges"].astype(np.int64).sum(axis=1), "agent_speed_mps": speed,
+        "future_displacement_m": disp,
+    }  # fmt: skip
+
+
+def distribution(values: np.ndarray, bins: int = HIST_BINS) -> dict[str, Any]:
+    """min / median / p95 / max / mean and a histogram over [min, max] (JSON-able)."""
+    v = np.asarray(values, np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"count": 0}
+    lo, hi = float(v.min()), float(v.max())
+    counts, edges = np.histogram(v, bins=bins, range=(lo, hi if hi > lo else lo + 1.0))
+    q50, q95 = np.percentile(v, [50, 95])
+    return {
+        "count": int(v.size), "min": lo, "median": float(q50), "p95": float(q95), "max": hi,
+        "mean": float(v.mean()), "hist": {"edges": edges.tolist(), "counts": counts.tolist()},
+    }  # fmt: skip
+
+
+def _bytes_on_disk(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def split_stats(root: Path, info: dict[str, Any]) -> dict[str, Any]:
+    parts: dict[str, list[np.ndarray]] = {}
+    cities: Counter[str] = Counter()
+    size = 0
+    for shard in info["shards"]:
+        path = root / shard["path"]
+        cols = read_columns(path)
+        for k, v in shard_scene_values(cols).items():
+            parts.setdefault(k, []).append(v)
+        codes, n = np.unique(cols["city"], return_counts=True)
+        cities.update(
+            {CITY_NAMES.get(int(a), str(a)): int(b) for a, b in zip(codes, n, strict=True)}
+        )
+        size += _bytes_on_disk(path)
+    values = {k: np.concatenate(v) for k, v in parts.items()}
+    scenes = int(values["agents"].shape[0]) if values else 0
+    out: dict[str, Any] = {
+        "scenes": scenes, "shards": len(info["shards"]), "cities": dict(sorted(cities.items())),
+        "bytes": size, "bytes_per_scene": size / scenes if scenes else None,
+        "per_scene": {k: distribution(values[k]) if values else {"count": 0} for k in PER_SCENE},
+    }  # fmt: skip
+    for k in ("agent_speed_mps", "future_displacement_m"):
+        out[k] = distribution(values[k]) if values else {"count": 0}
+    return out
+
+
+def cache_stats(path: str | Path) -> dict[str, Any]:
+    """JSON-able statistics of a cache version (a version folder or a cache root)."""
+    root = mf.resolve_version(path)
+    manifest = mf.read_manifest(root)
+    quarantine = manifest["quarantine"]
+    return {
+        "version": root.name,
+        "version_id": manifest["version_id"],
+        "path": str(root),
+        "splits": {s: split_stats(root, info) for s, info in sorted(manifest["splits"].items())},
+        "quarantine": {
+            "total": len(quarantine),
+            "by_kind": dict(sorted(Counter(q["kind"] for q in quarantine).items())),
+            "by_split": dict(sorted(Counter(q["split"] for q in quarantine).items())),
+        },
+    }

@@ -1,0 +1,235 @@
+"""Pictures of one scene (lanes, agents, future, temporal edges, predictions) and of cache stats.
+
+Drawn on a bare :class:`matplotlib.figure.Figure` (Agg canvas): no pyplot state, no GUI backend,
+safe in worker processes. Everything is in the scene frame (AGENT at the origin heading +y).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+from ftgn.pipeline.augment import AugmentParams
+from ftgn.pipeline.errors import ConfigError
+from ftgn.pipeline.records import F32, AgentKind, SceneRecord
+
+LANE_GREY = "#9a9a9a"
+LANE_INTERSECTION = "#d9a441"
+AGENT_RED = "#d62728"
+AV_BLUE = "#1f77b4"
+OTHER_COLOURS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
+EDGE_COLOUR = "#7b3294"
+PAD_M = 15.0
+
+
+def augmented_points(
+    scene: SceneRecord, params: AugmentParams, min_vectors: int = 3
+) -> tuple[F32, F32, F32]:
+    """(agent_xy, lane_xy, future_xy) with a variant applied as :func:`apply_augmentation` does.
+
+    Polylines with at least ``min_vectors`` vectors are scaled by ``s`` and shifted by their
+    offset; shorter ones stay untouched; the future is scaled only.
+    """
+    counts = np.concatenate([np.diff(scene.agent_offsets), np.diff(scene.lane_offsets)])
+    if params.offsets.shape != (counts.shape[0], 2):
+        raise ConfigError(
+            f"augmentation offsets {params.offsets.shape}; the scene has {counts.shape[0]} nodes"
+        )
+    node = np.repeat(np.arange(counts.shape[0]), counts)
+    xy = np.concatenate([scene.agent_xy, scene.lane_xy]).astype(np.float32)
+    eligible = (counts - 1 >= min_vectors)[node]
+    s = np.float32(params.scale)
+    xy[eligible] = xy[eligible] * s + params.offsets[node[eligible]]
+    pa = scene.agent_xy.shape[0]
+    return xy[:pa], xy[pa:], (scene.future_xy * s).astype(np.float32)
+
+
+def agent_positions_at(scene: SceneRecord, agent_xy: F32, t: int) -> np.ndarray:
+    """(A, 2) position of each agent at observed frame ``t``; NaN where it is not observed."""
+    agent = np.repeat(np.arange(scene.num_agents), np.diff(scene.agent_offsets))
+    out = np.full((scene.num_agents, 2), np.nan, np.float32)
+    at = scene.agent_frame == t
+    out[agent[at]] = agent_xy[at]
+    return out
+
+
+def edge_segments(scene: SceneRecord, agent_xy: F32, lane_xy: F32, t: int) -> np.ndarray:
+    """(E', 2, 2) segments of frame ``t``'s edges (self-loops left out): agent to agent, and
+    agent to the lane's waypoint closest to the agent."""
+    src, dst = (e.astype(np.int64) for e in scene.edges_at(t))
+    pos = agent_positions_at(scene, agent_xy, t)
+    a = scene.num_agents
+    segs = []
+    for i, j in zip(src.tolist(), dst.tolist(), strict=True):
+        if i == j:
+            continue
+        p = pos[i]
+        if j < a:
+            q = pos[j]
+        else:
+            lo, hi = scene.lane_offsets[j - a], scene.lane_offsets[j - a + 1]
+            pts = lane_xy[lo:hi]
+            q = pts[np.argmin(((pts - p) ** 2).sum(axis=1))]
+        segs.append((p, q))
+    return np.asarray(segs, np.float32).reshape(-1, 2, 2)
+
+
+def _draw_lanes(ax: Axes, scene: SceneRecord, lane_xy: F32) -> None:
+    lines = [
+        lane_xy[scene.lane_offsets[k] : scene.lane_offsets[k + 1]] for k in range(scene.num_lanes)
+    ]
+    inter = scene.lane_intersection > 0
+    colours = np.where(inter, LANE_INTERSECTION, LANE_GREY)
+    ax.add_collection(LineCollection(lines, colors=list(colours), linewidths=0.8, zorder=1))
+    if scene.num_lanes:
+        # One direction hint per lane: an arrow along its middle segment.
+        mid = scene.lane_offsets[:-1] + (np.diff(scene.lane_offsets) - 1) // 2
+        d = lane_xy[mid + 1] - lane_xy[mid]
+        d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-6) * 1.5
+        ax.quiver(
+            lane_xy[mid, 0], lane_xy[mid, 1], d[:, 0], d[:, 1], color=list(colours), angles="xy",
+            scale_units="xy", scale=1, width=0.002, headwidth=5, zorder=1,
+        )  # fmt: skip
+
+
+def _draw_agents(ax: Axes, scene: SceneRecord, agent_xy: F32, t: int) -> None:
+    other = 0
+    for k in range(scene.num_agents):
+        pts = agent_xy[scene.agent_offsets[k] : scene.agent_offsets[k + 1]]
+        kind = int(scene.agent_kind[k])
+        if kind == AgentKind.AGENT:
+            colour, width, z = AGENT_RED, 2.0, 5
+        elif kind == AgentKind.AV:
+            colour, width, z = AV_BLUE, 1.6, 4
+        else:
+            colour, width, z = OTHER_COLOURS[other % len(OTHER_COLOURS)], 1.0, 3
+            other += 1
+        ax.plot(pts[:, 0], pts[:, 1], color=colour, linewidth=width, zorder=z)
+        ax.plot(pts[-1, 0], pts[-1, 1], "o", color=colour, markersize=3 + width, zorder=z)
+    pos = agent_positions_at(scene, agent_xy, t)
+    seen = ~np.isnan(pos[:, 0])
+    ax.scatter(pos[seen, 0], pos[seen, 1], s=40, facecolors="none", edgecolors="black",
+               linewidths=0.8, zorder=6)  # fmt: skip
+
+
+def _check_predictions(predictions: Any, probabilities: Any) -> tuple[np.ndarray, np.ndarray]:
+    pred = np.asarray(predictions, np.float32)
+    if pred.ndim != 3 or pred.shape[-1] != 2:
+        raise ConfigError(f"predictions must be (K, T, 2); got {pred.shape}")
+    if probabilities is None:
+        prob = np.full(pred.shape[0], 1.0 / pred.shape[0], np.float32)
+    else:
+        prob = np.asarray(probabilities, np.float32).reshape(-1)
+        if prob.shape[0] != pred.shape[0]:
+            raise ConfigError(f"{prob.shape[0]} probabilities for {pred.shape[0]} predictions")
+    return pred, prob
+
+
+def render_scene(
+    scene: SceneRecord,
+    out_png: str | Path,
+    *,
+    t: int = 19,
+    predictions: np.ndarray | None = None,
+    probabilities: np.ndarray | None = None,
+    augment: AugmentParams | None = None,
+    augment_min_vectors: int = 3,
+    title: str | None = None,
+) -> Path:
+    """Draw one scene to a PNG.
+
+    ``predictions``: (K, T, 2) scene-frame trajectories and ``probabilities`` (K,) for the legend;
+    ``augment``: a cached variant, drawn as the augmented geometry; ``t``: the observed frame
+    whose temporal edges are drawn.
+    """
+    t_obs = int(scene.obs_time_s.shape[0])
+    if not 0 <= t < t_obs:
+        raise ConfigError(f"frame t={t} outside the observed frames 0..{t_obs - 1}", field="t")
+    if augment is None:
+        agent_xy, lane_xy, future_xy = scene.agent_xy, scene.lane_xy, scene.future_xy
+    else:
+        agent_xy, lane_xy, future_xy = augmented_points(scene, augment, augment_min_vectors)
+    fig = Figure(figsize=(8, 8), dpi=100)
+    ax = fig.add_subplot()
+    _draw_lanes(ax, scene, lane_xy)
+    segs = edge_segments(scene, agent_xy, lane_xy, t)
+    ax.add_collection(LineCollection(segs, colors=EDGE_COLOUR, linewidths=0.6, alpha=0.8, zorder=2))
+    _draw_agents(ax, scene, agent_xy, t)
+    handles = [
+        Line2D([], [], color=AGENT_RED, lw=2, label="AGENT history"),
+        Line2D([], [], color=AV_BLUE, lw=1.6, label="AV"),
+        Line2D([], [], color=OTHER_COLOURS[0], lw=1, label="OTHERS"),
+        Line2D([], [], color=LANE_GREY, lw=0.8, label="lane"),
+        Line2D([], [], color=LANE_INTERSECTION, lw=0.8, label="intersection lane"),
+        Line2D(
+            [], [], color=EDGE_COLOUR, lw=0.6, label=f"edges at t={t} ({scene.edges_at(t)[0].size})"
+        ),
+    ]
+    extent = [agent_xy]
+    if future_xy.shape[0]:
+        ax.plot(future_xy[:, 0], future_xy[:, 1], "--", color=AGENT_RED, lw=1.6, zorder=5)
+        handles.append(Line2D([], [], color=AGENT_RED, ls="--", lw=1.6, label="AGENT future"))
+        extent.append(future_xy)
+    if predictions is not None:
+        pred, prob = _check_predictions(predictions, probabilities)
+        colours = colormaps["viridis"](np.linspace(0.15, 0.85, pred.shape[0]))
+        for k in np.argsort(-prob, kind="stable"):
+            colour = colours[k]
+            ax.plot(pred[k, :, 0], pred[k, :, 1], color=colour, lw=1.2, alpha=0.9, zorder=7)
+            ax.plot(pred[k, -1, 0], pred[k, -1, 1], "*", color=colour, markersize=8, zorder=7)
+            handles.append(Line2D([], [], color=colour, lw=1.2, label=f"pred {k}: p={prob[k]:.2f}"))
+        extent.append(pred.reshape(-1, 2))
+    pts = np.concatenate(extent)
+    lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
+    centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2 + PAD_M
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x (m, scene frame)")
+    ax.set_ylabel("y (m, scene frame)")
+    variant = "" if augment is None else f", variant s={augment.scale:.2f}"
+    ax.set_title(title or f"{scene.scene_id} ({scene.city}, {scene.split}{variant})")
+    ax.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.8)
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    return out
+
+
+HIST_PANELS = (
+    ("per_scene", "agents", "agents per scene"),
+    ("per_scene", "lanes", "lanes per scene"),
+    ("per_scene", "vectors", "vectors per scene"),
+    ("per_scene", "edges", "edges per scene"),
+    (None, "agent_speed_mps", "AGENT speed at t_obs (m/s)"),
+    (None, "future_displacement_m", "AGENT future displacement (m)"),
+)
+
+
+def render_histograms(stats: dict[str, Any], out_png: str | Path) -> Path:
+    """One panel per distribution of :func:`ftgn.pipeline.cache.stats.cache_stats`, a line per
+    split."""
+    fig = Figure(figsize=(13, 7), dpi=100, layout="constrained")
+    axes = fig.subplots(2, 3).reshape(-1)
+    for ax, (group, key, label) in zip(axes, HIST_PANELS, strict=True):
+        for j, (split, s) in enumerate(stats["splits"].items()):
+            d = (s[group] if group else s).get(key, {})
+            if d.get("count"):
+                label = f"{split} (median {d['median']:.1f})"
+                ax.stairs(d["hist"]["counts"], d["hist"]["edges"], color=f"C{j}", label=label)
+        ax.set_title(label, fontsize=10)
+        ax.set_ylabel("scenes")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    fig.suptitle(f"cache {stats.get('version', '')}")
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    return out
