@@ -1,0 +1,399 @@
+"""Synthetic Argoverse 1 motion-forecasting data, in the released file layout.
+
+``write_dataset`` writes ``map_files/pruned_argoverse_{MIA_10316,PIT_10314}_vector_map.xml`` and
+``{train,val}/data/<id>.csv`` (50 steps) and ``test_obs/data/<id>.csv`` (20 steps). Every scene is
+drawn from a generator seeded by ``(seed, scene index)``, so files are byte-identical for a
+config whatever the order or subset of scenes written.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from ftgn.pipeline.av1.synth_roads import CONTROL_NONE, CityMap, build_city
+from ftgn.pipeline.av1.synth_traffic import (
+    Route,
+    Signals,
+    Vehicle,
+    build_route,
+    roadside,
+    simulate,
+    visibility,
+)
+from ftgn.pipeline.errors import ConfigError
+
+HEADER = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n"
+AV_TRACK_ID = "00000000-0000-0000-0000-000000000000"
+SPLITS = ("train", "val", "test_obs")
+DT = 0.1
+WARMUP_STEPS = 20
+F64 = np.ndarray
+
+
+@dataclass(frozen=True, kw_only=True)
+class SynthConfig:
+    """What to generate; frozen so a config fully determines the bytes written."""
+
+    scenes: int = 1000
+    seed: int = 0
+    split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    map_seed: int = 0
+    """The city networks depend on this only, so datasets of different seeds share maps."""
+    mia_fraction: float = 0.52
+    steps: int = 50
+    obs_steps: int = 20
+    turn_scenarios: float = 0.65
+    """Fraction of scenes whose AGENT starts on an intersection approach with a planned turn."""
+    stationary_agent: float = 0.03
+    max_vehicles: int = 24
+    max_parked: int = 8
+    max_pedestrians: int = 6
+    max_clutter: int = 8
+    """Short OTHERS tracks (1–5 points): objects seen only briefly."""
+
+    def __post_init__(self) -> None:
+        if self.scenes < 0:
+            raise ConfigError("scenes must be >= 0", field="scenes")
+        if self.seed < 0 or self.map_seed < 0:
+            raise ConfigError("seed and map_seed must be >= 0", field="seed")
+        fr = self.split_fractions
+        if len(fr) != 3 or min(fr) < 0 or not math.isclose(sum(fr), 1.0, abs_tol=1e-6):
+            raise ConfigError(
+                "split_fractions: three values >= 0 summing to 1", field="split_fractions"
+            )
+        if self.steps < 10:
+            raise ConfigError("steps must be >= 10", field="steps")
+        if not 0 < self.obs_steps <= self.steps:
+            raise ConfigError("need 0 < obs_steps <= steps", field="obs_steps")
+
+    def split_counts(self) -> dict[str, int]:
+        n = self.scenes
+        if n < 3:
+            return {"train": n, "val": 0, "test_obs": 0}
+        val = max(1, round(n * self.split_fractions[1]))
+        test = max(1, round(n * self.split_fractions[2]))
+        train = n - val - test
+        if train < 1:
+            train, val, test = 1, max(1, (n - 1) // 2), n - 1 - max(1, (n - 1) // 2)
+        return {"train": train, "val": val, "test_obs": test}
+
+
+@dataclass(frozen=True, kw_only=True)
+class SynthSummary:
+    """What ``write_dataset`` wrote (for the CLI's report)."""
+
+    out: Path
+    map_files: dict[str, Path]
+    lanes_per_city: dict[str, int]
+    scenes_per_split: dict[str, int]
+    scenes_per_city: dict[str, int]
+    rows: int
+
+
+@dataclass(eq=False)
+class _Track:
+    track_id: str
+    kind: str
+    xy: F64
+    visible: F64
+
+
+@dataclass(eq=False)
+class _Context:
+    """Per-city lookups the scene sampler needs repeatedly."""
+
+    city: CityMap
+    turn_approaches: dict[str, F64] = field(default_factory=dict)
+    outer: F64 = field(default_factory=lambda: np.zeros(0, np.int64))
+
+    def __post_init__(self) -> None:
+        c = self.city
+        for turn in ("LEFT", "RIGHT", "NONE"):
+            self.turn_approaches[turn] = np.array(
+                [k for k in c.approach_idx if any(c.turn[s] == turn for s in c.succ[k])], np.int64
+            )
+        self.outer = np.array([k for k in c.road_lane_idx if c.right[k] < 0], np.int64)
+
+
+def _vehicle(
+    city: CityMap,
+    lane: int,
+    s: float,
+    rng: np.random.Generator,
+    signals: Signals,
+    horizon: float,
+    *,
+    prefer: str | None = None,
+    stationary: bool = False,
+    lane_change: float = 0.15,
+) -> Vehicle:
+    base = {1: 11.0, 2: 14.0, 3: 16.5}[min(city.road_lanes[lane], 3)]
+    v_des = float(np.clip(base * rng.normal(1.0, 0.14), 4.0, 21.0))
+    truck = rng.random() < 0.07
+    route: Route = build_route(
+        city,
+        lane,
+        s + (1.25 * v_des + 3.0) * horizon + 30.0,
+        rng,
+        signals,
+        prefer=prefer,
+        lane_change=lane_change,
+    )
+    v_init = v_des * rng.uniform(0.45, 1.0) * (0.6 if city.node[lane] >= 0 else 1.0)
+    return Vehicle(
+        route=route,
+        s0=s,
+        v_init=v_init,
+        v_des=v_des,
+        a_max=float(rng.uniform(1.0, 2.6)),
+        b_comf=float(rng.uniform(1.5, 3.0)),
+        headway=float(rng.uniform(0.9, 1.8)),
+        gap_min=float(rng.uniform(1.5, 3.0)),
+        a_lat=float(rng.uniform(1.8, 3.2)),
+        length=float(rng.uniform(8.0, 12.0) if truck else rng.uniform(4.2, 5.2)),
+        stationary=stationary,
+    )
+
+
+def _track_ids(rng: np.random.Generator, n: int) -> list[str]:
+    """AV1's two styles: zero-padded counters (most logs) or random UUIDs."""
+    if rng.random() < 0.7:
+        nums = rng.choice(99_000, size=n, replace=False) + 1000
+        return [f"00000000-0000-0000-0000-{int(k):012d}" for k in nums]
+    out = []
+    for _ in range(n):
+        h = rng.bytes(16).hex()
+        out.append(f"{h[:8]}-{h[8:12]}-4{h[13:16]}-{'89ab'[int(h[16], 16) % 4]}{h[17:20]}-{h[20:]}")
+    return out
+
+
+def _place(
+    city: CityMap, lanes: F64, rng: np.random.Generator, taken: list[F64], clearance: float
+) -> tuple[int, float, F64] | None:
+    """A random free spot (lane, arc position, xy) at least ``clearance`` from all ``taken``."""
+    for _ in range(6):
+        lane = int(lanes[int(rng.integers(len(lanes)))])
+        s = float(rng.uniform(0.0, city.cum[lane][-1]))
+        xy, _ = city.point_at(lane, s)
+        if all(float(np.hypot(*(xy - q))) > clearance for q in taken):
+            return lane, s, xy
+    return None
+
+
+def _scene_tracks(ctx: _Context, cfg: SynthConfig, rng: np.random.Generator) -> list[_Track]:
+    """AGENT (often heading into an intersection to turn), AV nearby, traffic, roadside."""
+    city, steps = ctx.city, cfg.steps
+    signals = Signals(rng)
+    horizon = (WARMUP_STEPS + steps) * DT
+    prefer = None
+    if rng.random() < cfg.turn_scenarios:
+        prefer = str(rng.choice(["LEFT", "RIGHT", "NONE"], p=[0.4, 0.35, 0.25]))
+        pool = ctx.turn_approaches[prefer]
+        lane = int(pool[int(rng.integers(len(pool)))])
+        for _ in range(int(rng.random() < 0.3)):
+            if city.node[lane] < 0 and len(city.pred[lane]) == 1:
+                lane = city.pred[lane][0]
+    else:
+        lane = int(city.road_lane_idx[int(rng.integers(len(city.road_lane_idx)))])
+    s = float(rng.uniform(0.0, city.cum[lane][-1]))
+    agent_xy, agent_dir = city.point_at(lane, s)
+    still = rng.random() < cfg.stationary_agent
+    vehicles = [
+        _vehicle(
+            city, lane, s, rng, signals, horizon, prefer=prefer, stationary=still, lane_change=0.2
+        )
+    ]
+    taken = [agent_xy]
+    cand = None
+    if rng.random() < 0.55:
+        near = city.lanes_near(agent_xy, 45.0)
+        for _ in range(12):
+            cand = _place(city, near, rng, taken, 9.0)
+            if cand is None:
+                continue
+            aligned = float(np.dot(city.point_at(cand[0], cand[1])[1], agent_dir)) > 0.7
+            if aligned or rng.random() < 0.25:
+                break
+    if cand is None:  # the AV rides behind the AGENT
+        gap = float(rng.uniform(10.0, 30.0))
+        if s >= gap or not city.pred[lane]:
+            back_lane, back = lane, max(s - gap, 0.0)
+        else:
+            back_lane = city.pred[lane][int(rng.integers(len(city.pred[lane])))]
+            back = max(float(city.cum[back_lane][-1]) - (gap - s), 0.0)
+        cand = (back_lane, back, city.point_at(back_lane, back)[0])
+    vehicles.append(_vehicle(city, cand[0], cand[1], rng, signals, horizon))
+    av_xy = cand[2]
+    taken.append(av_xy)
+    around = city.lanes_near(av_xy, 75.0)
+    for _ in range(int(rng.integers(2, cfg.max_vehicles + 1))):
+        got = _place(city, around, rng, taken, 7.5)
+        if got is not None:
+            taken.append(got[2])
+            vehicles.append(
+                _vehicle(
+                    city, got[0], got[1], rng, signals, horizon, stationary=rng.random() < 0.02
+                )
+            )
+    xy = simulate(city, vehicles, steps, DT, WARMUP_STEPS, rng)
+    av = xy[1]
+    tracks = [
+        _Track(
+            "",
+            "AGENT",
+            xy[0] + rng.normal(0, rng.uniform(0.03, 0.08), (steps, 2)),
+            np.ones(steps, bool),
+        ),
+        _Track(AV_TRACK_ID, "AV", av + rng.normal(0, 0.015, (steps, 2)), np.ones(steps, bool)),
+    ]
+    for k in range(2, len(vehicles)):
+        dist = np.hypot(*(xy[k] - av).T)
+        noisy = xy[k] + rng.normal(0, rng.uniform(0.03, 0.1), (steps, 2))
+        tracks.append(_Track("", "OTHERS", noisy, visibility(rng, dist, steps)))
+    outer = ctx.outer[np.abs(city.centroid[ctx.outer] - av[0]).max(axis=1) < 70.0]
+    n_ped = int(rng.integers(0, cfg.max_pedestrians + 1)) * int(rng.random() < 0.6)
+    side = roadside(
+        city,
+        outer,
+        rng,
+        av,
+        parked=int(rng.integers(0, cfg.max_parked + 1)),
+        pedestrians=n_ped,
+        clutter=int(rng.integers(0, cfg.max_clutter + 1)),
+        dt=DT,
+    )
+    tracks += [_Track("", "OTHERS", xy, vis) for xy, vis in side]
+    ids = _track_ids(rng, len(tracks) - 1)
+    for tr, tid in zip([tracks[0], *tracks[2:]], ids, strict=True):
+        tr.track_id = tid
+    return [tr for tr in tracks if tr.visible.any()]
+
+
+def _has_control(city: CityMap, lane: int) -> bool:
+    return city.node[lane] >= 0 and city.node_control[city.node[lane]] != CONTROL_NONE
+
+
+def map_xml(city: CityMap) -> str:
+    """The city's ``pruned_argoverse_*_vector_map.xml`` text (nodes first, then ways)."""
+    ids = city.lane_id
+    out = ["<ArgoverseVectorMap>\n"]
+    refs: list[range] = []
+    nid = 0
+    for pts in city.pts:
+        out.extend(
+            f'  <node id="{nid + k}" x="{x!r}" y="{y!r}" />\n'
+            for k, (x, y) in enumerate(pts.tolist())
+        )
+        refs.append(range(nid, nid + len(pts)))
+        nid += len(pts)
+
+    def opt(k: int) -> str:
+        return "None" if k < 0 else str(ids[k])
+
+    for lane in range(city.n_lanes):
+        out.append(f'  <way lane_id="{ids[lane]}">\n')
+        out.append(f'    <tag k="has_traffic_control" v="{_has_control(city, lane)}" />\n')
+        out.append(f'    <tag k="turn_direction" v="{city.turn[lane]}" />\n')
+        out.append(f'    <tag k="is_intersection" v="{city.node[lane] >= 0}" />\n')
+        out.append(f'    <tag k="l_neighbor_id" v="{opt(city.left[lane])}" />\n')
+        out.append(f'    <tag k="r_neighbor_id" v="{opt(city.right[lane])}" />\n')
+        out.extend(f'    <nd ref="{r}" />\n' for r in refs[lane])
+        out.extend(f'    <tag k="predecessor" v="{ids[p]}" />\n' for p in city.pred[lane])
+        out.extend(f'    <tag k="successor" v="{ids[s]}" />\n' for s in city.succ[lane])
+        out.append("  </way>\n")
+    out.append("</ArgoverseVectorMap>\n")
+    return "".join(out)
+
+
+def map_file_name(city: CityMap) -> str:
+    return f"pruned_argoverse_{city.name}_{city.map_id}_vector_map.xml"
+
+
+def write_map(city: CityMap, map_dir: Path) -> Path:
+    map_dir.mkdir(parents=True, exist_ok=True)
+    path = map_dir / map_file_name(city)
+    path.write_text(map_xml(city), encoding="utf-8")
+    return path
+
+
+@lru_cache(maxsize=4)
+def _contexts(map_seed: int) -> dict[str, _Context]:
+    """Both cities' networks; cached because building them costs about a second."""
+    return {name: _Context(build_city(name, map_seed)) for name in ("MIA", "PIT")}
+
+
+def city_maps(config: SynthConfig) -> dict[str, CityMap]:
+    return {name: ctx.city for name, ctx in _contexts(config.map_seed).items()}
+
+
+def scene_text(config: SynthConfig, index: int, steps: int | None = None) -> tuple[str, str]:
+    """(city, CSV text) of scene ``index``: the first ``steps`` steps of its sequence.
+
+    Depends only on ``(config, index)``, never on which other scenes were generated.
+    """
+    steps = config.steps if steps is None else steps
+    pick = np.random.default_rng([config.seed, index, 17]).random()
+    ctx = _contexts(config.map_seed)["MIA" if pick < config.mia_fraction else "PIT"]
+    rng = np.random.default_rng([config.seed, index])
+    tracks = _scene_tracks(ctx, config, rng)
+    t0 = rng.uniform(315_966_000.0, 315_985_000.0)
+    jitter = np.clip(rng.normal(0.0, 0.0008, config.steps), -0.002, 0.002)
+    stamps = [repr(float(x)) for x in t0 + DT * np.arange(config.steps) + jitter][:steps]
+    city = ctx.city.name
+    per_step: list[list[str]] = [[] for _ in range(steps)]
+    for k in rng.permutation(len(tracks)).tolist():
+        tr = tracks[k]
+        xs, ys = tr.xy[:steps, 0].tolist(), tr.xy[:steps, 1].tolist()
+        mid = f",{tr.track_id},{tr.kind},"
+        for i in np.flatnonzero(tr.visible[:steps]).tolist():
+            per_step[i].append(f"{stamps[i]}{mid}{xs[i]:.4f},{ys[i]:.4f},{city}\n")
+    return city, HEADER + "".join("".join(rows) for rows in per_step)
+
+
+def sequence_ids(cfg: SynthConfig) -> np.ndarray:
+    """Unique random positive ints, one per scene (as the release's file stems)."""
+    rng = np.random.default_rng([cfg.seed, 1_000_003])
+    return rng.choice(max(4 * cfg.scenes, 100), size=cfg.scenes, replace=False) + 1
+
+
+def write_dataset(
+    out: Path, config: SynthConfig, progress: Callable[[int], None] | None = None
+) -> SynthSummary:
+    """Write the maps and every split; ``progress(n)`` after each batch of ``n`` scenes."""
+    out = Path(out)
+    cities = city_maps(config)
+    maps = {name: write_map(city, out / "map_files") for name, city in cities.items()}
+    counts = config.split_counts()
+    ids = sequence_ids(config)
+    per_city = dict.fromkeys(cities, 0)
+    rows, index, pending = 0, 0, 0
+    for split in SPLITS:
+        data = out / split / "data"
+        data.mkdir(parents=True, exist_ok=True)
+        steps = config.obs_steps if split.startswith("test") else config.steps
+        for _ in range(counts[split]):
+            city, text = scene_text(config, index, steps)
+            (data / f"{ids[index]}.csv").write_text(text, encoding="ascii", newline="\n")
+            per_city[city] += 1
+            rows += text.count("\n") - 1
+            index += 1
+            pending += 1
+            if progress is not None and pending >= 16:
+                progress(pending)
+                pending = 0
+    if progress is not None and pending:
+        progress(pending)
+    return SynthSummary(
+        out=out,
+        map_files=maps,
+        lanes_per_city={name: city.n_lanes for name, city in cities.items()},
+        scenes_per_split=counts,
+        scenes_per_city=per_city,
+        rows=rows,
+    )
