@@ -18,6 +18,16 @@ T = TypeVar("T")
 
 AV1_CITIES: tuple[str, ...] = ("MIA", "PIT")
 AV1_CITY_MAP_IDS: dict[str, int] = {"MIA": 10316, "PIT": 10314}
+AV2_CITIES: tuple[str, ...] = (
+    "austin", "dearborn", "miami", "palo-alto", "pittsburgh", "washington-dc",
+)  # fmt: skip
+"""City names as Argoverse 2 spells them (its ``city`` column)."""
+AV2_OBS_STEPS = 50
+"""Argoverse 2: 5 s observed at 10 Hz ..."""
+AV2_FUTURE_STEPS = 60
+"""... and 6 s to forecast."""
+INPUT_FORMATS: tuple[str, ...] = ("av1", "av2")
+"""Raw input formats ``build-cache`` reads (``ftgn.pipeline.formats``)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -74,6 +84,12 @@ class SceneConfig:
         return self
 
 
+def av2_scene_config(**changes: Any) -> SceneConfig:
+    """The scene config for Argoverse 2: 50 observed + 60 future steps, AV2's cities."""
+    base = {"obs_steps": AV2_OBS_STEPS, "future_steps": AV2_FUTURE_STEPS, "cities": AV2_CITIES}
+    return SceneConfig(**{**base, **changes})
+
+
 @dataclass(frozen=True, kw_only=True)
 class AugmentConfig:
     """FTGN's training augmentation (FTGN_SPEC §3.3), cached as parameters per variant."""
@@ -103,8 +119,14 @@ class CacheConfig:
     """zstd level of the shard arrays."""
     scene: SceneConfig = field(default_factory=SceneConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
+    format: str = "av1"
+    """Raw input format, one of INPUT_FORMATS (``ftgn.pipeline.formats``)."""
 
     def __post_init__(self) -> None:
+        if self.format not in INPUT_FORMATS:
+            raise ConfigError(
+                f"format {self.format!r}; expected one of {list(INPUT_FORMATS)}", field="format"
+            )
         if self.scenes_per_shard < 1:
             raise ConfigError("scenes_per_shard must be >= 1", field="scenes_per_shard")
         if not 1 <= self.compression_level <= 22:

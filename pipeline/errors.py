@@ -56,6 +56,11 @@ class CsvFormatError(InputError):
     """An Argoverse CSV does not match the declared table schema (columns, types, encoding)."""
 
 
+class ScenarioFormatError(InputError):
+    """An Argoverse 2 scenario parquet does not match the released table schema (not parquet,
+    missing columns, wrong types, nulls)."""
+
+
 class SequenceError(InputError):
     """A well-formed CSV violates the semantics of a forecasting sequence (AGENT, AV, steps)."""
 

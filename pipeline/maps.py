@@ -114,6 +114,8 @@ class MapStore(Mapping[str, LaneIndex]):
         self._files = dict(map_files)
         self._max_points = max_points
         self._cache: dict[str, LaneIndex] = {}
+        self._failed: dict[str, MapError] = {}
+        """A broken map is parsed once: every later scene of its city gets the same error."""
 
     @classmethod
     def from_dir(cls, maps_dir: str | Path, max_points: int = 10) -> MapStore:
@@ -123,10 +125,17 @@ class MapStore(Mapping[str, LaneIndex]):
         if city not in self._cache:
             if city not in self._files:
                 raise MapError(
-                    f"no vector map for city {city!r}; have {sorted(self._files)}",
+                    f"no vector map for city {city!r} (have {sorted(self._files)}); expected "
+                    f"pruned_argoverse_{city}_<ID>_vector_map.xml in the maps folder",
                     field="CITY_NAME",
                 )
-            table = read_vector_map(self._files[city], city)
+            if city in self._failed:
+                raise self._failed[city].with_traceback(None)
+            try:
+                table = read_vector_map(self._files[city], city)
+            except MapError as exc:
+                self._failed[city] = exc
+                raise
             self._cache[city] = LaneIndex.build(table, self._max_points)
         return self._cache[city]
 

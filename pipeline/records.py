@@ -30,6 +30,44 @@ class AgentKind(IntEnum):
     OTHERS = 2
 
 
+class ObjectType(IntEnum):
+    """Argoverse 2 ``object_type`` (stored as int8; schema enum ``object_type`` keys are the
+    released lowercase strings). Argoverse 1 does not label types: its tracks are UNKNOWN."""
+
+    VEHICLE = 0
+    PEDESTRIAN = 1
+    MOTORCYCLIST = 2
+    CYCLIST = 3
+    BUS = 4
+    STATIC = 5
+    BACKGROUND = 6
+    CONSTRUCTION = 7
+    RIDERLESS_BICYCLE = 8
+    UNKNOWN = 9
+
+
+class TrackCategory(IntEnum):
+    """Argoverse 2 ``object_category`` (stored as int8, the released integer codes).
+
+    Argoverse 1 default: the AGENT is the FOCAL_TRACK (the scored track), the AV and OTHERS are
+    UNSCORED_TRACK (context only), as AV2 labels its own AV.
+    """
+
+    TRACK_FRAGMENT = 0
+    UNSCORED_TRACK = 1
+    SCORED_TRACK = 2
+    FOCAL_TRACK = 3
+
+
+def default_track_labels(kind: npt.ArrayLike) -> tuple[I8, I8]:
+    """(object type, category) per track for a format without them (Argoverse 1), from the
+    AgentKind codes: every type UNKNOWN; AGENT → FOCAL_TRACK, AV and OTHERS → UNSCORED_TRACK."""
+    k = np.asarray(kind)
+    types = np.full(k.shape, ObjectType.UNKNOWN, np.int8)
+    cats = np.where(k == AgentKind.AGENT, TrackCategory.FOCAL_TRACK, TrackCategory.UNSCORED_TRACK)
+    return types, cats.astype(np.int8)
+
+
 class TurnDirection(IntEnum):
     """Lane turn_direction, coded as FTGN's lane feature: +1 RIGHT, -1 LEFT, 0 NONE."""
 
@@ -40,7 +78,7 @@ class TurnDirection(IntEnum):
 
 @dataclass(frozen=True, eq=False)
 class RawSequence:
-    """One validated Argoverse forecasting CSV, in city coordinates.
+    """One validated Argoverse forecasting sequence (AV1 CSV or AV2 scenario), city coordinates.
 
     Tracks are ordered AGENT, AV, then OTHERS by first appearance; rows are time-sorted.
     """
@@ -62,6 +100,19 @@ class RawSequence:
     """(R,) frame index (0 ≤ frame < T) of each row, grouped by track, ascending within a track."""
     city_xy: F64
     """(R, 2) float64 city-frame position (m) of each row."""
+    track_object_type: I8 | None = None
+    """(A,) ObjectType code per track; None: the format has none (AV1 defaults apply)."""
+    track_category: I8 | None = None
+    """(A,) TrackCategory code per track; None: the format has none (AV1 defaults apply)."""
+
+    def track_labels(self) -> tuple[I8, I8]:
+        """(A,) object type and (A,) category codes, AV1 defaults where the format has none."""
+        types, cats = default_track_labels(self.track_kind)
+        if self.track_object_type is not None:
+            types = self.track_object_type
+        if self.track_category is not None:
+            cats = self.track_category
+        return types, cats
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,6 +195,19 @@ class SceneRecord:
     """(E,) node index; each undirected edge is stored once with edge_src <= edge_dst."""
     edge_dst: I16
     """(E,) node index; pairs are sorted and unique within a frame."""
+    agent_object_type: I8 = None  # type: ignore[assignment]
+    """(A,) ObjectType code per agent node; omitted: the AV1 default (UNKNOWN)."""
+    agent_category: I8 = None  # type: ignore[assignment]
+    """(A,) TrackCategory code per agent node; omitted: the AV1 default (AGENT → FOCAL_TRACK,
+    others UNSCORED_TRACK)."""
+
+    def __post_init__(self) -> None:
+        if self.agent_object_type is None or self.agent_category is None:
+            types, cats = default_track_labels(self.agent_kind)
+            if self.agent_object_type is None:
+                object.__setattr__(self, "agent_object_type", types)
+            if self.agent_category is None:
+                object.__setattr__(self, "agent_category", cats)
 
     @property
     def num_agents(self) -> int:

@@ -136,7 +136,7 @@ def render_scene(
     scene: SceneRecord,
     out_png: str | Path,
     *,
-    t: int = 19,
+    t: int | None = None,
     predictions: np.ndarray | None = None,
     probabilities: np.ndarray | None = None,
     augment: AugmentParams | None = None,
@@ -147,9 +147,10 @@ def render_scene(
 
     ``predictions``: (K, T, 2) scene-frame trajectories and ``probabilities`` (K,) for the legend;
     ``augment``: a cached variant, drawn as the augmented geometry; ``t``: the observed frame
-    whose temporal edges are drawn.
+    whose temporal edges are drawn (default: the last observed frame).
     """
     t_obs = int(scene.obs_time_s.shape[0])
+    t = t_obs - 1 if t is None else t
     if not 0 <= t < t_obs:
         raise ConfigError(f"frame t={t} outside the observed frames 0..{t_obs - 1}", field="t")
     if augment is None:

@@ -42,6 +42,10 @@ class NormalizedSequence:
     """(T_obs,) relative time of each observed frame (s)."""
     agent_kind: I8
     agent_track_id: tuple[str, ...]
+    agent_object_type: I8
+    """(A,) ObjectType code of each kept agent."""
+    agent_category: I8
+    """(A,) TrackCategory code of each kept agent."""
     agent_offsets: I32
     agent_city_xy: F64
     """(Pa, 2) observed points of the kept agents, city frame (the lane query runs there)."""
@@ -94,6 +98,7 @@ def normalize(raw: RawSequence, config: SceneConfig) -> NormalizedSequence:
     np.cumsum(n_obs[kept], out=offsets[1:])
     city_xy = raw.city_xy[keep_row]
     future_city = agent_city[obs : obs + config.future_steps]
+    object_type, category = raw.track_labels()
     return NormalizedSequence(
         sequence_id=raw.sequence_id,
         city=raw.city,
@@ -103,6 +108,8 @@ def normalize(raw: RawSequence, config: SceneConfig) -> NormalizedSequence:
         obs_time_s=raw.frame_time_s[:obs].astype(np.float32),
         agent_kind=raw.track_kind[kept],
         agent_track_id=tuple(raw.track_ids[i] for i in kept),
+        agent_object_type=object_type[kept].astype(np.int8),
+        agent_category=category[kept].astype(np.int8),
         agent_offsets=offsets,
         agent_city_xy=city_xy,
         agent_xy=city_to_scene(city_xy, origin, alpha),
@@ -166,4 +173,6 @@ def build_scene(raw: RawSequence, index: LaneIndex, split: str, config: SceneCon
         edge_offsets=edge_offsets,
         edge_src=src,
         edge_dst=dst,
+        agent_object_type=seq.agent_object_type,
+        agent_category=seq.agent_category,
     )

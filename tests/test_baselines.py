@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from ftgn.modeling.baselines import (
     constant_velocity,
     constant_velocity_batch,

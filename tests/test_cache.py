@@ -151,7 +151,7 @@ def _config_variants() -> list[tuple[str, CacheConfig]]:
                         ),
                     )
                 )
-        else:
+        elif f.name != "format":  # another format reads other inputs: test_av2.py covers it
             out.append((f.name, dataclasses.replace(base, **{f.name: value + 1})))
     return out
 
@@ -238,7 +238,9 @@ def test_shard_of_only_bad_files_is_empty_not_fatal(tiny_root, tmp_path) -> None
     raw = tmp_path / "raw"
     shutil.copytree(tiny_root, raw)
     (raw / "train" / "data" / "999.csv").write_text("TIMESTAMP,TRACK_ID\n")
-    report = build_cache(raw, raw / "map_files", tmp_path / "c", config=CacheConfig(scenes_per_shard=1))
+    report = build_cache(
+        raw, raw / "map_files", tmp_path / "c", config=CacheConfig(scenes_per_shard=1)
+    )
     assert [q["file"] for q in report.quarantined] == ["train/data/999.csv"]
     cache = open_cache(report.version_root, "train")
     assert cache.num_shards == 3 and len(cache) == 2

@@ -7,6 +7,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+
 from ftgn.modeling.export import DATASET_NAME, read_forecasting_h5, write_forecasting_h5
 
 

@@ -8,6 +8,9 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from ftgn.modeling.metrics import (
     BASE_KEYS,
     METRIC_KEYS,
@@ -15,8 +18,6 @@ from ftgn.modeling.metrics import (
     batch_metrics,
     forecasting_metrics,
 )
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 LN20 = math.log(20.0)  # -ln(0.05), the clip of the p-metrics
 

@@ -180,7 +180,7 @@ def scenario(draw):  # type: ignore[no-untyped-def]
     pts, counts = [], []
     for _ in range(n_lanes):
         m = int(rng.integers(2, 11))
-        start = agent[int(rng.integers(0, 50))] + rng.uniform(-30, 30, 2)
+        start = agent[int(rng.integers(0, 20))] + rng.uniform(-30, 30, 2)  # near an observed point
         step = rng.normal(0, 3, 2)
         pts.append(start + np.arange(m)[:, None] * step)
         counts.append(m)

@@ -21,22 +21,38 @@ from rich.progress import (
 from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.pipeline.cache import storage
 from ftgn.pipeline.cache.build import BuildPlan, ShardResult
 from ftgn.pipeline.cache.build import build_cache as run_build
-from ftgn.pipeline.config import CacheConfig, from_dict
+from ftgn.pipeline.cache.engines import get_runner
+from ftgn.pipeline.config import CacheConfig, from_dict, to_dict
 from ftgn.pipeline.errors import ConfigError
+from ftgn.pipeline.formats import detect_format, get_format
 
 
 def load_config(
-    path: Path | None, scenes_per_shard: int | None, variants: int | None
-) -> CacheConfig:
-    """The config file (JSON of a CacheConfig) with command-line overrides on top."""
+    path: Path | None, scenes_per_shard: int | None, variants: int | None,
+    input_format: str | None = None, raw: Path | None = None,
+) -> CacheConfig:  # fmt: skip
+    """The config file (JSON of a CacheConfig) with command-line overrides on top.
+
+    ``input_format`` (av1, av2; None or auto: the file's ``format``, else detected from ``raw``,
+    else av1) picks the scene defaults: AV2 horizons for av2 unless the file sets them.
+    """
     data: dict = {}
     if path is not None:
         try:
             data = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigError(f"cannot read config ({exc})", path=path) from None
+        if not isinstance(data, dict) or not isinstance(data.get("scene", {}), dict):
+            raise ConfigError("expected a JSON object of CacheConfig fields", path=path)
+    if input_format not in (None, "auto"):
+        data["format"] = input_format
+    elif "format" not in data:
+        data["format"] = detect_format(raw) if raw is not None else "av1"
+    defaults = to_dict(get_format(data["format"]).default_scene_config())
+    data["scene"] = {**defaults, **data.get("scene", {})}
     config = from_dict(CacheConfig, data)
     if variants is not None:
         config = dataclasses.replace(
@@ -50,14 +66,29 @@ def load_config(
 @cli_errors
 def build_cache(
     raw: Annotated[
-        Path, typer.Argument(help="Raw data root (train/, val/, test_obs/ with data/*.csv).")
+        Path,
+        typer.Argument(
+            help="Raw data root: AV1 train/, val/, test_obs/ with data/*.csv; AV2 train/, val/, test/ with <scenario_id>/ folders."
+        ),
     ],
-    maps: Annotated[Path, typer.Option(help="Folder of vector-map XML files.")],
-    out: Annotated[Path, typer.Option(help="Cache root; versions live in ROOT/v-<id>.")],
+    out: Annotated[
+        str, typer.Option(help="Cache root (path or file:// URL); versions live in ROOT/v-<id>.")
+    ],
+    maps: Annotated[
+        Path | None, typer.Option(help="Folder of city vector-map XML files (AV1 only).")
+    ] = None,
+    input_format: Annotated[
+        str,
+        typer.Option(
+            "--format", help="av1, av2, or auto (the config file's, else detected from RAW)."
+        ),
+    ] = "auto",
     split: Annotated[
         list[str] | None, typer.Option(help="Split(s) to build (default: all found).")
     ] = None,
-    workers: Annotated[int, typer.Option(help="Worker processes (default: CPU count).")] = 0,
+    workers: Annotated[
+        int, typer.Option(help="Worker processes (default: CPU count; ray: one per cluster CPU).")
+    ] = 0,
     scenes_per_shard: Annotated[int | None, typer.Option(help="Scenes per shard.")] = None,
     augment_variants: Annotated[
         int | None, typer.Option(help="Cached augmentation variants per scene.")
@@ -70,12 +101,18 @@ def build_cache(
         ),
     ] = False,
     engine: Annotated[str, typer.Option(help="local (process pool) or ray.")] = "local",
+    address: Annotated[
+        str | None,
+        typer.Option(
+            help="Ray cluster to use (auto, HOST:6379, ray://HOST:10001); default: start Ray locally."
+        ),
+    ] = None,
 ) -> None:
     """Build (or resume) the cache version defined by the inputs and config."""
-    cfg = load_config(config, scenes_per_shard, augment_variants)
+    cfg = load_config(config, scenes_per_shard, augment_variants, input_format, raw)
     n_workers = workers or os.cpu_count() or 1
-    if engine != "local":
-        raise ConfigError(f"engine {engine!r} is not available; expected 'local'", field="engine")
+    runner = get_runner(engine, address=address, actors=workers)
+    out_root = storage.local_path(out)
     progress = Progress(
         TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TimeRemainingColumn(),
@@ -108,8 +145,8 @@ def build_cache(
 
     try:
         report = run_build(
-            raw, maps, out, splits=split, workers=n_workers, config=cfg,
-            refuse_new_version=no_new_version, on_plan=on_plan, on_shard=on_shard,
+            raw, maps, out_root, splits=split, workers=n_workers, config=cfg,
+            refuse_new_version=no_new_version, on_plan=on_plan, on_shard=on_shard, runner=runner,
         )  # fmt: skip
     finally:
         progress.stop()

@@ -43,8 +43,11 @@ def render(
         Path | None, typer.Option(help="PNG to write (default: scene-<id>.png).")
     ] = None,
     t: Annotated[
-        int, typer.Option("--t", help="Observed frame whose temporal edges are drawn.")
-    ] = 19,
+        int | None,
+        typer.Option(
+            "--t", help="Observed frame whose temporal edges are drawn (default: the last)."
+        ),
+    ] = None,
     variant: Annotated[int | None, typer.Option(help="Draw cached augmentation variant K.")] = None,
     split: Annotated[
         str | None, typer.Option(help="Split to look in (default: val first, then all).")

@@ -23,6 +23,8 @@ COLUMNS: tuple[str, ...] = tuple(c["name"] for c in _SCHEMA["columns"])
 _DTYPES = {"Float64": pl.Float64, "String": pl.String}
 POLARS_SCHEMA = {c["name"]: _DTYPES[c["dtype"]] for c in _SCHEMA["columns"]}
 OBJECT_TYPES: dict[str, int] = dict(_SCHEMA["object_type_codes"])
+MAX_CSV_BYTES = 50_000_000
+"""Largest CSV read; an Argoverse 1 sequence is ~100-300 KB, so a bigger file is not one."""
 
 
 def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
@@ -227,7 +229,10 @@ def parse_sequence(
         )  # fmt: skip
     av_frames = sorted_frame[offsets[1] : offsets[2]]
     if not (av_frames < cfg.obs_steps).any():
-        raise SequenceError("AV is not observed in the observation window", path=path)
+        raise SequenceError(
+            f"AV has no row in the {cfg.obs_steps} observed steps; expected at least one",
+            path=path, field="TRACK_ID",
+        )  # fmt: skip
     return RawSequence(
         sequence_id=Path(path).stem,
         city=city,
@@ -245,6 +250,13 @@ def read_sequence(path: str | Path, split: str, config: SceneConfig) -> RawSeque
     """Read and validate one AV1 CSV. ``split`` decides the expected step count."""
     p = Path(path)
     try:
+        size = p.stat().st_size
+        if size > MAX_CSV_BYTES:  # refuse before reading: a huge file must not exhaust memory
+            raise CsvFormatError(
+                f"file is {size / 1e6:.1f} MB; expected an Argoverse sequence of at most "
+                f"{MAX_CSV_BYTES / 1e6:.0f} MB",
+                path=p,
+            )
         data = p.read_bytes()
     except OSError as exc:
         raise CsvFormatError(f"cannot read file ({exc.strerror})", path=p) from None

@@ -8,6 +8,7 @@ centerline order.
 
 from __future__ import annotations
 
+import math
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -35,11 +36,19 @@ def find_map_files(maps_dir: str | Path) -> dict[str, Path]:
     return found
 
 
+def _int64(value: str) -> int:
+    """``int(value)``; a ValueError also for values that a 64-bit lane id cannot hold."""
+    out = int(value)
+    if not -(2**63) <= out < 2**63:
+        raise ValueError(value)
+    return out
+
+
 def _optional_id(value: str | None, path: Path, lane: str, key: str) -> int:
     if value is None or value == "None":
         return -1
     try:
-        return int(value)
+        return _int64(value)
     except ValueError:
         raise MapError(
             f"lane {lane}: {key}={value!r}; expected a lane id or None", path=path, field=key
@@ -61,13 +70,20 @@ def read_vector_map(path: str | Path, city: str) -> LaneTable:
         ) from None
     except OSError as exc:
         raise MapError(f"cannot read file ({exc.strerror})", path=p) from None
+    except (LookupError, ValueError) as exc:  # an unknown or unsupported declared encoding
+        raise MapError(
+            f"unreadable XML ({exc}); expected a UTF-8 ArgoverseVectorMap document", path=p
+        ) from None
     nodes: dict[str, tuple[float, float]] = {}
     for node in root.iter("node"):
         try:
-            nodes[node.attrib["id"]] = (float(node.attrib["x"]), float(node.attrib["y"]))
+            xy = (float(node.attrib["x"]), float(node.attrib["y"]))
+            if not (math.isfinite(xy[0]) and math.isfinite(xy[1])):
+                raise ValueError(xy)
+            nodes[node.attrib["id"]] = xy
         except (KeyError, ValueError):
             raise MapError(
-                f"node {node.attrib!r}; expected attributes id, x, y with numeric x, y",
+                f"node {node.attrib!r}; expected attributes id, x, y with finite numeric x, y",
                 path=p,
                 field="node",
             ) from None
@@ -75,10 +91,10 @@ def read_vector_map(path: str | Path, city: str) -> LaneTable:
     for way in root.iter("way"):
         lane = way.attrib.get("lane_id", "")
         try:
-            lane_id = int(lane)
+            lane_id = _int64(lane)
         except ValueError:
             raise MapError(
-                f"way lane_id={lane!r}; expected an integer", path=p, field="lane_id"
+                f"way lane_id={lane!r}; expected a 64-bit integer", path=p, field="lane_id"
             ) from None
         attrs: dict[str, object] = {"predecessor": [], "successor": []}
         points: list[tuple[float, float]] = []

@@ -17,6 +17,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -25,8 +26,6 @@ from typing import Any
 import numpy as np
 
 from ftgn.pipeline.augment import derive_params
-from ftgn.pipeline.av1.csv import read_sequence
-from ftgn.pipeline.av1.vector_map import find_map_files
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.shard import (
     SCHEMA_VERSION,
@@ -39,17 +38,16 @@ from ftgn.pipeline.cache.shard import (
 from ftgn.pipeline.config import CacheConfig, to_dict
 from ftgn.pipeline.errors import (
     CacheError,
-    ConfigError,
     InputError,
     LockedError,
     VersionMismatchError,
 )
+from ftgn.pipeline.formats import AV1_SPLIT_DIRS, get_format
 from ftgn.pipeline.maps import MapStore
 from ftgn.pipeline.records import SceneRecord
-from ftgn.pipeline.scene import build_scene
 
-SPLIT_DIRS = {"train": "train", "val": "val", "test": "test_obs", "test_obs": "test_obs"}
-"""Split name → folder name of the Argoverse 1 release (``<split>/data/*.csv``)."""
+SPLIT_DIRS = AV1_SPLIT_DIRS
+"""Split name → folder name of the Argoverse 1 release (kept for callers; see formats.py)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,29 +112,11 @@ class BuildReport:
 # --------------------------------------------------------------------------- discovery
 
 
-def discover_inputs(raw: Path, splits: Sequence[str] | None) -> dict[str, list[Path]]:
-    """Split → sorted CSV paths, from the release layout ``RAW/<split dir>/data/*.csv``."""
-    raw = Path(raw)
-    if not raw.is_dir():
-        raise ConfigError("raw data folder not found", path=raw)
-    wanted = list(splits) if splits else ["train", "val", "test"]
-    out: dict[str, list[Path]] = {}
-    for split in wanted:
-        if split not in SPLIT_DIRS:
-            raise ConfigError(f"unknown split {split!r}; expected one of train, val, test")
-        name = "test" if split.startswith("test") else split
-        folder = raw / SPLIT_DIRS[split] / "data"
-        if not folder.is_dir():
-            folder = raw / SPLIT_DIRS[split]
-        if folder.is_dir():
-            files = sorted(folder.glob("*.csv"), key=lambda p: (len(p.stem), p.stem))
-            if files:
-                out[name] = files
-    if not out:
-        raise ConfigError(
-            f"no CSV files for splits {wanted} (expected RAW/<split>/data/*.csv)", path=raw
-        )
-    return out
+def discover_inputs(
+    raw: Path, splits: Sequence[str] | None, input_format: str = "av1"
+) -> dict[str, list[Path]]:
+    """Split → sorted input paths in the format's release layout (``formats.py``)."""
+    return get_format(input_format).discover(raw, splits)
 
 
 # --------------------------------------------------------------------------- worker side
@@ -154,20 +134,35 @@ def scenes_for_files(
 ) -> tuple[list[SceneRecord], list[dict[str, str]]]:
     """Scene records of a shard's good files and quarantine entries for the bad ones."""
     cfg = task.config.scene
+    fmt = get_format(task.config.format)
     scenes: list[SceneRecord] = []
     bad: list[dict[str, str]] = []
     for path, rel in zip(task.files, task.rel_files, strict=True):
         try:
-            raw = read_sequence(path, task.split, cfg)
-            scenes.append(build_scene(raw, maps[raw.city], task.split, cfg))
+            scenes.append(fmt.read_scene(Path(path), task.split, cfg, maps))
         except InputError as exc:
-            reason = str(exc) if exc.path else f"{rel}: {exc}"
+            if exc.path is None:  # name the file, as `ftgn-prep inspect` does
+                exc = type(exc)(exc.reason, path=path, row=exc.row, field=exc.field)
+            reason = str(exc)
             bad.append({"split": task.split, "file": rel, "kind": exc.kind, "reason": reason})
     return scenes, bad
 
 
 def build_shard(task: ShardTask) -> ShardResult:
-    """Build one shard end to end (runs in a worker process)."""
+    """Build one shard end to end (runs in a worker process); a failed write (a full disk)
+    leaves no temporary folder and raises a :class:`CacheError`."""
+    try:
+        return _build_shard(task)
+    except OSError as exc:
+        split_dir = Path(task.version_root) / task.split
+        shutil.rmtree(split_dir / f".{task.name}.incomplete-{os.getpid()}", ignore_errors=True)
+        raise CacheError(
+            f"cannot write the shard ({exc.strerror or exc}); free space, then rerun to resume",
+            path=split_dir / task.name,
+        ) from exc
+
+
+def _build_shard(task: ShardTask) -> ShardResult:
     assert _MAPS is not None, "worker not initialized"
     t0 = time.perf_counter()
     scenes, bad = scenes_for_files(task, _MAPS)
@@ -317,7 +312,13 @@ def run_local(
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in done:
-                yield fut.result()
+                try:
+                    result = fut.result()
+                except BrokenProcessPool:
+                    raise CacheError(
+                        "a worker process died (killed, or out of memory); rerun to resume"
+                    ) from None
+                yield result
 
 
 def hash_inputs(paths: Sequence[Path], workers: int) -> list[str]:
@@ -336,18 +337,20 @@ class BuildPlan:
 
 
 def plan_build(
-    raw: Path, maps_dir: Path, out_root: Path, splits: Sequence[str] | None, config: CacheConfig,
-    workers: int = 1,
+    raw: Path, maps_dir: Path | None, out_root: Path, splits: Sequence[str] | None,
+    config: CacheConfig, workers: int = 1,
 ) -> BuildPlan:  # fmt: skip
-    """Discover and hash the inputs, derive the version id and cut the splits into shards."""
+    """Discover and hash the inputs, derive the version id and cut the splits into shards.
+
+    Every file of an input (AV1: the CSV; AV2: the parquet and its local map) is hashed; shared
+    city maps (AV1, ``maps_dir``) are hashed once. ``maps_dir`` may be None for AV2.
+    """
     raw, out_root = Path(raw).resolve(), Path(out_root)
-    inputs = discover_inputs(raw, splits)
-    map_paths = find_map_files(maps_dir)
-    if not map_paths:
-        raise ConfigError(
-            "no vector maps (pruned_argoverse_<CITY>_<ID>_vector_map.xml)", path=maps_dir
-        )
-    all_files = [p for files in inputs.values() for p in files]
+    fmt = get_format(config.format)
+    inputs = fmt.discover(raw, splits)
+    map_paths = fmt.map_files(None if maps_dir is None else Path(maps_dir))
+    parts = {p: fmt.input_files(p) for files in inputs.values() for p in files}
+    all_files = [f for files in parts.values() for f in files]
     digests = hash_inputs(all_files, workers)
     file_hash = {p.relative_to(raw).as_posix(): d for p, d in zip(all_files, digests, strict=True)}
     map_hash = {city: mf.file_digest(p) for city, p in map_paths.items()}
@@ -374,7 +377,7 @@ def plan_build(
         "version_id": vid,
         "code_version": code,
         "shard_schema_version": SCHEMA_VERSION,
-        "format": "av1",
+        "format": fmt.name,
         "config": to_dict(config),
         "inputs": {
             "maps": {c: {"file": p.name, "sha256": map_hash[c]} for c, p in map_paths.items()},
@@ -382,7 +385,10 @@ def plan_build(
                 s: {
                     "files": len(f),
                     "digest": mf.inputs_digest(
-                        {r: file_hash[r] for r in (p.relative_to(raw).as_posix() for p in f)}
+                        {
+                            r: file_hash[r]
+                            for r in (x.relative_to(raw).as_posix() for p in f for x in parts[p])
+                        }
                     ),
                 }
                 for s, f in inputs.items()
@@ -397,7 +403,7 @@ def plan_build(
 
 def build_cache(
     raw: Path,
-    maps_dir: Path,
+    maps_dir: Path | None,
     out_root: Path,
     *,
     splits: Sequence[str] | None = None,
@@ -437,6 +443,9 @@ def build_cache(
             if split_dir.is_dir():
                 for stale in split_dir.glob(".shard-*.incomplete-*"):
                     shutil.rmtree(stale, ignore_errors=True)
+        # Temporary files of a manifest write that was cut short (only this version writes them).
+        for stale in [*plan.version_root.glob(".*.tmp*"), _latest_tmp(plan.version_root)]:
+            stale.unlink(missing_ok=True)
         todo = []
         for task in plan.tasks:
             done = finished_shard(task)
@@ -457,7 +466,14 @@ def build_cache(
                 f"no scene could be built ({len(report.quarantined)} files quarantined)",
                 path=plan.version_root,
             )
-        write_manifest(plan, report)
+        try:
+            write_manifest(plan, report)
+        except OSError as exc:
+            raise CacheError(
+                f"cannot write the manifest ({exc.strerror or exc}); free space, then rerun to "
+                "finish",
+                path=plan.version_root / mf.MANIFEST,
+            ) from exc
     report.seconds = time.perf_counter() - t0
     return report
 
@@ -483,6 +499,12 @@ def write_manifest(plan: BuildPlan, report: BuildReport) -> None:
     os.replace(tmp, qpath)
     mf.write_json_atomic(plan.version_root / mf.MANIFEST, manifest)
     latest = plan.version_root.parent / mf.LATEST
-    tmp = latest.with_name(f".{latest.name}.tmp-{os.getpid()}")
+    tmp = _latest_tmp(plan.version_root)
     tmp.write_text(plan.version_root.name + "\n")
     os.replace(tmp, latest)
+
+
+def _latest_tmp(version_root: Path) -> Path:
+    """The temporary LATEST of one version: named by the version, so that only the holder of
+    that version's lock writes (or removes) it."""
+    return version_root.parent / f".{mf.LATEST}.tmp-{version_root.name}"

@@ -36,6 +36,7 @@ MANIFEST_VERSION: int = MANIFEST_SCHEMA["version"]
 
 SHARD_CODE = (
     "records.py", "config.py", "scene.py", "graph.py", "maps.py", "augment.py", "vectors.py",
+    "formats.py",
     "av1/csv.py", "av1/vector_map.py", "av2/*.py", "cache/shard.py", "cache/build.py",
 )  # fmt: skip
 """The pipeline modules whose code decides shard content (relative to ftgn.pipeline)."""
@@ -102,6 +103,12 @@ def read_manifest(version_root: Path) -> dict[str, Any]:
         ) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CacheError(f"unreadable manifest ({exc})", path=path) from None
+    validate_manifest(manifest, path)
+    return manifest
+
+
+def validate_manifest(manifest: Any, path: str | Path) -> None:
+    """Refuse a foreign, unknown-version, incomplete or unsafe manifest (``path``: for errors)."""
     if not isinstance(manifest, dict) or manifest.get("schema") != MANIFEST_SCHEMA["schema"]:
         raise CacheError("not an ftgn cache manifest", path=path, field="schema")
     if manifest.get("schema_version") != MANIFEST_VERSION:
@@ -124,7 +131,6 @@ def read_manifest(version_root: Path) -> dict[str, Any]:
                     path=path,
                     field="shards",
                 )
-    return manifest
 
 
 def resolve_version(path: str | Path) -> Path:

@@ -15,7 +15,8 @@ from typing import Any
 
 from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.shard import SCHEMA_VERSION, ShardData, array_checksums, read_shard
+from ftgn.pipeline.cache import storage
+from ftgn.pipeline.cache.shard import SCHEMA_VERSION, ShardData, read_shard
 from ftgn.pipeline.errors import CacheError, CorruptShardError
 from ftgn.pipeline.records import SceneRecord
 
@@ -29,12 +30,11 @@ class ShardInfo:
     arrays: dict[str, str]
 
 
-def check_shard(root: Path, info: ShardInfo) -> list[str]:
+def check_shard(root: storage.Root, info: ShardInfo) -> list[str]:
     """Problems of one shard against its manifest entry (empty when intact)."""
-    path = root / info.path
-    if not path.is_dir():
+    if not storage.shard_exists(root, info.path):
         return [f"{info.path}: shard folder missing"]
-    actual = array_checksums(path)
+    actual = storage.shard_checksums(root, info.path)
     problems = [
         f"{info.path}: array {name!r} checksum mismatch (content changed or truncated)"
         for name in sorted(info.arrays)
@@ -47,9 +47,16 @@ class CacheSplit:
     """One split of one cache version. Decoded shards are kept in a small LRU."""
 
     def __init__(
-        self, version_root: Path, manifest: dict[str, Any], split: str, *, verify: bool = True,
-        max_cached_shards: int = 2,
+        self, version_root: storage.Root, manifest: dict[str, Any], split: str, *,
+        verify: bool = True, max_cached_shards: int = 2,
     ) -> None:  # fmt: skip
+        if manifest.get("shard_schema_version") != SCHEMA_VERSION:
+            raise CacheError(
+                f"shard schema version {manifest.get('shard_schema_version')!r}; this ftgn reads "
+                f"version {SCHEMA_VERSION}",
+                path=storage.join(version_root, mf.MANIFEST),
+                field="shard_schema_version",
+            )
         if split not in manifest["splits"]:
             raise CacheError(
                 f"no split {split!r}; this version has {sorted(manifest['splits'])}",
@@ -92,17 +99,17 @@ class CacheSplit:
             problems = check_shard(self.root, info)
             if problems:
                 raise CorruptShardError("; ".join(problems), path=self.root)
-        data = read_shard(self.root / info.path)
+        data = read_shard(storage.join(self.root, info.path))
         if data.attrs.get("schema_version") != SCHEMA_VERSION:
             raise CorruptShardError(
                 f"shard schema version {data.attrs.get('schema_version')!r}; expected "
                 f"{SCHEMA_VERSION}",
-                path=self.root / info.path,
+                path=storage.join(self.root, info.path),
             )
         if len(data) != info.num_scenes:
             raise CorruptShardError(
                 f"{len(data)} scenes; the manifest says {info.num_scenes}",
-                path=self.root / info.path,
+                path=storage.join(self.root, info.path),
             )
         self._cache[j] = data
         if len(self._cache) > self._max_cached:
@@ -148,10 +155,9 @@ class CacheSplit:
 
 def open_cache(path: str | Path, split: str = "train", *, verify: bool = True) -> CacheSplit:
     """Open one split of a cache version (``path``: a version folder or a cache root)."""
-    root = mf.resolve_version(path)
-    return CacheSplit(root, mf.read_manifest(root), split, verify=verify)
+    root, manifest = storage.open_version(path)
+    return CacheSplit(root, manifest, split, verify=verify)
 
 
-def open_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
-    root = mf.resolve_version(path)
-    return root, mf.read_manifest(root)
+def open_manifest(path: str | Path) -> tuple[storage.Root, dict[str, Any]]:
+    return storage.open_version(path)

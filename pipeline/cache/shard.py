@@ -79,6 +79,8 @@ def scene_columns(
             np.uint16
         ),
         "agent_kind": cat("agent_kind", "int8"),
+        "agent_object_type": cat("agent_object_type", "int8"),
+        "agent_category": cat("agent_category", "int8"),
         "agent_num_points": np.concatenate(
             [np.zeros(0, np.int64)] + [np.diff(s.agent_offsets) for s in scenes]
         ).astype(np.uint8),
@@ -201,6 +203,8 @@ class ShardData:
             edge_offsets=e_off,
             edge_src=c["edge_src"][e0:e1],
             edge_dst=c["edge_dst"][e0:e1],
+            agent_object_type=c["agent_object_type"][a0:a1],
+            agent_category=c["agent_category"][a0:a1],
         )
 
     def augmentation(self, i: int, variant: int) -> tuple[float, np.ndarray]:

@@ -20,7 +20,13 @@ import zarr
 
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.reader import ShardInfo, check_shard
-from ftgn.pipeline.cache.shard import ARRAYS, CITY_NAMES, SCHEMA_VERSION, combined_checksum
+from ftgn.pipeline.cache.shard import (
+    ARRAYS,
+    CITY_NAMES,
+    SCHEMA_VERSION,
+    SHARD_SCHEMA,
+    combined_checksum,
+)
 from ftgn.pipeline.errors import CacheError
 
 COUNT_OF_LEVEL = {
@@ -280,6 +286,9 @@ def _check_values(label: str, c: dict[str, np.ndarray], obs: int, max_lane: int)
     out += _bad(label, "scene_num_agents", n_agents < 1, "scenes without an AGENT", n_agents)
     kind = c["agent_kind"]
     out += _bad(label, "agent_kind", ~np.isin(kind, [0, 1, 2]), "unknown kind codes", kind)
+    for name in ("agent_object_type", "agent_category"):
+        codes = list(SHARD_SCHEMA["enums"][ARRAYS[name]["enum"]].values())
+        out += _bad(label, name, ~np.isin(c[name], codes), "unknown codes", c[name])
     first = np.zeros(kind.shape[0], bool)
     first[a_start[:-1][n_agents > 0]] = True
     out += _bad(

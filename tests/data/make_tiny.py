@@ -48,11 +48,10 @@ def main() -> None:
             ways.append(lane_way(lid, refs, pred, succ, inter=seg == 3, tc=seg == 3))
     # A right turn lane leaving the lower road at segment 3 (4 points).
     refs = []
-    for i, (x, y) in enumerate([(3081.0, 1200.0), (3086.0, 1197.0), (3088.0, 1192.0), (3088.5, 1186.0)]):
+    for x, y in [(3081.0, 1200.0), (3086.0, 1197.0), (3088.0, 1192.0), (3088.5, 1186.0)]:
         nodes.append(f'  <node id="{nid}" x="{x:.4f}" y="{y:.4f}" />')
         refs.append(nid)
         nid += 1
-        del i
     ways.append(lane_way(9600900, refs, 9600002, None, turn="RIGHT", inter=True, tc=True))
     maps = OUT / "map_files"
     maps.mkdir(parents=True, exist_ok=True)
@@ -74,7 +73,9 @@ def main() -> None:
                 ("00000000-0000-0000-0000-000000000000", "AV", 3010 + 7.0 * 0.1 * t, 1200.0),
             ]
             if 4 <= t < 31:
-                tracks.append(("00000000-0000-0000-0000-000000000733", "OTHERS", 3110 - 2.0 * 0.1 * t, 1200.3))
+                tracks.append(
+                    ("00000000-0000-0000-0000-000000000733", "OTHERS", 3110 - 2.0 * 0.1 * t, 1200.3)
+                )
             if t in (10, 11):
                 tracks.append(("00000000-0000-0000-0000-000000000977", "OTHERS", 3050.0, 1230.0))
             if t == 3:

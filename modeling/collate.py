@@ -1,0 +1,223 @@
+"""Batch collation: scenes -> padded tensors with masks (built in numpy, then torch).
+
+Layout (B scenes, N = max nodes, P = polylines of the batch, V = 19 vector slots, C = compact
+vector columns, S = ceil(obs_steps / time_split_size) temporal steps, T = future steps):
+every polyline is one node; polyline p of the batch is node ``polyline_node[p]`` of scene
+``polyline_scene[p]``; nodes are agents first (AGENT = 0), then lanes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ftgn.modeling.model.config import ModelConfig
+from ftgn.pipeline.errors import ConfigError
+from ftgn.pipeline.records import F32, SceneRecord
+from ftgn.pipeline.vectors import VectorSet
+
+
+@dataclass(frozen=True, eq=False)
+class Sample:
+    """One scene as the model sees it (augmentation, if any, already applied)."""
+
+    scene: SceneRecord
+    vectors: VectorSet
+    future_xy: F32
+    """(T, 2) float32 AGENT future (m, scene frame, scaled by augmentation); (0, 2) if unknown."""
+    variant: int = 0
+    """Augmentation variant (0 = unaugmented)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Batch:
+    """Padded tensors of B scenes. Index tensors are int64, masks bool."""
+
+    vectors: Tensor
+    """(P, V, C) float32 compact vector features, valid slots first, zeros elsewhere."""
+    vector_mask: Tensor
+    """(P, V) bool: valid vector slots."""
+    polyline_scene: Tensor
+    """(P,) scene index b of each polyline."""
+    polyline_node: Tensor
+    """(P,) node index n (within its scene) of each polyline."""
+    node_mask: Tensor
+    """(B, N) bool: valid nodes."""
+    agent_mask: Tensor
+    """(B, N) bool: agent nodes (0 .. A_b - 1)."""
+    lane_mask: Tensor
+    """(B, N) bool: lane nodes (A_b .. N_b - 1)."""
+    num_agents: Tensor
+    """(B,) A_b."""
+    num_nodes: Tensor
+    """(B,) N_b."""
+    adjacency: Tensor
+    """(B, S, N, N) bool symmetric: union of the edges of frames s*S .. s*S + S - 1."""
+    step_mask: Tensor
+    """(B, S, N, N) bool temporal attention mask: a node's adjacency row, or the scene's valid
+    nodes when the row is empty (canonical padding, FTGN_SPEC §2.13); padded rows likewise."""
+    step_time_s: Tensor
+    """(B, S) float32 relative time (s) of the first frame of each step."""
+    future_xy: Tensor
+    """(B, T, 2) float32 AGENT future (m, scene frame); zeros where ``has_future`` is False."""
+    has_future: Tensor
+    """(B,) bool."""
+    origin_city_xy: Tensor
+    """(B, 2) float64 city position of the scene origin."""
+    rotation_rad: Tensor
+    """(B,) float64 alpha: scene_xy = R(alpha) (city_xy - origin)."""
+    variant: Tensor
+    """(B,) augmentation variant."""
+    scene_ids: tuple[str, ...]
+
+    @property
+    def batch_size(self) -> int:
+        return int(self.node_mask.shape[0])
+
+    @property
+    def max_nodes(self) -> int:
+        return int(self.node_mask.shape[1])
+
+    def to(self, device: torch.device | str) -> Batch:
+        """The same batch with every tensor on ``device``."""
+        moved = {
+            f.name: getattr(self, f.name).to(device)
+            for f in dataclasses.fields(self)
+            if isinstance(getattr(self, f.name), Tensor)
+        }
+        return dataclasses.replace(self, **moved)
+
+    def subset(self, scenes: Tensor) -> Batch:
+        """The batch of scenes ``scenes`` (int64 (B',), in that order), re-padded to their
+        largest node count."""
+        n = int(self.num_nodes[scenes].max())
+        device = self.num_nodes.device
+        remap = torch.full((self.batch_size,), -1, dtype=torch.int64, device=device)
+        remap[scenes] = torch.arange(scenes.shape[0], device=device)
+        new_scene = remap[self.polyline_scene]
+        keep = (new_scene >= 0).nonzero().squeeze(1)
+        keep = keep[torch.argsort(new_scene[keep], stable=True)]  # grouped by new scene order
+        return Batch(
+            vectors=self.vectors[keep],
+            vector_mask=self.vector_mask[keep],
+            polyline_scene=new_scene[keep],
+            polyline_node=self.polyline_node[keep],
+            node_mask=self.node_mask[scenes, :n],
+            agent_mask=self.agent_mask[scenes, :n],
+            lane_mask=self.lane_mask[scenes, :n],
+            num_agents=self.num_agents[scenes],
+            num_nodes=self.num_nodes[scenes],
+            adjacency=self.adjacency[scenes, :, :n, :n],
+            step_mask=self.step_mask[scenes, :, :n, :n],
+            step_time_s=self.step_time_s[scenes],
+            future_xy=self.future_xy[scenes],
+            has_future=self.has_future[scenes],
+            origin_city_xy=self.origin_city_xy[scenes],
+            rotation_rad=self.rotation_rad[scenes],
+            variant=self.variant[scenes],
+            scene_ids=tuple(self.scene_ids[i] for i in scenes.tolist()),
+        )
+
+
+def _vectors(samples: list[Sample], max_vectors: int) -> tuple[np.ndarray, ...]:
+    """(P, V, C) values, (P, V) mask, (P,) scene, (P,) node."""
+    counts = np.concatenate([np.diff(s.vectors.polyline_offsets) for s in samples])
+    if counts.size and (counts.min() < 1 or counts.max() > max_vectors):
+        raise ConfigError(
+            f"every polyline needs 1..{max_vectors} vectors (obs_steps - 1), "
+            f"got {counts.min()}..{counts.max()}"
+        )
+    values = np.concatenate([s.vectors.values for s in samples])
+    p = counts.shape[0]
+    poly = np.repeat(np.arange(p), counts)
+    slot = np.arange(values.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
+    vectors = np.zeros((p, max_vectors, values.shape[1]), np.float32)
+    vectors[poly, slot] = values
+    mask = np.arange(max_vectors) < counts[:, None]
+    nodes = np.array([s.vectors.num_polylines for s in samples])
+    scene = np.repeat(np.arange(len(samples)), nodes)
+    node = np.arange(p) - np.repeat(np.cumsum(nodes) - nodes, nodes)
+    return vectors, mask, scene, node
+
+
+def _adjacency(samples: list[Sample], n: int, config: ModelConfig) -> np.ndarray:
+    """(B, S, N, N) bool symmetric step adjacency."""
+    split, steps = config.time_split_size, config.num_time_steps
+    parts = []
+    for b, s in enumerate(samples):
+        per_frame = np.diff(s.scene.edge_offsets)
+        step = np.repeat(np.arange(per_frame.shape[0]) // split, per_frame)
+        parts.append(np.stack([np.full_like(step, b), step, s.scene.edge_src, s.scene.edge_dst]))
+    bi, st, src, dst = np.concatenate(parts, axis=1).astype(np.int64)
+    adj = np.zeros((len(samples), steps, n, n), np.bool_)
+    adj[bi, st, src, dst] = True
+    adj[bi, st, dst, src] = True
+    return adj
+
+
+def _check(sample: Sample, config: ModelConfig) -> None:
+    scene = sample.scene
+    if scene.obs_time_s.shape[0] != config.obs_steps or scene.edge_offsets.shape[0] != (
+        config.obs_steps + 1
+    ):
+        raise ConfigError(
+            f"scene {scene.scene_id} has {scene.obs_time_s.shape[0]} observed frames, "
+            f"the model expects obs_steps={config.obs_steps}",
+            field="obs_steps",
+        )
+    if sample.vectors.num_polylines != scene.num_nodes:
+        raise ConfigError(f"scene {scene.scene_id}: vectors do not match the scene's nodes")
+    if sample.future_xy.shape[0] not in (0, config.future_steps):
+        raise ConfigError(
+            f"scene {scene.scene_id} has {sample.future_xy.shape[0]} future steps, "
+            f"the model expects future_steps={config.future_steps}",
+            field="future_steps",
+        )
+
+
+def collate(samples: list[Sample], config: ModelConfig) -> Batch:
+    """Pad B samples into one :class:`Batch` (see the module docstring for the layout)."""
+    if not samples:
+        raise ConfigError("cannot collate an empty batch")
+    for s in samples:
+        _check(s, config)
+    vectors, vector_mask, poly_scene, poly_node = _vectors(samples, config.max_vectors)
+    num_agents = np.array([s.scene.num_agents for s in samples], np.int64)
+    num_nodes = np.array([s.scene.num_nodes for s in samples], np.int64)
+    n = int(num_nodes.max())
+    col = np.arange(n)
+    node_mask = col < num_nodes[:, None]
+    agent_mask = col < num_agents[:, None]
+    future = np.zeros((len(samples), config.future_steps, 2), np.float32)
+    has_future = np.array([s.future_xy.shape[0] > 0 for s in samples])
+    for b in np.flatnonzero(has_future):
+        future[b] = samples[b].future_xy
+    split = config.time_split_size
+    adjacency = _adjacency(samples, n, config)
+    has_edge = adjacency.any(axis=-1, keepdims=True)
+    step_mask = np.where(has_edge, adjacency, node_mask[:, None, None, :])
+    t = torch.from_numpy
+    return Batch(
+        vectors=t(vectors),
+        vector_mask=t(vector_mask),
+        polyline_scene=t(poly_scene.astype(np.int64)),
+        polyline_node=t(poly_node.astype(np.int64)),
+        node_mask=t(node_mask),
+        agent_mask=t(agent_mask),
+        lane_mask=t(node_mask & ~agent_mask),
+        num_agents=t(num_agents),
+        num_nodes=t(num_nodes),
+        adjacency=t(adjacency),
+        step_mask=t(step_mask),
+        step_time_s=t(np.stack([s.scene.obs_time_s[::split] for s in samples]).astype(np.float32)),
+        future_xy=t(future),
+        has_future=t(has_future),
+        origin_city_xy=t(np.stack([s.scene.origin_city_xy for s in samples]).astype(np.float64)),
+        rotation_rad=t(np.array([s.scene.rotation_rad for s in samples], np.float64)),
+        variant=t(np.array([s.variant for s in samples], np.int64)),
+        scene_ids=tuple(s.scene.scene_id for s in samples),
+    )

@@ -1,0 +1,116 @@
+"""Evaluation, prediction and the constant-velocity baseline over a cache split.
+
+Metrics are argoverse-api's (``modeling.metrics``), computed in float64 on city-frame trajectories:
+predictions are mapped back with each scene's stored transform, the ground truth likewise.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+import torch
+
+from ftgn.modeling.baselines import constant_velocity_batch
+from ftgn.modeling.collate import Batch, collate
+from ftgn.modeling.data import ShardStream, make_loader
+from ftgn.modeling.metrics import MetricAccumulator, batch_metrics
+from ftgn.modeling.model import FTGN, ModelConfig
+from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.records import scene_to_city
+
+
+@dataclass(frozen=True)
+class Predictions:
+    """One batch of predictions in the city frame."""
+
+    scene_ids: tuple[str, ...]
+    trajectories: np.ndarray
+    """(B, K, T, 2) float64 city frame."""
+    probabilities: np.ndarray
+    """(B, K) float64."""
+    ground_truth: np.ndarray | None
+    """(B, T, 2) float64 city frame, None for splits without a future."""
+
+
+def city_ground_truth(batch: Batch) -> np.ndarray:
+    """(B, T, 2) float64 AGENT future mapped back to the city frame."""
+    fut = batch.future_xy.numpy().astype(np.float64)
+    origin = batch.origin_city_xy.numpy()
+    rot = batch.rotation_rad.numpy()
+    return np.stack([scene_to_city(fut[b], origin[b], float(rot[b])) for b in range(fut.shape[0])])
+
+
+def eval_loader(cache: CacheSplit, config: ModelConfig, *, batch_size: int, num_workers: int = 0):  # type: ignore[no-untyped-def]
+    """Every scene once, in cache order, unaugmented."""
+    stream = ShardStream(cache, seed=0, shuffle=False, augment=False)
+    return make_loader(stream, batch_size, num_workers, collate_fn=partial(collate, config=config))
+
+
+@torch.no_grad()
+def predict(
+    model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
+    max_scenes: int | None = None, device: str = "cpu",
+) -> Iterator[Predictions]:  # fmt: skip
+    """Predictions for every scene of ``cache`` (or the first ``max_scenes``)."""
+    was_training = model.training
+    model.eval()
+    seen = 0
+    try:
+        for batch in eval_loader(
+            cache, model.config, batch_size=batch_size, num_workers=num_workers
+        ):
+            out = model(batch.to(device))
+            gt = city_ground_truth(batch) if bool(batch.has_future.all()) else None
+            yield Predictions(
+                scene_ids=batch.scene_ids,
+                trajectories=out.city_trajectories(batch),
+                probabilities=out.probabilities.double().cpu().numpy(),
+                ground_truth=gt,
+            )
+            seen += batch.batch_size
+            if max_scenes is not None and seen >= max_scenes:
+                break
+    finally:
+        model.train(was_training)
+
+
+def evaluate(
+    model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
+    max_scenes: int | None = None, device: str = "cpu",
+    on_batch: Callable[[int], None] | None = None,
+) -> dict[str, float]:  # fmt: skip
+    """minADE/minFDE/MR/brier-minFDE (K = the model's modes) over a split with a future."""
+    acc = MetricAccumulator()
+    cfg = model.config
+    for p in predict(model, cache, batch_size=batch_size, num_workers=num_workers,
+                     max_scenes=max_scenes, device=device):  # fmt: skip
+        if p.ground_truth is None:
+            raise ValueError(f"split {cache.split!r} has no ground truth to evaluate against")
+        acc.update(
+            batch_metrics(p.trajectories, p.ground_truth, p.probabilities,
+                          max_guesses=cfg.num_modes, horizon=cfg.future_steps)
+        )  # fmt: skip
+        if on_batch:
+            on_batch(len(p.scene_ids))
+    return acc.compute()
+
+
+def constant_velocity_metrics(
+    cache: CacheSplit, *, future_steps: int = 30, max_scenes: int | None = None
+) -> dict[str, float]:
+    """The constant-velocity baseline (K = 1) on the same scenes, in the city frame."""
+    acc = MetricAccumulator()
+    n = len(cache) if max_scenes is None else min(max_scenes, len(cache))
+    for lo in range(0, n, 256):
+        scenes = [cache.scene(i) for i in range(lo, min(lo + 256, n))]
+        obs = np.stack([s.agent_points(0).astype(np.float64) for s in scenes])
+        times = np.stack([s.obs_time_s.astype(np.float64) for s in scenes])
+        pred = constant_velocity_batch(obs, future_steps, obs_time_s=times)
+        city_pred = np.stack([s.to_city(p) for s, p in zip(scenes, pred, strict=True)])
+        city_gt = np.stack([s.to_city(s.future_xy) for s in scenes])
+        acc.update(batch_metrics(city_pred[:, None], city_gt, None, max_guesses=1,
+                                 horizon=future_steps))  # fmt: skip
+    return acc.compute()

@@ -1,0 +1,137 @@
+"""FTGN: VectorNet -> temporal graph + memories -> agent/map features -> goal or regression head.
+
+Read top to bottom with FTGN_SPEC §2. Every stage runs on a whole padded (sub-)batch at once
+(no loop over scenes) under canonical padding semantics (§2.13): a scene's outputs do not depend
+on the rest of its batch, so a batch may run as a few size buckets (:mod:`.buckets`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from ftgn.modeling.losses import ftgn_loss, score_logits
+from ftgn.modeling.model.buckets import inverse_order, size_buckets
+from ftgn.modeling.model.config import ModelConfig
+from ftgn.modeling.model.context import AgentContext
+from ftgn.modeling.model.goals import GoalHead
+from ftgn.modeling.model.heads import RegressionHead
+from ftgn.modeling.model.memory import SceneMemoryEncoder
+from ftgn.modeling.model.temporal import NodeIndex, TemporalGraph
+from ftgn.modeling.model.vectornet import VectorNet
+
+if TYPE_CHECKING:
+    from ftgn.modeling.collate import Batch
+
+
+@dataclass(frozen=True, eq=False)
+class ModelOutput:
+    trajectories: Tensor
+    """(B, K, T, 2) float32 predicted AGENT futures (m, scene frame)."""
+    logits: Tensor
+    """(B, K) raw scores (goal scorer or regression logits)."""
+    probabilities: Tensor
+    """(B, K) softmax(logits / T) in eval mode; training: softmax of the loss's logits."""
+    goals: Tensor
+    """(B, K, 2) refined goals (goal head) or the trajectories' last points (regression head)."""
+    proposals: Tensor | None
+    """(B, K, 2) unrefined goal proposals; None for the regression head."""
+
+    def city_trajectories(self, batch: Batch) -> np.ndarray:
+        """(B, K, T, 2) float64 trajectories in the city frame (inverse of the normalization)."""
+        xy = self.trajectories.detach().cpu().numpy().astype(np.float64)
+        rot = batch.rotation_rad.cpu().numpy()
+        c, s = np.cos(rot), np.sin(rot)
+        r = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (B, 2, 2) R(alpha)
+        origin = batch.origin_city_xy.cpu().numpy()
+        return np.einsum("bktj,bji->bkti", xy, r) + origin[:, None, None, :]
+
+
+class FTGN(nn.Module):
+    """The full model; which parts run is decided by the config's switches."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        h = config.hidden
+        self.config = config
+        self.vectornet = VectorNet(h, key_bias=config.key_bias)
+        self.memory = SceneMemoryEncoder(h, key_bias=config.key_bias)
+        self.temporal = TemporalGraph(config)
+        self.context = AgentContext(config)
+        self.head: GoalHead | RegressionHead = (
+            GoalHead(config) if config.goal_pred else RegressionHead(config)
+        )
+
+    @staticmethod
+    def node_index(batch: Batch) -> NodeIndex:
+        rows = batch.agent_mask.reshape(-1).nonzero().squeeze(1)
+        return NodeIndex(
+            node_mask=batch.node_mask,
+            key_mask=batch.node_mask[:, None, None, :],
+            agent_rows=rows,
+            agent_scene=rows // batch.max_nodes,
+        )
+
+    def forward(self, batch: Batch) -> ModelOutput:
+        """All outputs in batch order; the batch runs as size buckets (see :mod:`.buckets`)."""
+        groups = size_buckets(batch.num_nodes, self.config.size_buckets, self.config.hidden)
+        if len(groups) == 1:
+            return self._forward(batch)
+        parts = [self._forward(batch.subset(g)) for g in groups]
+        inv = inverse_order(groups)
+
+        def merge(name: str) -> Tensor:
+            return torch.cat([getattr(p, name) for p in parts])[inv]
+
+        return ModelOutput(
+            trajectories=merge("trajectories"),
+            logits=merge("logits"),
+            probabilities=merge("probabilities"),
+            goals=merge("goals"),
+            proposals=merge("proposals") if parts[0].proposals is not None else None,
+        )
+
+    def _forward(self, batch: Batch) -> ModelOutput:
+        """The model on one padded (sub-)batch."""
+        cfg = self.config
+        b, n = batch.node_mask.shape
+        index = self.node_index(batch)
+        slot = batch.polyline_scene * n + batch.polyline_node
+        g = self.vectornet(batch.vectors, batch.vector_mask, slot, b * n, index.key_mask)
+        need_m = cfg.goal_pred  # the map feature uses m_T (m_0 without scene memory)
+        if cfg.tg:
+            state = self.temporal(g, batch.step_mask, batch.step_time_s, index, self.memory, need_m)
+            x_t, h_seq, m = state.x, state.h_seq, state.m
+        else:
+            x_t, h_seq = g, None
+            m = self.memory(g, index.key_mask, batch.node_mask) if need_m else None
+        a = self.context.agent_feature(x_t, g, m, h_seq, batch.node_mask, batch.lane_mask)
+        if isinstance(self.head, GoalHead):
+            assert m is not None
+            f_map = self.context.map_feature(x_t, m, batch.lane_mask)
+            goal = self.head(a, f_map, x_t, batch.node_mask)
+            return self._output(goal.trajectories, goal.logits, goal.goals, goal.proposals)
+        trajectories, logits = self.head(a)
+        return self._output(trajectories, logits, trajectories[:, :, -1], None)
+
+    def _output(
+        self, trajectories: Tensor, logits: Tensor, goals: Tensor, proposals: Tensor | None
+    ) -> ModelOutput:
+        probabilities = score_logits(logits, self.config, training=self.training).softmax(dim=-1)
+        return ModelOutput(trajectories, logits, probabilities, goals, proposals)
+
+    def loss(self, batch: Batch, output: ModelOutput) -> dict[str, Tensor]:
+        """Loss terms and their sum ``total`` (FTGN_SPEC §3.1); see :mod:`ftgn.modeling.losses`."""
+        return ftgn_loss(output, batch, self.config)
+
+
+def build_model(config: ModelConfig) -> FTGN:
+    return FTGN(config)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

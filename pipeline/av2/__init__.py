@@ -1,0 +1,1 @@
+"""Argoverse 2 motion-forecasting input: scenario parquet files and their local vector maps."""

@@ -1,0 +1,299 @@
+"""Argoverse 2 scenario parquet (``scenario_<id>.parquet``) → validated :class:`RawSequence`.
+
+Columns and their type families come from ``schemas/av2_scenario.json``; only the required
+columns are read. Row numbers in messages are 0-based table rows. A scenario's timestamps are
+``linspace(start_timestamp, end_timestamp, num_timestamps)`` (ns), as the release defines them.
+
+Track order (deterministic): the focal track (AGENT), the ego track ``"AV"`` (AV), then every
+other track (OTHERS) by first appearance: ascending first timestep, ties broken by the position
+of the track's first row in the file. Each track keeps its AV2 ``object_type`` and
+``object_category`` as :class:`ObjectType` / :class:`TrackCategory` codes.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.errors import ScenarioFormatError, SequenceError
+from ftgn.pipeline.records import AgentKind, ObjectType, RawSequence, TrackCategory
+from ftgn.schemas import load_schema
+
+_SCHEMA = load_schema("av2_scenario")
+REQUIRED: tuple[str, ...] = tuple(c["name"] for c in _SCHEMA["columns"] if c["required"])
+KINDS: dict[str, str] = {c["name"]: c["kind"] for c in _SCHEMA["columns"]}
+AV_TRACK_ID: str = _SCHEMA["av_track_id"]
+SCENARIO_FILE = re.compile(r"^scenario_(?P<id>.+)\.parquet$")
+OBJECT_TYPES: dict[str, int] = {t.name.lower(): int(t) for t in ObjectType}
+NS_PER_S = 1e9
+
+_KIND_TEST = {
+    "bool": pa.types.is_boolean,
+    "int": pa.types.is_integer,
+    "float": pa.types.is_floating,
+    "string": lambda t: pa.types.is_string(t) or pa.types.is_large_string(t),
+}
+_KIND_WORD = {"bool": "a boolean", "int": "an integer", "float": "a float", "string": "a string"}
+
+
+def _type_ok(kind: str, dtype: pa.DataType) -> bool:
+    if pa.types.is_dictionary(dtype):  # pandas categoricals round-trip as dictionaries
+        dtype = dtype.value_type
+    return bool(_KIND_TEST[kind](dtype))
+
+
+def _column(table: pa.Table, name: str) -> np.ndarray:
+    col = table.column(name)
+    if pa.types.is_dictionary(col.type):
+        col = pc.cast(col, col.type.value_type)
+    out = col.to_numpy()
+    kind = KINDS[name]
+    if kind == "int":
+        return out.astype(np.int64)
+    if kind == "float":
+        return out.astype(np.float64)
+    return out
+
+
+def read_scenario_table(path: str | Path) -> dict[str, np.ndarray]:
+    """The required columns of one scenario file as numpy arrays; typed errors for unreadable
+    files, missing columns, wrong types and nulls."""
+    p = Path(path)
+    expected = f"expected an Argoverse 2 scenario parquet with columns {list(REQUIRED)}"
+    try:
+        pf = pq.ParquetFile(p)
+        schema = pf.schema_arrow
+    except FileNotFoundError:
+        raise ScenarioFormatError("file not found", path=p) from None
+    except (OSError, pa.ArrowException) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ScenarioFormatError(
+            f"not a readable parquet file ({first}); {expected}", path=p
+        ) from None
+    missing = [c for c in REQUIRED if c not in schema.names]
+    if missing:
+        raise ScenarioFormatError(
+            f"missing columns {missing}; {expected}", path=p, field=missing[0]
+        )
+    for name in REQUIRED:
+        dtype = schema.field(name).type
+        if not _type_ok(KINDS[name], dtype):
+            raise ScenarioFormatError(
+                f"column type {dtype}; expected {_KIND_WORD[KINDS[name]]} column",
+                path=p, field=name,
+            )  # fmt: skip
+    try:
+        table = pf.read(columns=list(REQUIRED))
+    except (OSError, pa.ArrowException) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ScenarioFormatError(f"truncated or corrupt parquet ({first})", path=p) from None
+    if table.num_rows == 0:
+        raise ScenarioFormatError("no rows; expected one row per (track, timestep)", path=p)
+    for name in REQUIRED:
+        col = table.column(name)
+        if col.null_count:
+            i = int(np.argmax(col.is_null().to_numpy(zero_copy_only=False)))
+            raise ScenarioFormatError(
+                f"null value; expected {_KIND_WORD[KINDS[name]]}", path=p, row=i, field=name
+            )
+    return {name: _column(table, name) for name in REQUIRED}
+
+
+def _constant(cols: dict[str, np.ndarray], name: str, path: Path) -> Any:
+    """The one value a scenario-level column repeats on every row."""
+    col = cols[name]
+    differs = col != col[0]
+    if differs.any():
+        i = int(np.argmax(differs))
+        raise SequenceError(
+            f"value {col[i]!r} differs from row 0's {col[0]!r}; expected one value per scenario",
+            path=path, row=i, field=name,
+        )  # fmt: skip
+    return col[0]
+
+
+def _frame_times(
+    cols: dict[str, np.ndarray], expected_steps: int, test: bool, cfg: SceneConfig, path: Path
+) -> tuple[float, np.ndarray]:
+    """(start time in s, (expected_steps,) relative time of each frame in s)."""
+    start_ns = float(_constant(cols, "start_timestamp", path))
+    end_ns = float(_constant(cols, "end_timestamp", path))
+    n = int(_constant(cols, "num_timestamps", path))
+    if n < expected_steps or (n != expected_steps and not test):
+        raise SequenceError(
+            f"num_timestamps {n}; expected {expected_steps} for this split",
+            path=path, field="num_timestamps",
+        )  # fmt: skip
+    if not (np.isfinite(start_ns) and np.isfinite(end_ns)):
+        raise SequenceError(
+            f"timestamps {start_ns!r} .. {end_ns!r}; expected finite values (ns)",
+            path=path, field="start_timestamp",
+        )  # fmt: skip
+    span_s = (end_ns - start_ns) / NS_PER_S
+    want_s = (n - 1) * cfg.frame_period_s
+    if abs(span_s - want_s) > cfg.timestamp_jitter_s:
+        raise SequenceError(
+            f"{n} timestamps span {span_s:.4f} s; expected {want_s:g} s ± "
+            f"{cfg.timestamp_jitter_s:g} s ({cfg.frame_rate_hz:g} Hz)",
+            path=path, field="end_timestamp",
+        )  # fmt: skip
+    return start_ns / NS_PER_S, np.linspace(0.0, span_s, n)[:expected_steps]
+
+
+def _first_bad(mask: np.ndarray) -> int:
+    return int(np.argmax(mask))
+
+
+def parse_scenario(
+    cols: dict[str, np.ndarray], path: str | Path, split: str, config: SceneConfig
+) -> RawSequence:
+    """Validate the semantics of one scenario table and group its rows into ordered tracks."""
+    p = Path(path)
+    cfg = config.for_split(split)
+    expected_steps, obs = cfg.total_steps, cfg.obs_steps
+    scenario_id = str(_constant(cols, "scenario_id", p))
+    m = SCENARIO_FILE.match(p.name)
+    if m and m.group("id") != scenario_id:
+        raise SequenceError(
+            f"scenario_id {scenario_id!r}; expected {m.group('id')!r} from the file name",
+            path=p, field="scenario_id",
+        )  # fmt: skip
+    city = str(_constant(cols, "city", p))
+    if city not in cfg.cities:
+        raise SequenceError(
+            f"city {city!r}; expected one of {list(cfg.cities)}", path=p, field="city"
+        )
+    focal = str(_constant(cols, "focal_track_id", p))
+    start_s, frame_time_s = _frame_times(cols, expected_steps, split.startswith("test"), cfg, p)
+
+    x, y = cols["position_x"], cols["position_y"]
+    for name, col in (("position_x", x), ("position_y", y)):
+        bad = ~np.isfinite(col)
+        if bad.any():
+            i = _first_bad(bad)
+            raise ScenarioFormatError(
+                f"value {float(col[i])!r} is not finite; expected a finite float (m)",
+                path=p, row=i, field=name,
+            )  # fmt: skip
+    step = cols["timestep"]
+    bad = (step < 0) | (step >= expected_steps)
+    if bad.any():
+        i = _first_bad(bad)
+        raise SequenceError(
+            f"timestep {int(step[i])}; expected 0..{expected_steps - 1} for this split",
+            path=p, row=i, field="timestep",
+        )  # fmt: skip
+    bad = cols["observed"].astype(bool) != (step < obs)
+    if bad.any():
+        i = _first_bad(bad)
+        raise SequenceError(
+            f"observed={bool(cols['observed'][i])} at timestep {int(step[i])}; expected observed "
+            f"exactly at timesteps 0..{obs - 1} (obs_steps {obs})",
+            path=p, row=i, field="observed",
+        )  # fmt: skip
+    obj = cols["object_type"]
+    type_code = np.full(obj.shape[0], -1, np.int8)
+    for name, code in OBJECT_TYPES.items():
+        type_code[obj == name] = code
+    if (type_code < 0).any():
+        i = _first_bad(type_code < 0)
+        raise SequenceError(
+            f"unknown object_type {obj[i]!r}; expected one of {list(OBJECT_TYPES)}",
+            path=p, row=i, field="object_type",
+        )  # fmt: skip
+    category = cols["object_category"]
+    bad = ~np.isin(category, [int(c) for c in TrackCategory])
+    if bad.any():
+        i = _first_bad(bad)
+        raise SequenceError(
+            f"unknown object_category {int(category[i])}; expected one of "
+            f"{ {c.name: int(c) for c in TrackCategory} }",
+            path=p, row=i, field="object_category",
+        )  # fmt: skip
+
+    # Track codes in order of first appearance in the file.
+    ids = cols["track_id"]
+    seen: dict[str, int] = {}
+    code = np.fromiter((seen.setdefault(t, len(seen)) for t in ids.tolist()), np.int64, len(ids))
+    ntracks = len(seen)
+    first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(ntracks))
+    for name, values in (("object_type", type_code), ("object_category", category)):
+        mixed = values != values[first_row][code]
+        if mixed.any():
+            i = _first_bad(mixed)
+            raise SequenceError(
+                f"track {ids[i]!r} changes {name}; expected one value per track",
+                path=p, row=i, field=name,
+            )  # fmt: skip
+    if focal not in seen:
+        raise SequenceError(
+            f"focal track {focal!r} has no rows; expected focal_track_id to name a track",
+            path=p, field="focal_track_id",
+        )  # fmt: skip
+    if focal == AV_TRACK_ID or AV_TRACK_ID not in seen:
+        why = "is the focal track" if focal == AV_TRACK_ID else "has no rows"
+        raise SequenceError(
+            f"track {AV_TRACK_ID!r} {why}; expected the ego vehicle's own track",
+            path=p, field="track_id",
+        )  # fmt: skip
+    kind = np.full(ntracks, AgentKind.OTHERS, np.int8)
+    kind[seen[focal]] = AgentKind.AGENT
+    kind[seen[AV_TRACK_ID]] = AgentKind.AV
+    first_step = np.full(ntracks, np.iinfo(np.int64).max, np.int64)
+    np.minimum.at(first_step, code, step)
+    order = np.lexsort((first_row, first_step, kind))
+    rank = np.empty(ntracks, np.int64)
+    rank[order] = np.arange(ntracks)
+    row_rank = rank[code]
+    rows = np.lexsort((step, row_rank))
+    sorted_rank, sorted_step = row_rank[rows], step[rows]
+    dup = (np.diff(sorted_rank) == 0) & (np.diff(sorted_step) == 0)
+    if dup.any():
+        i = int(rows[_first_bad(dup) + 1])
+        raise SequenceError(
+            f"duplicate row for track {ids[i]!r} at timestep {int(step[i])}; expected one row "
+            "per (track_id, timestep)",
+            path=p, row=i, field="track_id",
+        )  # fmt: skip
+    counts = np.bincount(sorted_rank, minlength=ntracks)
+    offsets = np.zeros(ntracks + 1, np.int32)
+    np.cumsum(counts, out=offsets[1:])
+    agent_steps = sorted_step[offsets[0] : offsets[1]]
+    if agent_steps.shape[0] != expected_steps:
+        have = np.zeros(expected_steps, bool)
+        have[agent_steps] = True
+        missing = np.flatnonzero(~have)
+        raise SequenceError(
+            f"focal track {focal!r} has no row at timestep(s) {missing[:5].tolist()}; expected a "
+            f"row at each of the {expected_steps} steps",
+            path=p, field="focal_track_id",
+        )  # fmt: skip
+    if not (sorted_step[offsets[1] : offsets[2]] < obs).any():
+        raise SequenceError(
+            f"track {AV_TRACK_ID!r} is not observed in the observation window", path=p
+        )
+    return RawSequence(
+        sequence_id=scenario_id,
+        city=city,
+        start_timestamp_s=start_s,
+        frame_time_s=frame_time_s,
+        track_ids=tuple(str(t) for t in np.array(list(seen), dtype=object)[order]),
+        track_kind=kind[order],
+        track_offsets=offsets,
+        frame=sorted_step.astype(np.int16),
+        city_xy=np.stack([x[rows], y[rows]], axis=1),
+        track_object_type=type_code[first_row][order],
+        track_category=category[first_row][order].astype(np.int8),
+    )
+
+
+def read_scenario(path: str | Path, split: str, config: SceneConfig) -> RawSequence:
+    """Read and validate one AV2 scenario. ``split`` decides the expected step count."""
+    return parse_scenario(read_scenario_table(path), path, split, config)

@@ -1,0 +1,148 @@
+"""Engines that run ``build-cache`` shard tasks: the local process pool, or a Ray cluster.
+
+An engine is a *runner* for :func:`ftgn.pipeline.cache.build.build_cache`: it takes the shard
+tasks still to build and yields one :class:`ShardResult` per task as each completes. Planning,
+resume (reusing intact shards), the lock and the manifest stay in ``build_cache``; every engine
+calls the same :func:`build_shard`, so every engine writes the same bytes.
+
+:func:`run_ray` runs one Ray actor per worker. Each actor parses the vector maps once, in its
+constructor, and then builds whole shards; Ray's ``ActorPool`` hands the next task to whichever
+actor is free. Tasks carry file paths, not data: on a cluster the raw files, the maps and the cache
+root must be visible at the same paths on every node (a shared filesystem; see docs/SCALING.md).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import socket
+from collections.abc import Callable, Iterator, Sequence
+from functools import partial
+from typing import Any
+
+from ftgn.pipeline.cache import build
+from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache.build import ShardResult, ShardTask, run_local
+from ftgn.pipeline.errors import CacheError, ConfigError, FtgnError, MapError
+
+ENGINES = ("local", "ray")
+RAY_INSTALL_HINT = "Ray is not installed; pip install 'ftgn[ray]' (or pip install 'ray[default]')"
+ACTOR_RETRIES = 2
+"""Restarts of a dead actor (node lost, OOM kill) and retries of its task: a shard task is
+idempotent (temporary name, rename at the end), so running it again is safe."""
+
+
+def import_ray() -> Any:
+    """The ``ray`` module, or a :class:`ConfigError` that says how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError(RAY_INSTALL_HINT, field="engine") from None
+    return ray
+
+
+class ShardBuilder:
+    """A Ray actor's body: the worker-process state of the local engine, set up once."""
+
+    def __init__(self, map_files: dict[str, str], max_points: int) -> None:
+        build._init_worker(map_files, max_points)
+        assert build._MAPS is not None
+        for city in build._MAPS:  # parse every map now, once per actor process
+            with contextlib.suppress(MapError):  # kept: that city's scenes are quarantined
+                build._MAPS[city]
+
+    def describe(self) -> tuple[str, str]:
+        """(host name, ftgn code version) of this actor's process."""
+        return socket.gethostname(), mf.code_version()
+
+    def build(self, task: ShardTask) -> ShardResult:
+        return build.build_shard(task)
+
+
+def check_code_versions(found: Sequence[tuple[str, str]], expected: str) -> None:
+    """A node whose ftgn differs from the driver's would write other bytes under the same
+    version id: refuse the build, naming the nodes."""
+    bad = sorted({host for host, code in found if code != expected})
+    if bad:
+        versions = sorted({code for _, code in found if code != expected})
+        raise ConfigError(
+            f"node(s) {', '.join(bad)} run ftgn code version {', '.join(versions)}, the driver "
+            f"{expected}; install the same ftgn on every node",
+            field="engine",
+        )
+
+
+def connect_ray(address: str | None, workers: int) -> tuple[Any, bool]:
+    """(ray, started): attach to the cluster at ``address`` ("auto", "HOST:6379",
+    "ray://HOST:10001"), or start a private local instance of ``workers`` CPUs when it is None.
+    ``started`` says whether this call initialized Ray (and so should shut it down)."""
+    ray = import_ray()
+    if ray.is_initialized():
+        return ray, False
+    quiet: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
+    try:
+        if address is None:
+            ray.init(address="local", num_cpus=max(workers, 1), include_dashboard=False, **quiet)
+        else:
+            ray.init(address=address, **quiet)
+    except ConnectionError as exc:
+        raise ConfigError(f"cannot reach the Ray cluster at {address!r} ({exc})") from None
+    return ray, True
+
+
+def run_ray(
+    tasks: Sequence[ShardTask], workers: int, map_files: dict[str, str], max_points: int,
+    address: str | None = None, actors: int | None = None,
+) -> Iterator[ShardResult]:  # fmt: skip
+    """Run shard tasks on Ray actors; results in completion order.
+
+    ``address``: None starts a local Ray instance of ``workers`` CPUs; otherwise the cluster to
+    attach to (``"auto"`` finds the one ``ray start`` began on this node). ``actors``: how many
+    actors (one CPU each); default ``workers``; 0 means one per CPU of the cluster. At most one
+    actor per cluster CPU is started (an actor that cannot be placed would hold its tasks forever).
+    An already initialized Ray (``ray.init`` by the caller) is used as it is and left running.
+    """
+    if not tasks:
+        return
+    ray, started = connect_ray(address, workers)
+    try:
+        from ray.util import ActorPool
+
+        cpus = max(int(ray.cluster_resources().get("CPU", 1)), 1)
+        wanted = workers if actors is None else actors
+        n = min(wanted if wanted > 0 else cpus, cpus, len(tasks))
+        remote = ray.remote(num_cpus=1, max_restarts=ACTOR_RETRIES, max_task_retries=ACTOR_RETRIES)
+        handles = [remote(ShardBuilder).remote(map_files, max_points) for _ in range(n)]
+        try:
+            check_code_versions(ray.get([h.describe.remote() for h in handles]), mf.code_version())
+            pool = ActorPool(handles)
+            yield from pool.map_unordered(lambda a, t: a.build.remote(t), list(tasks))
+        except ray.exceptions.RayTaskError as exc:
+            if isinstance(exc.cause, FtgnError):  # as the local engine raises it: one clear line
+                raise exc.cause from None
+            raise
+        except ray.exceptions.RayActorError:
+            raise CacheError(
+                f"a Ray worker died {ACTOR_RETRIES + 1} times (node lost, killed, or out of "
+                "memory); rerun to resume"
+            ) from None
+        finally:
+            for h in handles:
+                ray.kill(h)
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def get_runner(
+    engine: str, *, address: str | None = None, actors: int | None = None
+) -> Callable[..., Iterator[ShardResult]]:
+    """The runner for ``build_cache(..., runner=...)`` of an engine name (``ENGINES``)."""
+    if engine == "local":
+        if address is not None:
+            raise ConfigError("--address is for --engine ray", field="address")
+        return run_local
+    if engine == "ray":
+        import_ray()  # fail before planning (hashing every input) when Ray is missing
+        return partial(run_ray, address=address, actors=actors)
+    raise ConfigError(f"unknown engine {engine!r}; expected one of {', '.join(ENGINES)}")

@@ -1,0 +1,171 @@
+"""Engine conformance: every build-cache engine writes the same bytes, resumes and quarantines alike.
+
+The Ray cases start Ray locally with 2 CPUs (once per module) and skip, saying why, when Ray is not
+installed (``pip install '.[ray]'``).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from ftgn.cli.prep import app
+from ftgn.pipeline.cache import engines
+from ftgn.pipeline.cache.build import BuildReport, ShardResult, build_cache, plan_build, run_local
+from ftgn.pipeline.config import AugmentConfig, CacheConfig
+from ftgn.pipeline.errors import ConfigError
+
+CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
+BAD_FILE = "train/data/bad.csv"
+
+
+def version_files(version_root: Path) -> dict[str, bytes]:
+    """Every file of a version except the lock, by relative path."""
+    return {
+        p.relative_to(version_root).as_posix(): p.read_bytes()
+        for p in sorted(version_root.rglob("*"))
+        if p.is_file() and p.name != ".lock"
+    }
+
+
+@pytest.fixture(scope="module")
+def raw(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The synthetic dataset plus one malformed file, so quarantine is part of the conformance."""
+    out = tmp_path_factory.mktemp("engines") / "raw"
+    shutil.copytree(synth_raw, out)
+    (out / BAD_FILE).write_text("TIMESTAMP,TRACK_ID\n")
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(raw: Path, tmp_path_factory: pytest.TempPathFactory) -> BuildReport:
+    """The local engine with one worker: the bytes every engine must write."""
+    root = tmp_path_factory.mktemp("reference")
+    return build_cache(raw, raw / "map_files", root, workers=1, config=CFG)
+
+
+@pytest.fixture(scope="module")
+def ray_session() -> Iterator[str]:
+    """A local Ray instance of 2 CPUs for this module; yields its address."""
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install '.[ray]')")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        yield ray.get_runtime_context().gcs_address
+    finally:
+        ray.shutdown()
+
+
+@pytest.fixture(params=["local", "ray"])
+def runner(request: pytest.FixtureRequest) -> Callable[..., Iterator[ShardResult]]:
+    """Each engine's runner, as ``build_cache(..., runner=...)`` takes it."""
+    if request.param == "ray":
+        request.getfixturevalue("ray_session")
+        return engines.run_ray
+    return run_local
+
+
+def test_same_bytes_version_and_quarantine(
+    runner, raw: Path, reference: BuildReport, tmp_path
+) -> None:
+    seen: list[ShardResult] = []
+    report = build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=runner,
+                         on_shard=seen.append)  # fmt: skip
+    assert report.version_id == reference.version_id
+    assert version_files(report.version_root) == version_files(reference.version_root)
+    assert [q["file"] for q in report.quarantined] == [BAD_FILE]
+    plan = plan_build(raw, raw / "map_files", tmp_path, None, CFG)
+    assert sorted((r.split, r.index) for r in seen) == sorted(
+        (t.split, t.index) for t in plan.tasks
+    )
+    again = build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=runner)
+    assert again.up_to_date and all(r.reused for r in again.results)
+
+
+def test_resume_after_an_interrupted_build(
+    runner, raw: Path, reference: BuildReport, tmp_path
+) -> None:
+    def interrupted(*args, **kw):  # type: ignore[no-untyped-def]
+        results = runner(*args, **kw)
+        for _ in range(2):
+            yield next(results)
+        results.close()  # stops the engine with other shards in flight
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=interrupted)
+    vroot = tmp_path / reference.version_root.name
+    assert not (vroot / "manifest.json").exists()
+    resumed = build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=runner)
+    assert sum(r.reused for r in resumed.results) >= 2
+    assert version_files(resumed.version_root) == version_files(reference.version_root)
+    assert not list(resumed.version_root.rglob("*.incomplete-*"))
+
+
+def test_broken_map_quarantines_its_city_alike(runner, raw: Path, tmp_path) -> None:
+    """A truncated map: that city's scenes are quarantined, the other city's build, on any engine
+    (an actor parses the maps when it starts and must not die of a broken one)."""
+    broken = tmp_path / "raw"
+    shutil.copytree(raw, broken)
+    (pit,) = (broken / "map_files").glob("*_PIT_*.xml")
+    pit.write_bytes(pit.read_bytes()[:500])
+    ref = build_cache(broken, broken / "map_files", tmp_path / "ref", workers=1, config=CFG)
+    report = build_cache(broken, broken / "map_files", tmp_path / "c", workers=2, config=CFG,
+                         runner=runner)  # fmt: skip
+    kinds = {q["kind"] for q in report.quarantined if q["file"] != BAD_FILE}
+    assert kinds == {"MapError"} and report.scenes > 0
+    assert version_files(report.version_root) == version_files(ref.version_root)
+
+
+def test_more_actors_than_cpus_are_capped(ray_session: str, raw: Path, tmp_path) -> None:
+    plan = plan_build(raw, raw / "map_files", tmp_path, ["train"], CFG)
+    results = list(engines.run_ray(plan.tasks, 2, plan.map_files, CFG.scene.max_lane_points,
+                                   actors=16))  # fmt: skip
+    assert sorted(r.index for r in results) == [t.index for t in plan.tasks]
+
+
+def test_other_code_version_on_a_node_is_refused() -> None:
+    found = [("node-a", "0.1.0+aaa"), ("node-b", "0.1.0+bbb"), ("node-c", "0.1.0+aaa")]
+    with pytest.raises(ConfigError, match=r"node\(s\) node-b run ftgn code version 0.1.0\+bbb"):
+        engines.check_code_versions(found, "0.1.0+aaa")
+    engines.check_code_versions(found[:1], "0.1.0+aaa")
+
+
+def test_cli_ray_engine_on_a_running_cluster(
+    ray_session: str, raw: Path, reference: BuildReport, tmp_path
+) -> None:
+    """The installed entry point, in a fresh process, attaching to the module's cluster."""
+    exe = Path(sys.executable).with_name("ftgn-prep")
+    cmd = [str(exe), "build-cache", str(raw), "--maps", str(raw / "map_files"), "--out", str(tmp_path),
+           "--scenes-per-shard", "6", "--augment-variants", "2", "--engine", "ray",
+           "--address", ray_session]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "built" in res.stdout and "1 file(s) quarantined" in res.stdout
+    built = tmp_path / reference.version_root.name
+    assert version_files(built) == version_files(reference.version_root)
+
+
+def test_missing_ray_fails_with_the_install_command(monkeypatch, raw: Path, tmp_path) -> None:
+    monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` raise ImportError
+    with pytest.raises(ConfigError, match=r"pip install 'ftgn\[ray\]'"):
+        engines.get_runner("ray")
+    res = CliRunner().invoke(app, ["build-cache", str(raw), "--maps", str(raw / "map_files"),
+                                   "--out", str(tmp_path), "--engine", "ray"])  # fmt: skip
+    assert res.exit_code == 2 and "pip install 'ftgn[ray]'" in res.output
+    assert not list(tmp_path.iterdir())  # refused before any work
+
+
+@pytest.mark.parametrize(
+    ("engine", "address", "match"),
+    [("spark", None, "unknown engine 'spark'"), ("local", "auto", "--address is for --engine ray")],
+    ids=["unknown-engine", "address-without-ray"],
+)
+def test_engine_options_are_checked(engine: str, address: str | None, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        engines.get_runner(engine, address=address)

@@ -1,0 +1,300 @@
+"""One conformance suite that every input format passes (AV1 CSV and AV2 parquet readers).
+
+Each case is a raw folder in its release layout: AV1 via the tiny fixtures and the synthetic
+data set, AV2 via the real sample in ../shared/data (skipped when absent). The same checks run on
+each: the reader's track order, the scene invariants (origin and heading, inverse transform,
+agent order, lanes, edges against the brute-force rule), raw → cache → scene equals the
+in-memory build, and bad inputs (empty, truncated, missing a column) fail with the format's
+typed error naming the file and are quarantined by build-cache.
+"""
+
+from __future__ import annotations
+
+import io
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pyarrow.parquet as pq
+import pytest
+from test_scene import check_edges
+
+from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.av2.scenario import read_scenario
+from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.verify import verify_cache
+from ftgn.pipeline.config import CacheConfig, SceneConfig, av2_scene_config
+from ftgn.pipeline.errors import CsvFormatError, InputError, ScenarioFormatError
+from ftgn.pipeline.formats import InputFormat, get_format
+from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
+
+AV2_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
+MAX_INPUTS = 8
+"""Inputs per case that the per-scene checks visit (the synthetic set has 40)."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One raw folder of one format, and what the suite needs to know about the format."""
+
+    name: str
+    format: str
+    raw: Path
+    maps: Path | None
+    scene: SceneConfig
+    read_raw: Callable[[Path, str, SceneConfig], RawSequence]
+    format_error: type[InputError]
+    """The format's error for a file that does not match its table schema."""
+    add_input: Callable[[Path, str, bytes], Path]
+    """(raw root, name, content) → path of a new train input with that content (layout kept)."""
+    drop_column: Callable[[bytes], bytes]
+    """A good input's bytes → the same table without a required column."""
+
+    @property
+    def fmt(self) -> InputFormat:
+        return get_format(self.format)
+
+    @property
+    def cache_config(self) -> CacheConfig:
+        return CacheConfig(format=self.format, scene=self.scene)
+
+    def city_maps(self) -> MapStore:
+        return MapStore.from_dir(self.maps) if self.maps else MapStore({})
+
+    def inputs(self) -> list[tuple[str, Path]]:
+        found = self.fmt.discover(self.raw, None)
+        return [(split, p) for split, files in sorted(found.items()) for p in files]
+
+
+# ----------------------------------------------------------------------------- the cases
+
+
+def _av1_add(raw: Path, name: str, data: bytes) -> Path:
+    path = raw / "train" / "data" / f"{name}.csv"
+    path.write_bytes(data)
+    return path
+
+
+def _av1_drop(data: bytes) -> bytes:
+    return pl.read_csv(io.BytesIO(data)).drop("X").write_csv().encode()
+
+
+def _av2_add(raw: Path, name: str, data: bytes) -> Path:
+    folder = raw / "train" / name
+    folder.mkdir(parents=True)
+    good = next((raw / "train").glob("*/log_map_archive_*.json"))
+    shutil.copyfile(good, folder / f"log_map_archive_{name}.json")
+    path = folder / f"scenario_{name}.parquet"
+    path.write_bytes(data)
+    return path
+
+
+def _av2_drop(data: bytes) -> bytes:
+    out = io.BytesIO()
+    pq.write_table(pq.read_table(io.BytesIO(data)).drop_columns(["position_x"]), out)
+    return out.getvalue()
+
+
+def _copy_av2_sample(src: Path, raw: Path) -> None:
+    for split in ("train", "val"):
+        dst = raw / split / AV2_ID
+        dst.mkdir(parents=True)
+        for f in src.iterdir():
+            shutil.copyfile(f, dst / f.name)  # plain copies: the shared files are read-only
+
+
+def make_case(name: str, request: pytest.FixtureRequest, root: Path) -> Case:
+    if name == "av1-tiny":
+        raw = root / "raw"
+        shutil.copytree(request.getfixturevalue("tiny_root"), raw)
+        return Case(name, "av1", raw, raw / "map_files", SceneConfig(), read_sequence,
+                    CsvFormatError, _av1_add, _av1_drop)  # fmt: skip
+    if name == "av1-synth":
+        raw = request.getfixturevalue("synth_raw")  # shared by the session: never modified
+        return Case(name, "av1", raw, raw / "map_files", SceneConfig(), read_sequence,
+                    CsvFormatError, _av1_add, _av1_drop)  # fmt: skip
+    shared = request.getfixturevalue("shared_data")
+    src = shared / "av2" / AV2_ID
+    if not src.is_dir():
+        pytest.skip(f"the AV2 sample is not at {src} (see shared/data/README.md)")
+    raw = root / "raw"
+    _copy_av2_sample(src, raw)
+    return Case(name, "av2", raw, None, av2_scene_config(), read_scenario, ScenarioFormatError,
+                _av2_add, _av2_drop)  # fmt: skip
+
+
+@pytest.fixture(scope="module", params=["av1-tiny", "av1-synth", "av2-real"])
+def case(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Case:
+    return make_case(request.param, request, tmp_path_factory.mktemp(request.param))
+
+
+@pytest.fixture(scope="module")
+def scenes(case: Case) -> list[tuple[str, Path, RawSequence, SceneRecord]]:
+    maps = case.city_maps()
+    out = []
+    for split, path in case.inputs()[:MAX_INPUTS]:
+        raw = case.read_raw(path, split, case.scene)
+        out.append((split, path, raw, case.fmt.read_scene(path, split, case.scene, maps)))
+    return out
+
+
+# ----------------------------------------------------------------------------- invariants
+
+
+def test_reader_orders_tracks_agent_av_others(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+    for split, _, raw, _ in scenes:
+        cfg = case.scene.for_split(split)
+        assert raw.track_kind[0] == AgentKind.AGENT and raw.track_kind[1] == AgentKind.AV
+        assert (raw.track_kind[2:] == AgentKind.OTHERS).all()
+        assert raw.frame_time_s.shape == (cfg.total_steps,) and raw.frame_time_s[0] == 0.0
+        off = raw.track_offsets
+        assert np.array_equal(raw.frame[off[0] : off[1]], np.arange(cfg.total_steps))
+        for k in range(len(raw.track_ids)):
+            assert np.all(np.diff(raw.frame[off[k] : off[k + 1]]) > 0)
+        types, cats = raw.track_labels()
+        assert types.shape == cats.shape == (len(raw.track_ids),)
+
+
+def test_agent_at_origin_heading_plus_y(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+    for split, _, _, s in scenes:
+        cfg = case.scene.for_split(split)
+        agent = s.agent_points(0).astype(np.float64)
+        assert agent.shape == (cfg.obs_steps, 2) and s.obs_time_s.shape == (cfg.obs_steps,)
+        assert np.allclose(agent[-1], 0.0, atol=1e-5)
+        h = cfg.heading_points
+        d = (agent[-2] + agent[-1] - agent[-h] - agent[-h + 1]) / (h - 2)
+        if np.linalg.norm(d) > 1e-3:  # a standing AGENT has no heading
+            assert abs(d[0]) < 1e-4 * np.linalg.norm(d) + 1e-6 and d[1] > 0, s.scene_id
+        assert s.future_xy.shape == (cfg.future_steps, 2)
+
+
+def test_inverse_transform_recovers_city_after_float32(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+    for split, _, raw, s in scenes:
+        cfg = case.scene.for_split(split)
+        agent_city = raw.city_xy[raw.track_offsets[0] : raw.track_offsets[1]]
+        assert np.abs(s.to_city(s.agent_points(0)) - agent_city[: cfg.obs_steps]).max() <= 1e-5
+        if cfg.future_steps:
+            assert np.abs(s.to_city(s.future_xy) - agent_city[cfg.obs_steps :]).max() <= 1e-5
+        # Every kept agent point maps back to its raw row.
+        kept = {t: k for k, t in enumerate(raw.track_ids)}
+        for a, tid in enumerate(s.agent_track_id):
+            k = kept[tid]
+            rows = raw.city_xy[raw.track_offsets[k] : raw.track_offsets[k + 1]]
+            frames = raw.frame[raw.track_offsets[k] : raw.track_offsets[k + 1]]
+            pts = s.agent_points(a)
+            assert np.abs(s.to_city(pts) - rows[frames < cfg.obs_steps]).max() <= 1e-5
+
+
+def test_agents_in_reader_order_with_two_observed_points(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+    for split, _, raw, s in scenes:
+        obs = case.scene.for_split(split).obs_steps
+        n_obs = np.bincount(
+            np.repeat(np.arange(len(raw.track_ids)), np.diff(raw.track_offsets))[raw.frame < obs],
+            minlength=len(raw.track_ids),
+        )
+        assert s.agent_track_id == tuple(
+            t for t, n in zip(raw.track_ids, n_obs, strict=True) if n >= 2
+        )
+        assert s.agent_kind[0] == AgentKind.AGENT and np.all(np.diff(s.agent_kind) >= 0)
+        assert (np.diff(s.agent_offsets) >= 2).all()
+        assert s.agent_object_type.shape == s.agent_category.shape == (s.num_agents,)
+
+
+def test_lanes_sorted_with_bounded_points(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+    for _, _, _, s in scenes:
+        assert s.num_lanes > 0 and np.all(np.diff(s.lane_id) > 0)
+        counts = np.diff(s.lane_offsets)
+        assert counts.min() >= 2 and counts.max() <= case.scene.max_lane_points
+        assert np.isfinite(s.lane_xy).all()
+        assert set(s.lane_turn.tolist()) <= {-1, 0, 1}
+        assert set(s.lane_intersection.tolist()) | set(s.lane_traffic_control.tolist()) <= {-1, 1}
+
+
+def test_edges_match_brute_force(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+    assert case.scene.edge_distance_m == SceneConfig().edge_distance_m  # check_edges' threshold
+    for _, _, _, s in scenes[:3]:
+        check_edges(s)
+
+
+# ----------------------------------------------------------------------------- round trip
+
+
+def test_raw_to_cache_to_scene_equals_in_memory(case: Case, tmp_path: Path) -> None:
+    report = build_cache(case.raw, case.maps, tmp_path / "c", workers=1, config=case.cache_config)
+    assert verify_cache(report.version_root) == [] and not report.quarantined
+    maps = case.city_maps()
+    inputs = case.inputs()
+    for split in sorted({s for s, _ in inputs}):
+        cache = open_cache(report.version_root, split)
+        paths = [p for s, p in inputs if s == split]
+        assert len(cache) == len(paths)
+        for i, path in enumerate(paths[:MAX_INPUTS]):
+            ref = case.fmt.read_scene(path, split, case.scene, maps)
+            assert cache.scene(i).equals(ref), (split, path.name)
+
+
+# ----------------------------------------------------------------------------- bad inputs
+
+
+def _good_bytes(case: Case) -> bytes:
+    return case.inputs()[0][1].read_bytes()
+
+
+BAD = {
+    "empty": lambda case: b"",
+    "truncated": lambda case: _good_bytes(case)[: len(_good_bytes(case)) // 2],
+    "missing-column": lambda case: case.drop_column(_good_bytes(case)),
+}
+
+
+@pytest.mark.parametrize("kind", list(BAD))
+def test_bad_input_gives_typed_error_naming_the_file(case: Case, kind: str, tmp_path: Path) -> None:
+    raw = tmp_path / "raw"
+    raw.mkdir()
+    (raw / "train").mkdir()
+    if case.format == "av2":  # the AV2 helper copies a good map from the train folder
+        shutil.copytree(case.raw / "train", raw / "train", dirs_exist_ok=True)
+    else:
+        (raw / "train" / "data").mkdir()
+    path = case.add_input(raw, f"bad-{kind}", BAD[kind](case))
+    with pytest.raises(InputError) as info:
+        case.fmt.read_scene(path, "train", case.scene, case.city_maps())
+    assert str(path) in str(info.value) and info.value.path == str(path)
+    if kind != "truncated":  # a cut CSV may still parse, and then fail on its steps
+        assert isinstance(info.value, case.format_error), type(info.value)
+
+
+@pytest.fixture(scope="module")
+def quarantined(case: Case, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """A copy of the case's raw folder plus one bad input of each kind, built."""
+    root = tmp_path_factory.mktemp(f"{case.name}-bad")
+    raw = root / "raw"
+    shutil.copytree(case.raw, raw, ignore=shutil.ignore_patterns("val", "test*"),
+                    copy_function=shutil.copyfile)  # fmt: skip
+    bad = {kind: case.add_input(raw, f"bad-{kind}", make(case)) for kind, make in BAD.items()}
+    report = build_cache(raw, raw / "map_files" if case.maps else None, root / "c",
+                         splits=["train"], workers=1, config=case.cache_config)  # fmt: skip
+    return raw, bad, report
+
+
+def test_build_cache_quarantines_bad_inputs_and_keeps_the_rest(case: Case, quarantined) -> None:  # type: ignore[no-untyped-def]
+    raw, bad, report = quarantined
+    got = {q["file"]: q for q in report.quarantined}
+    assert sorted(got) == sorted(p.relative_to(raw).as_posix() for p in bad.values())
+    for kind, path in bad.items():
+        q = got[path.relative_to(raw).as_posix()]
+        assert path.name in q["reason"] and q["split"] == "train"
+        if kind != "truncated":
+            assert q["kind"] == case.format_error.__name__
+    assert verify_cache(report.version_root) == []
+    cache = open_cache(report.version_root, "train")
+    good = [p for s, p in case.inputs() if s == "train"]
+    assert len(cache) == len(good)
+    maps = case.city_maps()
+    for i in range(min(len(cache), MAX_INPUTS)):  # good inputs keep their order
+        assert cache.scene(i).equals(case.fmt.read_scene(good[i], "train", case.scene, maps))

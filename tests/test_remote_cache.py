@@ -1,0 +1,139 @@
+"""Cache roots as URLs: ``file://`` everywhere, and read-only fsspec URLs (``memory://`` here)."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import fsspec
+import pytest
+from typer.testing import CliRunner
+
+from ftgn.cli.prep import app
+from ftgn.modeling.data import ShardStream
+from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache import storage
+from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.shard import array_checksums
+from ftgn.pipeline.config import AugmentConfig, CacheConfig
+from ftgn.pipeline.errors import CacheError, ConfigError, CorruptShardError
+
+CFG = CacheConfig(scenes_per_shard=8, augment=AugmentConfig(variants=2))
+_bucket = itertools.count()
+
+
+@pytest.fixture(scope="module")
+def built(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("url_cache")
+    build_cache(synth_raw, synth_raw / "map_files", root, splits=["train", "val"], config=CFG)
+    return root
+
+
+@pytest.fixture
+def uploaded(built: Path):  # type: ignore[no-untyped-def]
+    """The built cache root copied into fsspec's in-memory filesystem (as to a bucket)."""
+    fs = fsspec.filesystem("memory")
+    base = f"/bucket-{next(_bucket)}/cache"
+    version = mf.resolve_version(built)
+    fs.put(str(version), f"{base}/{version.name}", recursive=True)
+    fs.pipe(f"{base}/{mf.LATEST}", (built / mf.LATEST).read_bytes())
+    yield fs, base, version
+    fs.rm(base.rsplit("/", 1)[0], recursive=True)
+
+
+@pytest.mark.parametrize(
+    ("location", "expected"),
+    [
+        ("/data/cache", Path("/data/cache")),
+        ("relative/cache", Path("relative/cache")),
+        ("file:///data/cache", Path("/data/cache")),
+        ("file://localhost/data/my%20cache", Path("/data/my cache")),
+        (Path("/data/cache"), Path("/data/cache")),
+    ],
+    ids=["absolute", "relative", "file-url", "file-url-localhost-quoted", "path"],
+)
+def test_local_path_of_paths_and_file_urls(location: str | Path, expected: Path) -> None:
+    assert storage.local_path(location) == expected
+    assert not storage.is_remote(location)
+
+
+@pytest.mark.parametrize(
+    ("location", "match"),
+    [
+        ("s3://bucket/cache", "no atomic rename"),
+        ("gs://bucket/cache", "no atomic rename"),
+        ("file://fileserver/share/cache", "mount the share"),
+    ],
+    ids=["s3", "gs", "file-url-with-host"],
+)
+def test_building_at_an_object_store_url_is_refused(location: str, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        storage.local_path(location)
+
+
+def test_file_url_reads_like_the_path(built: Path) -> None:
+    local, url = open_cache(built, "train"), open_cache(f"file://{built}", "train")
+    assert isinstance(url.root, Path) and url.root == local.root
+    assert all(url.scene(i).equals(local.scene(i)) for i in range(len(local)))
+
+
+def test_cli_builds_at_a_file_url_and_refuses_s3(synth_raw: Path, built: Path, tmp_path) -> None:
+    runner = CliRunner()
+    args = ["build-cache", str(synth_raw), "--maps", str(synth_raw / "map_files"),
+            "--split", "train", "--split", "val", "--scenes-per-shard", "8",
+            "--augment-variants", "2", "--workers", "1"]  # fmt: skip
+    res = runner.invoke(app, [*args, "--out", f"file://{tmp_path}/c"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "c" / mf.LATEST).read_text() == (built / mf.LATEST).read_text()
+    res = runner.invoke(app, [*args, "--out", "s3://bucket/cache"])
+    assert res.exit_code == 2 and "no atomic rename" in res.output
+
+
+def test_remote_checksums_equal_local_ones(uploaded) -> None:  # type: ignore[no-untyped-def]
+    _, base, version = uploaded
+    manifest = mf.read_manifest(version)
+    shards = [s["path"] for info in manifest["splits"].values() for s in info["shards"]]
+    url = f"memory://{base}/{version.name}"
+    for rel in shards:
+        assert storage.shard_checksums(url, rel) == array_checksums(version / rel), rel
+
+
+@pytest.mark.parametrize("split", ["train", "val"])
+def test_memory_url_reads_the_same_scenes(uploaded, built: Path, split: str) -> None:  # type: ignore[no-untyped-def]
+    _, base, _ = uploaded
+    local, remote = open_cache(built, split), open_cache(f"memory://{base}", split)
+    assert isinstance(remote.root, str) and remote.version_id == local.version_id
+    assert len(remote) == len(local)
+    assert all(remote.scene(i).equals(local.scene(i)) for i in range(len(local)))
+    assert remote.augmentation(0, 1).scale == local.augmentation(0, 1).scale
+
+
+def test_stream_over_a_memory_url_matches_local(uploaded, built: Path) -> None:  # type: ignore[no-untyped-def]
+    _, base, _ = uploaded
+    streams = [
+        ShardStream(open_cache(where, "train"), seed=3, rank=1, world_size=2, augment=True)
+        for where in (built, f"memory://{base}")
+    ]
+    a, b = (list(s) for s in streams)
+    assert [x.scene.scene_id for x in a] == [x.scene.scene_id for x in b]
+    assert all((x.vectors.values == y.vectors.values).all() for x, y in zip(a, b, strict=True))
+
+
+def test_remote_corruption_and_missing_versions_are_refused(uploaded) -> None:  # type: ignore[no-untyped-def]
+    fs, base, version = uploaded
+    cache = open_cache(f"memory://{base}", "train")
+    (chunk,) = fs.find(f"{base}/{version.name}/{cache.shards[0].path}/agent_xy/c")
+    blob = bytearray(fs.cat_file(chunk))
+    blob[len(blob) // 2] ^= 0xFF
+    fs.pipe(chunk, bytes(blob))
+    with pytest.raises(CorruptShardError, match="'agent_xy' checksum mismatch"):
+        cache.read_shard(0)
+    fs.rm(f"{base}/{version.name}/{cache.shards[1].path}", recursive=True)
+    with pytest.raises(CorruptShardError, match="shard folder missing"):
+        cache.read_shard(1)
+    with pytest.raises(CacheError, match="no cache version"):
+        open_cache(f"memory://{base}/nothing-here", "train")
+    fs.rm(f"{base}/{version.name}/{mf.MANIFEST}")
+    with pytest.raises(CacheError, match="no manifest"):
+        open_cache(f"memory://{base}", "train")

@@ -1,0 +1,113 @@
+"""Training loop, checkpoints, resume, evaluation and the ftgn CLI on a tiny synthetic cache."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from ftgn.cli.ftgn import app
+from ftgn.modeling.model import ModelConfig
+from ftgn.modeling.train import TrainConfig, load_checkpoint, train
+from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.config import AugmentConfig, CacheConfig
+from ftgn.pipeline.errors import VersionMismatchError
+
+SMALL = ModelConfig(hidden=32)
+TC = TrainConfig(epochs=2, batch_size=8, num_workers=0, log_every=1, val_every=1, threads=1)
+
+
+@pytest.fixture(scope="module")
+def cache_root(synth_raw, tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("cache")
+    build_cache(synth_raw, synth_raw / "map_files", root,
+                config=CacheConfig(scenes_per_shard=8, augment=AugmentConfig(variants=2)))  # fmt: skip
+    return root
+
+
+def _train(cache_root: Path, run: Path, **kw):  # type: ignore[no-untyped-def]
+    return train(cache_root=cache_root, split="train", val_split="val", run_dir=run,
+                 model_config=SMALL, train_config=kw.pop("tc", TC), **kw)  # fmt: skip
+
+
+def test_checkpoint_describes_itself(cache_root, tmp_path) -> None:
+    result = _train(cache_root, tmp_path / "run", tc=TrainConfig(**{**TC.__dict__, "max_steps": 3}))
+    assert result.step == 3 and not result.finished
+    ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert ckpt["model_config"]["hidden"] == 32 and ckpt["train_config"]["batch_size"] == 8
+    assert ckpt["step"] == 3 and ckpt["epoch"] == 0
+    assert ckpt["data_state"]["consumed"] == 24
+    assert len(ckpt["dataset_version"]) == 64
+    assert ckpt["history"] and "minFDE" in ckpt["history"][-1]
+
+
+def test_resume_continues_the_same_run(cache_root, tmp_path) -> None:
+    straight = _train(cache_root, tmp_path / "a")
+    assert straight.finished and straight.epoch == 2
+    first = _train(cache_root, tmp_path / "b", tc=TrainConfig(**{**TC.__dict__, "max_steps": 5}))
+    assert first.step == 5
+    resumed = _train(cache_root, tmp_path / "b", resume=tmp_path / "b" / "last.pt")
+    assert resumed.step == straight.step and resumed.finished
+    a = load_checkpoint(tmp_path / "a" / "last.pt")["model"]
+    b = load_checkpoint(tmp_path / "b" / "last.pt")["model"]
+    for k in a:
+        assert torch.allclose(a[k], b[k], atol=1e-6), k
+
+
+def test_refuses_other_dataset_version(cache_root, tmp_path, tiny_root) -> None:
+    _train(cache_root, tmp_path / "run", tc=TrainConfig(**{**TC.__dict__, "max_steps": 1}))
+    other = tmp_path / "other"
+    build_cache(tiny_root, tiny_root / "map_files", other, config=CacheConfig())
+    with pytest.raises(VersionMismatchError, match="allow-other-version"):
+        train(cache_root=other, split="train", val_split=None, run_dir=tmp_path / "run",
+              model_config=SMALL, train_config=TC, resume=tmp_path / "run" / "last.pt")  # fmt: skip
+
+
+def test_cli_train_eval_predict_render(cache_root, tmp_path) -> None:
+    runner = CliRunner()
+    run = tmp_path / "run"
+    res = runner.invoke(app, ["train", "--cache", str(cache_root), "--out", str(run), "--hidden", "32",
+                              "--batch-size", "8", "--max-steps", "2", "--workers", "0"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(
+        app, ["eval", "--checkpoint", str(run / "last.pt"), "--cache", str(cache_root), "--json"]
+    )
+    assert res.exit_code == 0, res.output
+    scores = json.loads(res.stdout)
+    assert set(scores) == {"FTGN", "constant velocity (K=1)"}
+    assert {"minADE", "minFDE", "MR", "brier-minFDE"} <= set(scores["FTGN"])
+    out = tmp_path / "preds.h5"
+    res = runner.invoke(app, ["predict", "--checkpoint", str(run / "last.pt"), "--cache", str(cache_root),
+                              "--split", "test", "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    with h5py.File(out) as f:
+        rows = f["argoverse_forecasting"][...]
+    assert rows.shape[1] == 4 and rows.shape[0] % (6 * 30) == 0
+    png = tmp_path / "pred.png"
+    res = runner.invoke(app, ["render", "--checkpoint", str(run / "last.pt"), "--cache", str(cache_root),
+                              "--scene", "0", "--out", str(png)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert png.stat().st_size > 10_000
+
+
+def test_cli_errors_are_one_line(tmp_path) -> None:
+    res = CliRunner().invoke(
+        app, ["eval", "--checkpoint", str(tmp_path / "missing.pt"), "--cache", str(tmp_path)]
+    )
+    assert res.exit_code == 2
+    assert "checkpoint not found" in res.output
+
+
+def test_installed_entry_points_run() -> None:
+    bin_dir = Path(sys.executable).parent
+    for exe, text in (("ftgn", "1,859,587"), ("ftgn-prep", "build-cache")):
+        args = [str(bin_dir / exe), "info"] if exe == "ftgn" else [str(bin_dir / exe), "--help"]
+        res = subprocess.run(args, capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        assert text in res.stdout
