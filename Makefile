@@ -26,13 +26,19 @@ $(STAMP): pyproject.toml
 
 setup: $(STAMP) ## Create .venv and install ftgn with its dev tools.
 
-demo: $(STAMP) ## Synthesize demo data, build, inspect and verify the cache, render a scene.
+$(DEMO)/raw/.complete: | $(STAMP)
 	$(BIN)/ftgn-prep synth $(DEMO)/raw --scenes $(DEMO_SCENES) --seed 0
+	@touch $@
+
+demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the cache, train FTGN for a few minutes on CPU, evaluate, render.
 	$(BIN)/ftgn-prep build-cache $(DEMO)/raw --maps $(DEMO)/raw/map_files --out $(DEMO)/cache --workers $(DEMO_WORKERS) --augment-variants 4
 	$(BIN)/ftgn-prep stats $(DEMO)/cache --plot $(DEMO)/stats.png
 	$(BIN)/ftgn-prep verify $(DEMO)/cache
 	$(BIN)/ftgn-prep render $(DEMO)/cache --split val --scene 0 --out $(DEMO)/scene.png
-	@echo "demo: scene picture at $(DEMO)/scene.png, histograms at $(DEMO)/stats.png"
+	$(BIN)/ftgn train --cache $(DEMO)/cache --out $(DEMO)/run --max-minutes $(DEMO_TRAIN_MINUTES) --val-max-scenes 500 --workers 0
+	$(BIN)/ftgn eval --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --split val
+	$(BIN)/ftgn render --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --scene 0 --out $(DEMO)/predictions.png
+	@echo "demo: cache $(DEMO)/cache, scene $(DEMO)/scene.png, histograms $(DEMO)/stats.png, predictions $(DEMO)/predictions.png"
 
 test: $(STAMP) ## Run the test suite.
 	$(BIN)/pytest -q
