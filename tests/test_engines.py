@@ -19,7 +19,7 @@ from ftgn.cli.prep import app
 from ftgn.pipeline.cache import engines
 from ftgn.pipeline.cache.build import BuildReport, ShardResult, build_cache, plan_build, run_local
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import ConfigError
+from ftgn.pipeline.errors import CacheError, ConfigError
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
 BAD_FILE = "train/data/bad.csv"
@@ -120,6 +120,16 @@ def test_broken_map_quarantines_its_city_alike(runner, raw: Path, tmp_path) -> N
     kinds = {q["kind"] for q in report.quarantined if q["file"] != BAD_FILE}
     assert kinds == {"MapError"} and report.scenes > 0
     assert version_files(report.version_root) == version_files(ref.version_root)
+
+
+def test_a_failed_shard_write_is_one_clear_error(runner, raw: Path, tmp_path) -> None:
+    """An error inside a worker (here: the version folder cannot be created) reaches the caller as
+    the same typed error on every engine, without the engine's own wrapping."""
+    (tmp_path / "not-a-folder").write_text("")
+    plan = plan_build(raw, raw / "map_files", tmp_path / "not-a-folder", ["val"], CFG)
+    with pytest.raises(CacheError, match="cannot write the shard") as info:
+        list(runner(plan.tasks, 2, plan.map_files, CFG.scene.max_lane_points))
+    assert type(info.value) is CacheError and "\n" not in str(info.value)
 
 
 def test_more_actors_than_cpus_are_capped(ray_session: str, raw: Path, tmp_path) -> None:

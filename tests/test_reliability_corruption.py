@@ -151,6 +151,23 @@ def test_edited_manifest_is_refused(
     assert len(problems) == 1 and expected in problems[0], problems
 
 
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda m: m.update(splits=[]),
+        lambda m: m["splits"]["train"].update(shards=5),
+        lambda m: shard_entry(m).update(path=3),
+        lambda m: shard_entry(m).pop("arrays"),
+    ],
+    ids=["splits-not-a-mapping", "shards-not-a-list", "path-not-a-string", "no-arrays"],
+)
+def test_ill_typed_manifest_is_a_cache_error(version: Path, edit: Callable[[dict], None]) -> None:
+    edit_manifest(version, edit)
+    with pytest.raises(CacheError):
+        open_cache(version, "train")
+    assert verify_cache(version)
+
+
 def test_latest_pointing_outside_the_root_is_refused(version: Path) -> None:
     (version.parent / mf.LATEST).write_text("../elsewhere\n")
     with pytest.raises(

@@ -39,12 +39,3 @@ class SceneMemoryEncoder(nn.Module):
         for layer in self.layers:
             y = layer(y, key_mask)
         return y.masked_fill_(~node_mask.unsqueeze(-1), float("-inf")).amax(dim=1)
-
-    def many(self, xs: Tensor, key_mask: Tensor, node_mask: Tensor) -> Tensor:
-        """Phi_mem of S stacked node-feature sets of the same scenes, as one batch.
-
-        xs: (S, B, N, H), key_mask: (B, 1, 1, N), node_mask: (B, N) -> (S, B, H)."""
-        s, b, n, h = xs.shape
-        keys = key_mask.expand(s, -1, -1, -1, -1).reshape(s * b, 1, 1, n)
-        nodes = node_mask.expand(s, -1, -1).reshape(s * b, n)
-        return self(xs.reshape(s * b, n, h), keys, nodes).view(s, b, h)

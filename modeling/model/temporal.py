@@ -5,17 +5,12 @@ For each step s (frames s*S .. s*S+S-1 merged):
 2. ``X <- DualAttn_TG(X, A_s)``, rows without an edge attend over the scene's valid nodes;
 3. ``h_seq <- GRU_seq(X[:, 0], h_seq)``  (if seq_memory, h_seq starts at 0);
 4. ``m <- GRU_scene(Phi_mem(X), m)``  (if scene_memory, m starts at m_0 = Phi_mem(X^VN)).
-
-The node features never depend on the memories, so the loop runs steps 1-2 first and then the
-memories over all steps at once: Phi_mem sees X^VN and the S step features as one batch of
-(S + 1) * B scenes (same math, far fewer and larger kernels), and the GRUs scan their inputs.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import torch
 from torch import Tensor, nn
 
 from ftgn.modeling.model.config import ModelConfig
@@ -69,17 +64,6 @@ class TemporalGraph(nn.Module):
         fused = agents + self.time_fuser(agents + self.time_encode(t)[index.agent_scene])
         return (flat + g1_zero).index_copy_(0, index.agent_rows, fused).view(b, n, h)
 
-    def steps(self, x: Tensor, masks: Tensor, step_time_s: Tensor, index: NodeIndex) -> Tensor:
-        """Steps 1-2 for every s. x: X^VN (B, N, H); masks: (B, S, N, N) bool step masks
-        (``Batch.step_mask``); step_time_s: (B, S) -> (S, B, N, H) features after each step."""
-        out = []
-        for s in range(masks.shape[1]):
-            if self.config.fuse_time:
-                x = self._fuse_time(x, step_time_s[:, s], index)
-            x = self.attn(x, masks[:, s].unsqueeze(1))
-            out.append(x)
-        return torch.stack(out)
-
     def forward(
         self,
         x: Tensor,
@@ -89,20 +73,20 @@ class TemporalGraph(nn.Module):
         memory: SceneMemoryEncoder,
         need_m: bool,
     ) -> TemporalState:
-        """The whole loop (see :meth:`steps`); ``need_m``: return m_0 even without scene_memory."""
+        """x: X^VN (B, N, H); masks: (B, S, N, N) bool step masks (``Batch.step_mask``: edges,
+        or the valid nodes for edge-less rows); step_time_s: (B, S); ``need_m``: return m_0
+        even without scene_memory (the goal heads' map feature uses it)."""
         cfg = self.config
-        xs = self.steps(x, masks, step_time_s, index)
-        h_seq = None
-        if cfg.seq_memory:
-            h_seq = x.new_zeros(x.shape[0], x.shape[2])
-            for x_s in xs[:, :, 0]:
-                h_seq = self.seq_gru(x_s, h_seq)
+        h_seq = x.new_zeros(x.shape[0], x.shape[2]) if cfg.seq_memory else None
         m = None
-        if cfg.scene_memory:
-            pooled = memory.many(torch.cat([x.unsqueeze(0), xs]), index.key_mask, index.node_mask)
-            m = pooled[0]
-            for p in pooled[1:]:
-                m = self.scene_gru(p, m)
-        elif need_m:
-            m = memory(x, index.key_mask, index.node_mask)
-        return TemporalState(xs[-1], h_seq, m)
+        if cfg.scene_memory or need_m:
+            m = memory(x, index.key_mask, index.node_mask)  # m_0 = Phi_mem(X^VN)
+        for s in range(masks.shape[1]):
+            if cfg.fuse_time:
+                x = self._fuse_time(x, step_time_s[:, s], index)
+            x = self.attn(x, masks[:, s].unsqueeze(1))
+            if h_seq is not None:
+                h_seq = self.seq_gru(x[:, 0], h_seq)
+            if cfg.scene_memory:
+                m = self.scene_gru(memory(x, index.key_mask, index.node_mask), m)
+        return TemporalState(x, h_seq, m)

@@ -6,9 +6,10 @@ resume (reusing intact shards), the lock and the manifest stay in ``build_cache`
 calls the same :func:`build_shard`, so every engine writes the same bytes.
 
 :func:`run_ray` runs one Ray actor per worker. Each actor parses the vector maps once, in its
-constructor, and then builds whole shards; Ray's ``ActorPool`` hands the next task to whichever
-actor is free. Tasks carry file paths, not data: on a cluster the raw files, the maps and the cache
-root must be visible at the same paths on every node (a shared filesystem; see docs/SCALING.md).
+constructor, and then builds whole shards; Ray places the actors on the cluster's CPUs and the
+driver hands each free actor the next task. Tasks carry file paths, not data: on a cluster the
+raw files, the maps and the cache root must be visible at the same paths on every node (a shared
+filesystem; see docs/SCALING.md).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ RAY_INSTALL_HINT = "Ray is not installed; pip install 'ftgn[ray]' (or pip instal
 ACTOR_RETRIES = 2
 """Restarts of a dead actor (node lost, OOM kill) and retries of its task: a shard task is
 idempotent (temporary name, rename at the end), so running it again is safe."""
+STOP_TIMEOUT_S = 300.0
+"""How long a stopped build waits for the shards in flight before it kills their actors."""
 
 
 def import_ray() -> Any:
@@ -79,12 +82,12 @@ def connect_ray(address: str | None, workers: int) -> tuple[Any, bool]:
     ray = import_ray()
     if ray.is_initialized():
         return ray, False
-    quiet: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
     try:
-        if address is None:
-            ray.init(address="local", num_cpus=max(workers, 1), include_dashboard=False, **quiet)
+        if address is None:  # a private instance: its notices (auth tokens, ports) are noise
+            ray.init(address="local", num_cpus=max(workers, 1), include_dashboard=False,
+                     logging_level=logging.ERROR, log_to_driver=False)  # fmt: skip
         else:
-            ray.init(address=address, **quiet)
+            ray.init(address=address, logging_level=logging.WARNING, log_to_driver=False)
     except ConnectionError as exc:
         raise ConfigError(f"cannot reach the Ray cluster at {address!r} ({exc})") from None
     return ray, True
@@ -106,27 +109,40 @@ def run_ray(
         return
     ray, started = connect_ray(address, workers)
     try:
-        from ray.util import ActorPool
-
         cpus = max(int(ray.cluster_resources().get("CPU", 1)), 1)
         wanted = workers if actors is None else actors
         n = min(wanted if wanted > 0 else cpus, cpus, len(tasks))
         remote = ray.remote(num_cpus=1, max_restarts=ACTOR_RETRIES, max_task_retries=ACTOR_RETRIES)
         handles = [remote(ShardBuilder).remote(map_files, max_points) for _ in range(n)]
+        running: dict[Any, Any] = {}
+        """In-flight task → its actor. Ray places the actors; this loop only hands each free
+        actor the next task."""
         try:
             check_code_versions(ray.get([h.describe.remote() for h in handles]), mf.code_version())
-            pool = ActorPool(handles)
-            yield from pool.map_unordered(lambda a, t: a.build.remote(t), list(tasks))
+            todo, idle = list(reversed(tasks)), list(handles)
+            while todo or running:
+                while idle and todo:
+                    actor = idle.pop()
+                    running[actor.build.remote(todo.pop())] = actor
+                (ref,), _ = ray.wait(list(running), num_returns=1)
+                idle.append(running.pop(ref))
+                yield ray.get(ref)
         except ray.exceptions.RayTaskError as exc:
             if isinstance(exc.cause, FtgnError):  # as the local engine raises it: one clear line
                 raise exc.cause from None
             raise
-        except ray.exceptions.RayActorError:
+        except ray.exceptions.RayActorError as exc:
             raise CacheError(
-                f"a Ray worker died {ACTOR_RETRIES + 1} times (node lost, killed, or out of "
-                "memory); rerun to resume"
+                f"a Ray worker died ({type(exc).__name__}: node lost, killed, out of memory, or "
+                f"failed to start; restarted up to {ACTOR_RETRIES} times); see the Ray logs, then "
+                "rerun to resume"
             ) from None
         finally:
+            # Stopped early (an error, Ctrl-C, the consumer gone): let the shards in flight finish
+            # first. A killed actor dies asynchronously and could still write into the version
+            # folder while a rerun cleans it up.
+            if running:
+                ray.wait(list(running), num_returns=len(running), timeout=STOP_TIMEOUT_S)
             for h in handles:
                 ray.kill(h)
     finally:

@@ -121,8 +121,24 @@ def validate_manifest(manifest: Any, path: str | Path) -> None:
     missing = [k for k in MANIFEST_SCHEMA["required"] if k not in manifest]
     if missing:
         raise CacheError(f"manifest lacks keys {missing}", path=path)
-    for split, info in manifest["splits"].items():
+
+    def bad(what: str, field: str) -> CacheError:
+        return CacheError(f"manifest {what}", path=path, field=field)
+
+    splits = manifest["splits"]
+    if not isinstance(splits, dict):
+        raise bad("'splits' is not a mapping of split → shards", "splits")
+    for split, info in splits.items():
+        if not isinstance(info, dict) or not isinstance(info.get("shards"), list):
+            raise bad(f"split {split!r} has no list of shards", "shards")
+        if not isinstance(info.get("scenes"), int):
+            raise bad(f"split {split!r} has no integer scene count", "scenes")
         for shard in info["shards"]:
+            if not isinstance(shard, dict):
+                raise bad(f"split {split!r} lists a shard that is not an object", "shards")
+            for key, kind in _SHARD_KEYS.items():
+                if not isinstance(shard.get(key), kind):
+                    raise bad(f"shard entry {shard.get('path')!r} lacks a valid {key!r}", key)
             rel = Path(shard["path"])
             if rel.is_absolute() or ".." in rel.parts or rel.parts[:1] != (split,):
                 raise CacheError(
@@ -131,6 +147,14 @@ def validate_manifest(manifest: Any, path: str | Path) -> None:
                     path=path,
                     field="shards",
                 )
+    if not isinstance(manifest["quarantine"], list):
+        raise bad("'quarantine' is not a list", "quarantine")
+
+
+_SHARD_KEYS: dict[str, type | tuple[type, ...]] = {
+    "path": str, "first_scene": int, "num_scenes": int, "checksum": str, "arrays": dict,
+}  # fmt: skip
+"""Keys every shard entry must have, with their JSON types."""
 
 
 def resolve_version(path: str | Path) -> Path:
