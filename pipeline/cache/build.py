@@ -279,6 +279,13 @@ class _Lock:
                 "stop it",
                 path=self.path.parent,
             ) from None
+        except OSError as exc:  # e.g. Lustre mounted noflock, some NFS setups
+            self.fh.close()
+            raise CacheError(
+                f"cannot lock the cache version ({exc.strerror}); expected a filesystem with "
+                "flock support (see 'Scaling out' in the README)",
+                path=self.path.parent,
+            ) from None
         self.fh.seek(0)
         self.fh.truncate()
         self.fh.write(str(os.getpid()))

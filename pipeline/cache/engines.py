@@ -9,7 +9,7 @@ calls the same :func:`build_shard`, so every engine writes the same bytes.
 constructor, and then builds whole shards; Ray places the actors on the cluster's CPUs and the
 driver hands each free actor the next task. Tasks carry file paths, not data: on a cluster the
 raw files, the maps and the cache root must be visible at the same paths on every node (a shared
-filesystem; see docs/SCALING.md).
+filesystem; see "Scaling out" in the README).
 """
 
 from __future__ import annotations
