@@ -34,7 +34,7 @@ def show(title: str, rows: list[tuple[str, str, str]]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--scenes", type=int, default=10_000, help="demo dataset size")
-    parser.add_argument("--only", default="pipeline,loader,model", help="sections to run")
+    parser.add_argument("--only", default="pipeline,loader,model,scale", help="sections to run")
     parser.add_argument("--work", type=Path, default=Path(".bench"))
     args = parser.parse_args()
     sections = set(args.only.split(","))
@@ -62,6 +62,14 @@ def main() -> None:
             if "model" in sections:
                 results["training step"] = model_bench.bench_training_step(raw, args.work)
                 show("training step (CPU)", results["training step"])
+    if "scale" in sections:
+        from bench import scale_bench
+
+        # Local 1 → 2 worker scaling is in the build-cache table above.
+        rows = scale_bench.bench_ray_vs_local(raw, args.work)
+        rows += scale_bench.bench_ddp(raw, args.work)
+        results["scaling"] = rows
+        show("scaling out (this machine)", rows)
     (args.work / "results.json").write_text(json.dumps(results, indent=1))
     console.print(f"results saved to {args.work / 'results.json'}")
 

@@ -52,19 +52,6 @@ def _build(raw: Path, out: Path, workers: int, engine: str, spm: int) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-def bench_local_scaling(raw: Path, work: Path, spm: int = 256) -> list[Row]:
-    """build-cache with the local engine on 1 and on 2 worker processes."""
-    runs = {w: _build(raw, work / f"scale-local-w{w}", w, "local", spm) for w in (1, 2)}
-    rows: list[Row] = [
-        (f"build-cache, local engine, {w} worker(s)", f"{r['scenes'] / r['build']:,.0f} scenes/s",
-         f"{r['build']:.1f} s for {r['scenes']} scenes")
-        for w, r in runs.items()
-    ]  # fmt: skip
-    speedup = runs[1]["build"] / runs[2]["build"]
-    rows.append(("build-cache scaling 1 → 2 workers", f"{speedup:.2f}×", f"{os.cpu_count()} CPUs"))
-    return rows
-
-
 def bench_ray_vs_local(raw: Path, work: Path, workers: int = 2, spm: int = 256) -> list[Row]:
     """The same build on ``workers`` local processes and on ``workers`` Ray actors."""
     try:

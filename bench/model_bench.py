@@ -1,0 +1,122 @@
+"""Modeling benchmarks: loader throughput and RSS, training step time and peak RSS on CPU."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+Row = tuple[str, str, str]
+
+OFFICIAL_STEP_S = 8.3
+"""Official FTGN, batch 64, this machine (task statement)."""
+OFFICIAL_RSS_GB = 9.4
+
+
+def ensure_cache(raw: Path, work: Path) -> Path:
+    """A train+val cache with 4 augmentation variants (built once, then reused)."""
+    root = work / "model-cache"
+    if not (root / "LATEST").is_file():
+        from ftgn.pipeline.cache.build import build_cache
+        from ftgn.pipeline.config import AugmentConfig, CacheConfig
+
+        build_cache(raw, raw / "map_files", root, splits=["train", "val"], workers=2,
+                    config=CacheConfig(augment=AugmentConfig(variants=4)))  # fmt: skip
+    return root
+
+
+def _child(code: str, *args: str) -> dict:
+    res = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(res.stderr[-2000:])
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+LOADER = """
+import json, resource, sys, time
+from functools import partial
+from ftgn.modeling.collate import collate
+from ftgn.modeling.data import ShardStream, make_loader
+from ftgn.modeling.model import ModelConfig
+from ftgn.pipeline.cache.reader import open_cache
+root, workers, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+stream = ShardStream(open_cache(root, "train"), seed=0, augment=True)
+loader = make_loader(stream, 64, workers, collate_fn=partial(collate, config=ModelConfig()))
+it = iter(loader); next(it)
+t0 = time.perf_counter(); seen = 0
+for batch in it:
+    seen += batch.batch_size
+    if seen >= n: break
+dt = time.perf_counter() - t0
+print(json.dumps({"rate": seen / dt, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "child_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
+"""
+
+STEP = """
+import json, resource, sys, time
+from functools import partial
+import torch
+torch.set_num_threads(2)
+from ftgn.modeling.collate import collate
+from ftgn.modeling.data import ShardStream, make_loader
+from ftgn.modeling.model import ModelConfig, build_model, count_parameters
+from ftgn.pipeline.cache.reader import open_cache
+root, steps = sys.argv[1], int(sys.argv[2])
+cfg = ModelConfig()
+stream = ShardStream(open_cache(root, "train"), seed=0, augment=True)
+batches = []
+for b in make_loader(stream, 64, 0, collate_fn=partial(collate, config=cfg)):
+    batches.append(b)
+    if len(batches) == steps + 2: break
+torch.manual_seed(0)
+model = build_model(cfg)
+opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+times = []
+for b in batches:
+    t0 = time.perf_counter()
+    out = model(b)
+    loss = model.loss(b, out)["total"]
+    opt.zero_grad(); loss.backward(); opt.step()
+    times.append(time.perf_counter() - t0)
+steady = sorted(times[2:])
+print(json.dumps({"median_s": steady[len(steady) // 2], "first_s": times[0], "params": count_parameters(model),
+                  "nodes": [int(b.max_nodes) for b in batches[2:]],
+                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def bench_loader(raw: Path, work: Path) -> list[Row]:
+    root = ensure_cache(raw, work)
+    rows: list[Row] = []
+    for workers in (0, 1, 2):
+        r = _child(LOADER, str(root), str(workers), "2048")
+        rss = r["rss_mb"] + (r["child_rss_mb"] * workers if workers else 0)
+        rows.append((f"loader, {workers} worker(s)", f"{r['rate']:,.0f} scenes/s",
+                     f"vectorize + augment + collate at batch 64; RSS {rss:,.0f} MB"))  # fmt: skip
+    return rows
+
+
+def bench_training_step(raw: Path, work: Path, steps: int = 8) -> list[Row]:
+    root = ensure_cache(raw, work)
+    r = _child(STEP, str(root), str(steps))
+    per_scene_loader = None
+    try:
+        loader = _child(LOADER, str(root), "0", "1024")
+        per_scene_loader = loader["rate"]
+    except RuntimeError:
+        pass
+    consumed = 64 / r["median_s"]
+    rows: list[Row] = [
+        ("training step, batch 64, H=128, full model", f"{r['median_s']:.2f} s",
+         f"fwd+bwd+Adam, 2 threads, median of {steps}; {OFFICIAL_STEP_S / r['median_s']:.1f}× faster "
+         f"than the official {OFFICIAL_STEP_S} s (target ≥ 5×); first step {r['first_s']:.1f} s"),
+        ("peak RSS of that training process", f"{r['rss_mb'] / 1024:.2f} GB",
+         f"official {OFFICIAL_RSS_GB} GB (target ≤ {OFFICIAL_RSS_GB / 3:.1f} GB); N = {min(r['nodes'])}–{max(r['nodes'])} nodes"),
+        ("parameters", f"{r['params']:,}", "official 1,859,587"),
+        ("scenes consumed per second by training", f"{consumed:,.0f}", "64 / step time"),
+    ]  # fmt: skip
+    if per_scene_loader:
+        rows.append(("loader headroom (0 workers)", f"{per_scene_loader / consumed:.0f}×",
+                     "target ≥ 10× what a step consumes"))  # fmt: skip
+    return rows
