@@ -29,8 +29,8 @@ class Sample:
     vectors: VectorSet
     future_xy: F32
     """(T, 2) float32 AGENT future (m, scene frame, scaled by augmentation); (0, 2) if unknown."""
-    variant: int = 0
-    """Augmentation variant (0 = unaugmented)."""
+    variant: int = -1
+    """Augmentation variant 0..K-1 of the cache, or -1 for the unaugmented scene."""
 
 
 @dataclass(frozen=True, eq=False)

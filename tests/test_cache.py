@@ -9,10 +9,10 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import cache_files
 
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.cache import manifest as mf
@@ -24,15 +24,6 @@ from ftgn.pipeline.maps import MapStore
 from ftgn.pipeline.scene import build_scene
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
-
-
-def shard_files(version_root: Path) -> dict[str, bytes]:
-    """Every file of a version except the lock, by relative path."""
-    return {
-        p.relative_to(version_root).as_posix(): p.read_bytes()
-        for p in sorted(version_root.rglob("*"))
-        if p.is_file() and p.name != ".lock"
-    }
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +72,7 @@ def test_same_bytes_for_any_worker_count(built, synth_raw, tmp_path) -> None:
     root, report = built
     other = build_cache(synth_raw, synth_raw / "map_files", tmp_path, workers=2, config=CFG)
     assert other.version_id == report.version_id
-    assert shard_files(other.version_root) == shard_files(report.version_root)
+    assert cache_files(other.version_root) == cache_files(report.version_root)
 
 
 def test_rerun_reuses_everything(built, synth_raw) -> None:
@@ -128,7 +119,7 @@ def test_resume_after_kill_matches_clean_build(built, synth_raw, tmp_path) -> No
         open_cache(vroot, "train")
     resumed = build_cache(synth_raw, synth_raw / "map_files", tmp_path, workers=2, config=CFG)
     assert any(r.reused for r in resumed.results)
-    assert shard_files(resumed.version_root) == shard_files(report.version_root)
+    assert cache_files(resumed.version_root) == cache_files(report.version_root)
     assert not list(resumed.version_root.rglob("*.incomplete-*"))
 
 

@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from helpers import cache_files
 from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
@@ -23,15 +24,6 @@ from ftgn.pipeline.errors import CacheError, ConfigError
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
 BAD_FILE = "train/data/bad.csv"
-
-
-def version_files(version_root: Path) -> dict[str, bytes]:
-    """Every file of a version except the lock, by relative path."""
-    return {
-        p.relative_to(version_root).as_posix(): p.read_bytes()
-        for p in sorted(version_root.rglob("*"))
-        if p.is_file() and p.name != ".lock"
-    }
 
 
 @pytest.fixture(scope="module")
@@ -77,7 +69,7 @@ def test_same_bytes_version_and_quarantine(
     report = build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=runner,
                          on_shard=seen.append)  # fmt: skip
     assert report.version_id == reference.version_id
-    assert version_files(report.version_root) == version_files(reference.version_root)
+    assert cache_files(report.version_root) == cache_files(reference.version_root)
     assert [q["file"] for q in report.quarantined] == [BAD_FILE]
     plan = plan_build(raw, raw / "map_files", tmp_path, None, CFG)
     assert sorted((r.split, r.index) for r in seen) == sorted(
@@ -103,7 +95,7 @@ def test_resume_after_an_interrupted_build(
     assert not (vroot / "manifest.json").exists()
     resumed = build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=runner)
     assert sum(r.reused for r in resumed.results) >= 2
-    assert version_files(resumed.version_root) == version_files(reference.version_root)
+    assert cache_files(resumed.version_root) == cache_files(reference.version_root)
     assert not list(resumed.version_root.rglob("*.incomplete-*"))
 
 
@@ -119,7 +111,7 @@ def test_broken_map_quarantines_its_city_alike(runner, raw: Path, tmp_path) -> N
                          runner=runner)  # fmt: skip
     kinds = {q["kind"] for q in report.quarantined if q["file"] != BAD_FILE}
     assert kinds == {"MapError"} and report.scenes > 0
-    assert version_files(report.version_root) == version_files(ref.version_root)
+    assert cache_files(report.version_root) == cache_files(ref.version_root)
 
 
 def test_a_failed_shard_write_is_one_clear_error(runner, raw: Path, tmp_path) -> None:
@@ -158,7 +150,7 @@ def test_cli_ray_engine_on_a_running_cluster(
     assert res.returncode == 0, res.stdout + res.stderr
     assert "built" in res.stdout and "1 file(s) quarantined" in res.stdout
     built = tmp_path / reference.version_root.name
-    assert version_files(built) == version_files(reference.version_root)
+    assert cache_files(built) == cache_files(reference.version_root)
 
 
 def test_missing_ray_fails_with_the_install_command(monkeypatch, raw: Path, tmp_path) -> None:

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import pytest
 import zarr.storage._local as zarr_local
+from helpers import cache_files
 from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
@@ -126,15 +127,6 @@ KILL_POINTS = [
 system that loses the rename order; the rerun must still repair it."""
 
 
-def tree(root: Path) -> dict[str, bytes]:
-    """Every file under a cache root but the locks, by relative path."""
-    return {
-        p.relative_to(root).as_posix(): p.read_bytes()
-        for p in sorted(root.rglob("*"))
-        if p.is_file() and p.name != ".lock"
-    }
-
-
 @pytest.fixture(scope="module")
 def raw(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Tiny-map dataset: 12 train and 3 test sequences (copies of the fixtures, each shifted a
@@ -165,7 +157,7 @@ def clean(raw: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, byte
     root = tmp_path_factory.mktemp("clean") / "cache"
     report = build_cache(raw, raw / "map_files", root, workers=1, config=CFG)
     assert len(report.results) == SHARDS
-    return tree(root)
+    return cache_files(root)
 
 
 def assert_no_half_shard(raw: Path, root: Path) -> None:
@@ -179,7 +171,7 @@ def assert_no_half_shard(raw: Path, root: Path) -> None:
 
 def resume_and_compare(raw: Path, root: Path, clean: dict[str, bytes]) -> None:
     build_cache(raw, raw / "map_files", root, workers=1, config=CFG)
-    got = tree(root)
+    got = cache_files(root)
     assert sorted(got) == sorted(clean)
     assert got == clean
     assert verify_cache(root) == []
@@ -272,7 +264,7 @@ def test_second_build_refuses_while_first_holds_the_lock(
         while not ready.exists():
             assert first.poll() is None and time.monotonic() < deadline, first.communicate()[0]
             time.sleep(0.01)
-        before = tree(root)
+        before = cache_files(root)
         with pytest.raises(LockedError, match=rf"another build \(pid {first.pid}\)"):
             build_cache(raw, raw / "map_files", root, workers=1, config=CFG)
         r = CliRunner().invoke(
@@ -280,12 +272,12 @@ def test_second_build_refuses_while_first_holds_the_lock(
                   "--workers", "1", "--scenes-per-shard", "3", "--augment-variants", "1"],
         )  # fmt: skip
         assert r.exit_code == 1 and f"another build (pid {first.pid})" in r.output, r.output
-        assert tree(root) == before  # the refused builds wrote nothing
+        assert cache_files(root) == before  # the refused builds wrote nothing
     finally:
         go.touch()
         out, _ = first.communicate(timeout=120)
     assert first.returncode == 0, out
-    assert tree(root) == clean and verify_cache(root) == []
+    assert cache_files(root) == clean and verify_cache(root) == []
 
 
 def test_two_builds_started_together(raw: Path, clean: dict[str, bytes], tmp_path: Path) -> None:
@@ -301,7 +293,7 @@ def test_two_builds_started_together(raw: Path, clean: dict[str, bytes], tmp_pat
     assert 0 in codes, outs
     for code, out in zip(codes, outs, strict=True):
         assert code == 0 or (code == 1 and "another build (pid" in out), out
-    assert tree(root) == clean and verify_cache(root) == []
+    assert cache_files(root) == clean and verify_cache(root) == []
 
 
 # --------------------------------------------------------------------------- a full disk
