@@ -11,7 +11,7 @@ DEMO_SCENES ?= 10000
 DEMO_WORKERS ?= 2
 DEMO_TRAIN_MINUTES ?= 6
 
-.PHONY: help setup demo test check lint format bench clean
+.PHONY: help setup demo ablate test check lint format bench clean
 
 help: ## Show this help.
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-8s\033[0m %s\n", $$1, $$2}'
@@ -39,6 +39,9 @@ demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the
 	$(BIN)/ftgn eval --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --split val
 	$(BIN)/ftgn render --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --scene 0 --out $(DEMO)/predictions.png
 	@echo "demo: cache $(DEMO)/cache, scene $(DEMO)/scene.png, histograms $(DEMO)/stats.png, predictions $(DEMO)/predictions.png"
+
+ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (run make demo first).
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate --config configs/ablate_demo.json --max-steps 200 --workers 0
 
 test: $(STAMP) ## Run the test suite.
 	$(BIN)/pytest -q
