@@ -35,13 +35,13 @@ demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the
 	$(BIN)/ftgn-prep stats $(DEMO)/cache --plot $(DEMO)/stats.png
 	$(BIN)/ftgn-prep verify $(DEMO)/cache
 	$(BIN)/ftgn-prep render $(DEMO)/cache --split val --scene 0 --out $(DEMO)/scene.png
-	$(BIN)/ftgn train --cache $(DEMO)/cache --out $(DEMO)/run --max-minutes $(DEMO_TRAIN_MINUTES) --val-max-scenes 500 --workers 0
+	$(BIN)/ftgn train --cache $(DEMO)/cache --out $(DEMO)/run --config configs/demo.json --max-minutes $(DEMO_TRAIN_MINUTES) --val-max-scenes 500 --workers 0
 	$(BIN)/ftgn eval --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --split val
 	$(BIN)/ftgn render --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --scene 0 --out $(DEMO)/predictions.png
 	@echo "demo: cache $(DEMO)/cache, scene $(DEMO)/scene.png, histograms $(DEMO)/stats.png, predictions $(DEMO)/predictions.png"
 
 ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (run make demo first).
-	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate --config configs/ablate_demo.json --max-steps 200 --workers 0
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate --config configs/demo.json --max-steps 200 --workers 0
 
 test: $(STAMP) ## Run the test suite.
 	$(BIN)/pytest -q
