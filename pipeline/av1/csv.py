@@ -16,6 +16,7 @@ import polars as pl
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.records import AgentKind, RawSequence
+from ftgn.pipeline.tracks import group_rows, missing_frames
 from ftgn.schemas import load_schema
 
 _SCHEMA = load_schema("av1_csv")
@@ -201,38 +202,27 @@ def parse_sequence(
             )
     # Order: AGENT, AV, then OTHERS by first appearance.
     order = np.lexsort((first_row, np.minimum(track_kind, 2)))
-    rank = np.empty(ntracks, np.int64)
-    rank[order] = np.arange(ntracks)
-    row_rank = rank[code]
-    rows = np.lexsort((frame, row_rank))
-    sorted_rank, sorted_frame = row_rank[rows], frame[rows]
-    dup = (np.diff(sorted_rank) == 0) & (np.diff(sorted_frame) == 0)
-    if dup.any():
-        i = int(rows[int(np.argmax(dup)) + 1])
+    grouped = group_rows(code, order, frame)
+    if grouped.duplicate_row is not None:
+        i = grouped.duplicate_row
         raise SequenceError(
             f"duplicate row for track {ids[i]!r} at TIMESTAMP {float(ts[i])!r}; "
             "expected one row per (TRACK_ID, TIMESTAMP)",
             path=path, row=i + 2, field="TRACK_ID",
         )  # fmt: skip
-    counts = np.bincount(sorted_rank, minlength=ntracks)
-    offsets = np.zeros(ntracks + 1, np.int32)
-    np.cumsum(counts, out=offsets[1:])
-    agent_frames = sorted_frame[offsets[0] : offsets[1]]
-    if agent_frames.shape[0] != expected_steps:
-        seen = np.zeros(expected_steps, bool)
-        seen[agent_frames] = True
-        missing = np.flatnonzero(~seen)
+    if grouped.frames_of(0).shape[0] != expected_steps:
+        missing = missing_frames(grouped.frames_of(0), expected_steps)
         raise SequenceError(
             f"AGENT has no row at step(s) {missing[:5].tolist()}; expected a row at each of the "
             f"{expected_steps} steps",
             path=path, field="TRACK_ID",
         )  # fmt: skip
-    av_frames = sorted_frame[offsets[1] : offsets[2]]
-    if not (av_frames < cfg.obs_steps).any():
+    if not (grouped.frames_of(1) < cfg.obs_steps).any():
         raise SequenceError(
             f"AV has no row in the {cfg.obs_steps} observed steps; expected at least one",
             path=path, field="TRACK_ID",
         )  # fmt: skip
+    rows = grouped.rows
     return RawSequence(
         sequence_id=Path(path).stem,
         city=city,
@@ -240,8 +230,8 @@ def parse_sequence(
         frame_time_s=rel_time,
         track_ids=tuple(str(s) for s in uniq_ids[order]),
         track_kind=track_kind[order].astype(np.int8),
-        track_offsets=offsets,
-        frame=sorted_frame.astype(np.int16),
+        track_offsets=grouped.offsets,
+        frame=grouped.frame.astype(np.int16),
         city_xy=np.stack([x[rows], y[rows]], axis=1),
     )
 

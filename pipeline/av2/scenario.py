@@ -24,6 +24,7 @@ import pyarrow.parquet as pq
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.errors import ScenarioFormatError, SequenceError
 from ftgn.pipeline.records import AgentKind, ObjectType, RawSequence, TrackCategory
+from ftgn.pipeline.tracks import group_rows, missing_frames
 from ftgn.schemas import load_schema
 
 _SCHEMA = load_schema("av2_scenario")
@@ -249,36 +250,26 @@ def parse_scenario(
     first_step = np.full(ntracks, np.iinfo(np.int64).max, np.int64)
     np.minimum.at(first_step, code, step)
     order = np.lexsort((first_row, first_step, kind))
-    rank = np.empty(ntracks, np.int64)
-    rank[order] = np.arange(ntracks)
-    row_rank = rank[code]
-    rows = np.lexsort((step, row_rank))
-    sorted_rank, sorted_step = row_rank[rows], step[rows]
-    dup = (np.diff(sorted_rank) == 0) & (np.diff(sorted_step) == 0)
-    if dup.any():
-        i = int(rows[_first_bad(dup) + 1])
+    grouped = group_rows(code, order, step)
+    if grouped.duplicate_row is not None:
+        i = grouped.duplicate_row
         raise SequenceError(
             f"duplicate row for track {ids[i]!r} at timestep {int(step[i])}; expected one row "
             "per (track_id, timestep)",
             path=p, row=i, field="track_id",
         )  # fmt: skip
-    counts = np.bincount(sorted_rank, minlength=ntracks)
-    offsets = np.zeros(ntracks + 1, np.int32)
-    np.cumsum(counts, out=offsets[1:])
-    agent_steps = sorted_step[offsets[0] : offsets[1]]
-    if agent_steps.shape[0] != expected_steps:
-        have = np.zeros(expected_steps, bool)
-        have[agent_steps] = True
-        missing = np.flatnonzero(~have)
+    if grouped.frames_of(0).shape[0] != expected_steps:
+        missing = missing_frames(grouped.frames_of(0), expected_steps)
         raise SequenceError(
             f"focal track {focal!r} has no row at timestep(s) {missing[:5].tolist()}; expected a "
             f"row at each of the {expected_steps} steps",
             path=p, field="focal_track_id",
         )  # fmt: skip
-    if not (sorted_step[offsets[1] : offsets[2]] < obs).any():
+    if not (grouped.frames_of(1) < obs).any():
         raise SequenceError(
             f"track {AV_TRACK_ID!r} is not observed in the observation window", path=p
         )
+    rows = grouped.rows
     return RawSequence(
         sequence_id=scenario_id,
         city=city,
@@ -286,8 +277,8 @@ def parse_scenario(
         frame_time_s=frame_time_s,
         track_ids=tuple(str(t) for t in np.array(list(seen), dtype=object)[order]),
         track_kind=kind[order],
-        track_offsets=offsets,
-        frame=sorted_step.astype(np.int16),
+        track_offsets=grouped.offsets,
+        frame=grouped.frame.astype(np.int16),
         city_xy=np.stack([x[rows], y[rows]], axis=1),
         track_object_type=type_code[first_row][order],
         track_category=category[first_row][order].astype(np.int8),

@@ -35,8 +35,8 @@ MANIFEST_VERSION: int = MANIFEST_SCHEMA["version"]
 
 
 SHARD_CODE = (
-    "records.py", "config.py", "scene.py", "graph.py", "maps.py", "augment.py", "vectors.py",
-    "formats.py",
+    "records.py", "config.py", "tracks.py", "scene.py", "graph.py", "maps.py", "augment.py",
+    "vectors.py", "formats.py",
     "av1/csv.py", "av1/vector_map.py", "av2/*.py", "cache/shard.py", "cache/build.py",
 )  # fmt: skip
 """The pipeline modules whose code decides shard content (relative to ftgn.pipeline)."""
