@@ -52,26 +52,12 @@ def constant_velocity(
     ``obs_time_s`` (T_obs,), if given, are the observation times used for the velocity; otherwise
     the points are taken as ``dt_s`` apart.
     """
-    _check(future_steps, dt_s, window)
     xy = np.asarray(agent_xy_obs, dtype=np.float64)
     if xy.ndim != 2 or xy.shape[1] != 2 or xy.shape[0] < 1:
         raise ValueError(f"agent_xy_obs must be (T_obs >= 1, 2), got {xy.shape}")
-    n = xy.shape[0]
-    w = min(window, n - 1)
-    vel = np.zeros(2, np.float64)
-    if w > 0:
-        if obs_time_s is None:
-            elapsed = w * dt_s
-        else:
-            t = np.asarray(obs_time_s, dtype=np.float64)
-            if t.shape != (n,):
-                raise ValueError(f"obs_time_s must be ({n},), got {t.shape}")
-            elapsed = float(t[-1] - t[-1 - w])
-            if not elapsed > 0:
-                raise ValueError("observation times must increase")
-        vel = (xy[-1] - xy[-1 - w]) / elapsed
-    steps = dt_s * np.arange(1, future_steps + 1, dtype=np.float64)
-    return xy[-1] + steps[:, None] * vel
+    if obs_time_s is not None and np.shape(obs_time_s) != (xy.shape[0],):
+        raise ValueError(f"obs_time_s must be ({xy.shape[0]},), got {np.shape(obs_time_s)}")
+    return constant_velocity_batch(xy[None], future_steps, dt_s, window, obs_time_s)[0]
 
 
 def constant_velocity_batch(
