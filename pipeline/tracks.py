@@ -44,3 +44,13 @@ def missing_frames(frames: np.ndarray, expected: int) -> np.ndarray:
     have = np.zeros(expected, bool)
     have[frames[(frames >= 0) & (frames < expected)]] = True
     return np.flatnonzero(~have)
+
+
+def first_appearance_codes(ids: np.ndarray) -> tuple[I64, dict[str, int], I64]:
+    """Track code per row, numbered in order of first appearance (a dict beats sorting object
+    arrays): ``(code (R,), id -> code, first row of each code (A,))``."""
+    seen: dict[str, int] = {}
+    code = np.fromiter((seen.setdefault(t, len(seen)) for t in ids.tolist()), np.int64, len(ids))
+    # Codes count up in order of appearance, so code k first occurs where the running max hits k.
+    first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(len(seen)))
+    return code, seen, first_row

@@ -16,7 +16,7 @@ import polars as pl
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.records import AgentKind, RawSequence
-from ftgn.pipeline.tracks import group_rows, missing_frames
+from ftgn.pipeline.tracks import first_appearance_codes, group_rows, missing_frames
 from ftgn.schemas import load_schema
 
 _SCHEMA = load_schema("av1_csv")
@@ -178,14 +178,9 @@ def parse_sequence(
 
     frame, rel_time = frame_indices(ts, expected_steps, cfg, path)
 
-    # Track codes in order of first appearance (a dict beats sorting object arrays).
     ids = text["TRACK_ID"]
-    seen: dict[str, int] = {}
-    code = np.fromiter((seen.setdefault(t, len(seen)) for t in ids.tolist()), np.int64, len(ids))
+    code, seen, first_row = first_appearance_codes(ids)
     uniq_ids = np.array(list(seen), dtype=object)
-    ntracks = uniq_ids.shape[0]
-    # Codes count up in order of appearance, so code k first occurs where the running max hits k.
-    first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(ntracks))
     track_kind = kind[first_row]
     mixed = kind != track_kind[code]
     if mixed.any():

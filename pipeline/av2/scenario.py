@@ -24,7 +24,7 @@ import pyarrow.parquet as pq
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.errors import ScenarioFormatError, SequenceError
 from ftgn.pipeline.records import AgentKind, ObjectType, RawSequence, TrackCategory
-from ftgn.pipeline.tracks import group_rows, missing_frames
+from ftgn.pipeline.tracks import first_appearance_codes, group_rows, missing_frames
 from ftgn.schemas import load_schema
 
 _SCHEMA = load_schema("av2_scenario")
@@ -221,10 +221,8 @@ def parse_scenario(
 
     # Track codes in order of first appearance in the file.
     ids = cols["track_id"]
-    seen: dict[str, int] = {}
-    code = np.fromiter((seen.setdefault(t, len(seen)) for t in ids.tolist()), np.int64, len(ids))
+    code, seen, first_row = first_appearance_codes(ids)
     ntracks = len(seen)
-    first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(ntracks))
     for name, values in (("object_type", type_code), ("object_category", category)):
         mixed = values != values[first_row][code]
         if mixed.any():
