@@ -16,7 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import torch
 import torch.distributed as dist
@@ -58,6 +58,9 @@ class TrainConfig:
     """Stop (with a resumable checkpoint) after this much wall time in this invocation."""
     threads: int | None = None
     """torch intra-op threads (default: torch's choice)."""
+    precision: Literal["fp32", "bf16"] = "fp32"
+    """bf16: forward and loss under bf16 autocast (weights and optimizer stay fp32). Meant for
+    GPUs; on CPUs without fast bf16 kernels it can be slower than fp32."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "val_every", "log_every"):
@@ -65,6 +68,10 @@ class TrainConfig:
                 raise ConfigError(f"{name} must be >= 1", field=name)
         if self.lr <= 0:
             raise ConfigError("lr must be > 0", field="lr")
+        if self.precision not in ("fp32", "bf16"):
+            raise ConfigError(
+                f"precision must be fp32 or bf16, got {self.precision!r}", field="precision"
+            )
 
     def lr_at(self, epoch: int) -> float:
         return self.lr * self.lr_gamma ** sum(epoch >= m for m in self.lr_milestones)
@@ -132,6 +139,18 @@ def any_rank(flag: bool, info: DistInfo) -> bool:
     t = torch.tensor([int(flag)], device=device_for(info))
     dist.all_reduce(t, op=dist.ReduceOp.MAX)
     return bool(t.item())
+
+
+def mean_over_ranks(
+    sums: dict[str, float], steps: int, info: DistInfo, device: torch.device
+) -> dict[str, float]:
+    """Per-step loss means over the last ``steps`` steps and every rank (the global batch), so
+    rank 0 logs what the whole job optimizes, not its own shard. Every rank must call it."""
+    names = list(sums)  # the same order on every rank: the loss dict's
+    t = torch.tensor([sums[k] for k in names], dtype=torch.float64, device=device)
+    if info.world_size > 1:
+        dist.all_reduce(t)
+    return {k: float(v) for k, v in zip(names, t / (steps * info.world_size), strict=True)}
 
 
 def device_for(info: DistInfo) -> torch.device:
@@ -275,6 +294,7 @@ def train(
         save_checkpoint(path, payload)
         rep.on_checkpoint(path)
 
+    bf16 = tc.precision == "bf16"
     model.train()
     while stream.epoch < tc.epochs and not stopped:
         epoch = stream.epoch
@@ -283,8 +303,9 @@ def train(
         t0, seen, sums = time.perf_counter(), 0, {}
         for batch in loader:
             batch = batch.to(device)
-            out = model(batch)
-            losses = core.loss(batch, out)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
+                out = model(batch)
+                losses = core.loss(batch, out)
             optimizer.zero_grad(set_to_none=True)
             losses["total"].backward()
             optimizer.step()
@@ -297,7 +318,7 @@ def train(
             if step % tc.log_every == 0 or step == total:
                 n_logged = step % tc.log_every or tc.log_every
                 rep.on_step(StepInfo(
-                    epoch=epoch, step=step, losses={k: v / n_logged for k, v in sums.items()},
+                    epoch=epoch, step=step, losses=mean_over_ranks(sums, n_logged, info, device),
                     scenes_per_s=seen * info.world_size / (time.perf_counter() - t0),
                     progress=step / max(total, 1),
                 ))  # fmt: skip

@@ -55,11 +55,18 @@ def recording_collate(samples, config):
     batches.append([s.scene.scene_id for s in samples])
     return collate(samples, config=config)
 
+class LossLog(tr.Reporter):
+    logged = []
+
+    def on_step(self, info):
+        self.logged.append(info.losses)
+
 collate, tr.collate = tr.collate, recording_collate
 result = tr.train(cache_root=cache, split="train", val_split=None, run_dir=run,
                   model_config=tr.from_dict(tr.ModelConfig, model),
-                  train_config=tr.from_dict(tr.TrainConfig, tc))
+                  train_config=tr.from_dict(tr.TrainConfig, tc), reporter=LossLog())
 (run / f"batches-{os.environ['RANK']}.json").write_text(json.dumps(batches))
+(run / f"losses-{os.environ['RANK']}.json").write_text(json.dumps(LossLog.logged))
 tr.dist.destroy_process_group()
 """
 
@@ -121,9 +128,11 @@ def test_parameters_equal_one_process_on_the_same_global_batches(ddp_run, cache_
     optimizer = torch.optim.Adam(model.parameters(), lr=TC.lr_at(0))
     model.train()
     compared: dict[str, torch.Tensor] = {}
+    global_losses = []
     for step_parts in zip(*parts, strict=True):
         batch = collate([s for part in step_parts for s in part], config=MODEL)
         loss = model.loss(batch, model(batch))["total"]
+        global_losses.append(float(loss))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         for k, p in model.named_parameters():
@@ -138,11 +147,14 @@ def test_parameters_equal_one_process_on_the_same_global_batches(ddp_run, cache_
     moved = max(float((ddp["model"][k] - start[k]).abs().max()) for k in ref)
     share = sum(int(m.sum()) for m in compared.values()) / sum(m.numel() for m in compared.values())
     assert worst <= ATOL < moved and share > 0.8, (worst, moved, share)
+    # Rank 0 logs the loss of the global batch (all-reduced), not the loss of its own half.
+    logged = [step["total"] for step in json.loads((run / "losses-0.json").read_text())]
+    assert logged == pytest.approx(global_losses, rel=1e-4)
 
 
 def test_rank0_alone_writes_checkpoints_and_logs(ddp_run) -> None:  # type: ignore[no-untyped-def]
     run, _ = ddp_run
-    names = sorted(p.name for p in run.iterdir() if not p.name.startswith("batches-"))
+    names = sorted(p.name for p in run.iterdir() if not p.name.startswith(("batches-", "losses-")))
     assert names == ["config.json", "epoch-000.pt", "history.json", "last.pt"]
     state = load_checkpoint(run / "last.pt")["data_state"]
     assert state["world_size"] == WORLD and state["rank"] == 0

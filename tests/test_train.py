@@ -17,7 +17,7 @@ from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import VersionMismatchError
+from ftgn.pipeline.errors import ConfigError, VersionMismatchError
 
 SMALL = ModelConfig(hidden=32)
 TC = TrainConfig(epochs=2, batch_size=8, num_workers=0, log_every=1, val_every=1, threads=1)
@@ -67,6 +67,27 @@ def test_refuses_other_dataset_version(cache_root, tmp_path, tiny_root) -> None:
     with pytest.raises(VersionMismatchError, match="allow-other-version"):
         train(cache_root=other, split="train", val_split=None, run_dir=tmp_path / "run",
               model_config=SMALL, train_config=TC, resume=tmp_path / "run" / "last.pt")  # fmt: skip
+
+
+def test_bf16_autocast_trains_fp32_weights(cache_root, tmp_path) -> None:
+    dtypes: list[torch.dtype] = []
+
+    def watch(model, step: int) -> None:  # type: ignore[no-untyped-def]
+        if step == 1:  # from step 2 on, record what a linear computes in (training only;
+            # validation runs in fp32)
+            model.vectornet.subgraph.layers[1].linear.register_forward_hook(
+                lambda mod, args, out: dtypes.append(out.dtype) if mod.training else None
+            )
+
+    tc = TrainConfig(**{**TC.__dict__, "max_steps": 3, "precision": "bf16"})
+    result = _train(cache_root, tmp_path / "run", tc=tc, on_step_hook=watch)
+    assert result.step == 3 and dtypes and set(dtypes) == {torch.bfloat16}
+    ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert ckpt["train_config"]["precision"] == "bf16"
+    assert all(v.dtype == torch.float32 for v in ckpt["model"].values() if v.is_floating_point())
+    assert all(torch.isfinite(v).all() for v in ckpt["model"].values() if v.is_floating_point())
+    with pytest.raises(ConfigError, match="precision"):
+        TrainConfig(precision="fp16")  # type: ignore[arg-type]
 
 
 def test_cli_train_eval_predict_render(cache_root, tmp_path) -> None:

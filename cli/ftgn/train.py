@@ -101,6 +101,9 @@ def train(
         int | None, typer.Option(help="Validate on the first N scenes only.")
     ] = None,
     threads: Annotated[int | None, typer.Option(help="torch threads.")] = None,
+    precision: Annotated[
+        str | None, typer.Option(help="fp32 or bf16 (autocast; for GPUs).")
+    ] = None,
     resume: Annotated[Path | None, typer.Option(help="Checkpoint to continue from.")] = None,
     allow_other_version: Annotated[
         bool, typer.Option(help="Resume on a cache of another version.")
@@ -124,6 +127,7 @@ def train(
             "val_every": val_every,
             "val_max_scenes": val_max_scenes,
             "threads": threads,
+            "precision": precision,
         },
     )
     if nproc > 1 and not launch.under_torchrun():
