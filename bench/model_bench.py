@@ -62,7 +62,8 @@ from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model, count_parameters
 from ftgn.pipeline.cache.reader import open_cache
-root, steps = sys.argv[1], int(sys.argv[2])
+root, steps, precision, device = sys.argv[1], int(sys.argv[2]), sys.argv[3], torch.device(sys.argv[4])
+sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 cfg = ModelConfig()
 stream = ShardStream(open_cache(root, "train"), seed=0, augment=True)
 batches = []
@@ -70,17 +71,20 @@ for b in make_loader(stream, 64, 0, collate_fn=partial(collate, config=cfg)):
     batches.append(b)
     if len(batches) == steps + 2: break
 torch.manual_seed(0)
-model = build_model(cfg)
+model = build_model(cfg).to(device)
 opt = torch.optim.Adam(model.parameters(), lr=1e-4)
 times = []
 for b in batches:
+    b = b.to(device); sync()
     t0 = time.perf_counter()
-    out = model(b)
-    loss = model.loss(b, out)["total"]
-    opt.zero_grad(); loss.backward(); opt.step()
+    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
+        out = model(b)
+        loss = model.loss(b, out)["total"]
+    opt.zero_grad(); loss.backward(); opt.step(); sync()
     times.append(time.perf_counter() - t0)
 steady = sorted(times[2:])
-print(json.dumps({"median_s": steady[len(steady) // 2], "first_s": times[0], "params": count_parameters(model),
+q = lambda f: steady[min(len(steady) - 1, int(f * len(steady)))]
+print(json.dumps({"median_s": q(0.5), "p25_s": q(0.25), "p75_s": q(0.75), "first_s": times[0], "params": count_parameters(model),
                   "nodes": [int(b.max_nodes) for b in batches[2:]],
                   "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
@@ -97,9 +101,10 @@ def bench_loader(raw: Path, work: Path) -> list[Row]:
     return rows
 
 
-def bench_training_step(raw: Path, work: Path, steps: int = 8) -> list[Row]:
+def bench_training_step(raw: Path, work: Path, steps: int = 20) -> list[Row]:
     root = ensure_cache(raw, work)
-    r = _child(STEP, str(root), str(steps))
+    r = _child(STEP, str(root), str(steps), "fp32", "cpu")
+    bf16 = _child(STEP, str(root), str(steps), "bf16", "cpu")
     per_scene_loader = None
     try:
         loader = _child(LOADER, str(root), "0", "1024")
@@ -109,14 +114,33 @@ def bench_training_step(raw: Path, work: Path, steps: int = 8) -> list[Row]:
     consumed = 64 / r["median_s"]
     rows: list[Row] = [
         ("training step, batch 64, H=128, full model", f"{r['median_s']:.2f} s",
-         f"fwd+bwd+Adam, 2 threads, median of {steps}; {OFFICIAL_STEP_S / r['median_s']:.1f}× faster "
-         f"than the official {OFFICIAL_STEP_S} s (target ≥ 5×); first step {r['first_s']:.1f} s"),
+         f"fwd+bwd+Adam, 2 threads, median of {steps} (middle half {r['p25_s']:.2f}–{r['p75_s']:.2f} s); "
+         f"{OFFICIAL_STEP_S / r['median_s']:.1f}× faster than the official {OFFICIAL_STEP_S} s "
+         f"(target ≥ 5×); first step {r['first_s']:.1f} s"),
         ("peak RSS of that training process", f"{r['rss_mb'] / 1024:.2f} GB",
          f"official {OFFICIAL_RSS_GB} GB (target ≤ {OFFICIAL_RSS_GB / 3:.1f} GB); N = {min(r['nodes'])}–{max(r['nodes'])} nodes"),
+        ("the same step under bf16 autocast (CPU)", f"{bf16['median_s']:.2f} s",
+         f"median of {steps}; fp32 weights and Adam; for GPUs, not a CPU speed-up here"),
         ("parameters", f"{r['params']:,}", "official 1,859,587"),
         ("scenes consumed per second by training", f"{consumed:,.0f}", "64 / step time"),
     ]  # fmt: skip
     if per_scene_loader:
         rows.append(("loader headroom (0 workers)", f"{per_scene_loader / consumed:.0f}×",
                      "target ≥ 10× what a step consumes"))  # fmt: skip
+    return rows + bench_gpu_step(root, steps)
+
+
+def bench_gpu_step(root: Path, steps: int) -> list[Row]:
+    """The same step on the first GPU, fp32 and bf16 autocast; nothing when there is none."""
+    import torch
+
+    if not torch.cuda.is_available():
+        return []
+    name = torch.cuda.get_device_name(0)
+    rows: list[Row] = []
+    for precision in ("fp32", "bf16"):
+        r = _child(STEP, str(root), str(steps), precision, "cuda")
+        rows.append((f"training step on {name}, {precision}", f"{r['median_s'] * 1e3:.0f} ms",
+                     f"batch 64, full model, median of {steps}; {OFFICIAL_STEP_S / r['median_s']:.0f}× "
+                     "the official CPU step"))  # fmt: skip
     return rows
