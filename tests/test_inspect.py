@@ -78,3 +78,20 @@ def test_missing_maps_is_a_config_error(synth_raw: Path, tmp_path: Path) -> None
     assert r.exit_code == 2 and "pass --maps" in r.output
     r = runner.invoke(app(), ["inspect", str(csv), "--maps", str(synth_raw / "map_files")])
     assert r.exit_code == 0, r.output
+
+
+def test_av2_scenario(shared_data: Path, tmp_path: Path) -> None:
+    scenario = shared_data / "av2" / "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
+    if not scenario.is_dir():
+        pytest.skip(f"the AV2 sample is not at {scenario} (see shared/data/README.md)")
+    parquet = next(scenario.glob("scenario_*.parquet"))
+    png = tmp_path / "scene.png"
+    r = runner.invoke(app(), ["inspect", str(parquet), "--split", "val", "--png", str(png)])
+    assert r.exit_code == 0, r.output
+    for text in (scenario.name, "val", "kept agents", "50 observed frames", "in 60 steps"):
+        assert text in r.output, text
+    assert png.stat().st_size > 10_000
+    lone = tmp_path / parquet.name  # without its log_map_archive_*.json beside it
+    shutil.copy(parquet, lone)
+    r = runner.invoke(app(), ["inspect", str(lone)])
+    assert r.exit_code == 1 and "log_map_archive_" in r.output and str(tmp_path) in r.output

@@ -1,4 +1,5 @@
-"""``ftgn-prep inspect``: one raw CSV → the scene build-cache would store, summarized (and drawn)."""
+"""``ftgn-prep inspect``: one raw input (an AV1 CSV or an AV2 scenario parquet) → the scene
+build-cache would store, summarized (and drawn)."""
 
 from __future__ import annotations
 
@@ -12,12 +13,14 @@ from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.av2.map import map_file_for, read_lane_table
+from ftgn.pipeline.av2.scenario import read_scenario
 from ftgn.pipeline.cache.shard import scene_columns
 from ftgn.pipeline.cache.stats import shard_scene_values
-from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.config import SceneConfig, av2_scene_config
 from ftgn.pipeline.errors import ConfigError, InputError
-from ftgn.pipeline.maps import MapStore
-from ftgn.pipeline.records import AgentKind, SceneRecord
+from ftgn.pipeline.maps import LaneIndex, MapStore
+from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
 from ftgn.pipeline.scene import build_scene
 
 SPLIT_OF_DIR = {"train": "train", "val": "val", "test_obs": "test", "test": "test"}
@@ -69,12 +72,30 @@ def edge_table(scene: SceneRecord) -> Table:
     return table
 
 
+def read_input(file: Path, split: str, maps: Path | None) -> tuple[RawSequence, SceneRecord]:
+    """One input as build-cache reads it: ``*.parquet`` is an AV2 scenario with its own local
+    map (next to it), anything else an AV1 CSV with the city maps of ``maps``."""
+    if file.suffix == ".parquet":
+        config = av2_scene_config()
+        raw = read_scenario(file, split, config)
+        table = read_lane_table(map_file_for(file), raw.city, config.max_lane_points)
+        index = LaneIndex.build(table, config.max_lane_points)
+    else:
+        config = SceneConfig()
+        raw = read_sequence(file, split, config)
+        index = MapStore.from_dir(maps or find_maps(file), config.max_lane_points)[raw.city]
+    return raw, build_scene(raw, index, split, config)
+
+
 @cli_errors
 def inspect(
-    file: Annotated[Path, typer.Argument(help="One Argoverse 1 forecasting CSV.")],
+    file: Annotated[
+        Path,
+        typer.Argument(help="One Argoverse 1 CSV or Argoverse 2 scenario_<id>.parquet."),
+    ],
     maps: Annotated[
         Path | None,
-        typer.Option(help="Folder of vector maps (default: a map_files folder above FILE)."),
+        typer.Option(help="AV1: folder of vector maps (default: a map_files folder above FILE)."),
     ] = None,
     split: Annotated[
         str | None,
@@ -86,11 +107,8 @@ def inspect(
     """Build one file's scene as build-cache would, and summarize it; a bad file exits non-zero
     with the reason the cache would quarantine it for."""
     split = split or detect_split(file)
-    config = SceneConfig()
-    raw = read_sequence(file, split, config)
     try:
-        index = MapStore.from_dir(maps or find_maps(file), config.max_lane_points)[raw.city]
-        scene = build_scene(raw, index, split, config)
+        raw, scene = read_input(file, split, maps)
     except InputError as exc:
         if exc.path is None:  # name the file, as the quarantine record does
             raise type(exc)(exc.reason, path=file, row=exc.row, field=exc.field) from None
