@@ -137,3 +137,35 @@ def test_remote_corruption_and_missing_versions_are_refused(uploaded) -> None:  
     fs.rm(f"{base}/{version.name}/{mf.MANIFEST}")
     with pytest.raises(CacheError, match="no manifest"):
         open_cache(f"memory://{base}", "train")
+
+
+def test_ftgn_eval_and_predict_read_a_url(uploaded, built: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """``ftgn eval`` / ``predict`` on a memory:// root give what they give on the local root."""
+    import json
+
+    import h5py
+
+    from ftgn.cli.ftgn import app as ftgn_app
+    from ftgn.modeling.model import ModelConfig
+    from ftgn.modeling.train import TrainConfig, train
+
+    _, base, _ = uploaded
+    run = tmp_path / "run"
+    train(cache_root=built, split="train", val_split=None, run_dir=run,
+          model_config=ModelConfig(hidden=16),
+          train_config=TrainConfig(max_steps=2, batch_size=8, num_workers=0, threads=1))  # fmt: skip
+    runner = CliRunner()
+    scores = []
+    for where in (str(built), f"memory://{base}"):
+        res = runner.invoke(ftgn_app, ["eval", "--checkpoint", str(run / "last.pt"),
+                                       "--cache", where, "--json"])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        scores.append(json.loads(res.output))
+        out = tmp_path / f"{len(scores)}.h5"
+        res = runner.invoke(ftgn_app, ["predict", "--checkpoint", str(run / "last.pt"),
+                                       "--cache", where, "--split", "val", "--out", str(out)])  # fmt: skip
+        assert res.exit_code == 0, res.output
+    assert scores[0] == scores[1] and "FTGN" in scores[0]
+    with h5py.File(tmp_path / "1.h5") as a, h5py.File(tmp_path / "2.h5") as b:
+        assert sorted(a) == sorted(b) and len(a) > 0
+        assert all((a[k][()] == b[k][()]).all() for k in a)

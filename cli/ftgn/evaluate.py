@@ -19,7 +19,7 @@ from ftgn.pipeline.errors import VersionMismatchError
 @cli_errors
 def eval_command(
     checkpoint: Annotated[Path, typer.Option(help="Checkpoint (.pt) written by ftgn train.")],
-    cache: Annotated[Path, typer.Option(help="Cache root or version folder.")],
+    cache: Annotated[str, typer.Option(help="Cache root or version folder: a path or a URL.")],
     split: Annotated[str, typer.Option(help="Split with ground truth.")] = "val",
     batch_size: Annotated[int, typer.Option()] = 64,
     max_scenes: Annotated[int | None, typer.Option(help="Only the first N scenes.")] = None,

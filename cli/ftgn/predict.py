@@ -18,7 +18,7 @@ from ftgn.pipeline.errors import ConfigError
 @cli_errors
 def predict_command(
     checkpoint: Annotated[Path, typer.Option(help="Checkpoint (.pt).")],
-    cache: Annotated[Path, typer.Option(help="Cache root or version folder.")],
+    cache: Annotated[str, typer.Option(help="Cache root or version folder: a path or a URL.")],
     out: Annotated[Path, typer.Option(help="Output .h5 file.")],
     split: Annotated[str, typer.Option(help="Split to predict (test included).")] = "test",
     batch_size: Annotated[int, typer.Option()] = 64,

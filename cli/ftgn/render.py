@@ -20,7 +20,7 @@ from ftgn.pipeline.vectors import vectorize
 @cli_errors
 def render_command(
     checkpoint: Annotated[Path, typer.Option(help="Checkpoint (.pt).")],
-    cache: Annotated[Path, typer.Option(help="Cache root or version folder.")],
+    cache: Annotated[str, typer.Option(help="Cache root or version folder: a path or a URL.")],
     scene: Annotated[str, typer.Option(help="Scene id, or an index into the split.")],
     out: Annotated[Path, typer.Option(help="Output PNG.")],
     split: Annotated[str, typer.Option()] = "val",
