@@ -11,10 +11,10 @@ DEMO_SCENES ?= 10000
 DEMO_WORKERS ?= 2
 DEMO_TRAIN_MINUTES ?= 6
 
-.PHONY: help setup demo ablate test check lint format bench clean
+.PHONY: help setup demo ablate table1 test check lint format bench clean
 
 help: ## Show this help.
-	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-8s\033[0m %s\n", $$1, $$2}'
+	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-8s\033[0m %s\n", $$1, $$2}'
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -42,6 +42,9 @@ demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the
 
 ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (run make demo first).
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate --config configs/demo.json --max-steps 200 --workers 0
+
+table1: $(STAMP) ## Rows 1 (no TG) and 7 (full FTGN) of Table 1 for 12 epochs each on the demo cache (~1.5 h on 2 cores).
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1 --rows 1,7 --config configs/table1.json --workers 0
 
 test: $(STAMP) ## Run the test suite.
 	$(BIN)/pytest -q
