@@ -132,7 +132,7 @@ def test_parameters_equal_one_process_on_the_same_global_batches(ddp_run, cache_
     for step_parts in zip(*parts, strict=True):
         batch = collate([s for part in step_parts for s in part], config=MODEL)
         loss = model.loss(batch, model(batch))["total"]
-        global_losses.append(float(loss))
+        global_losses.append(float(loss.detach()))
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         for k, p in model.named_parameters():
