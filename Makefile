@@ -43,7 +43,7 @@ demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the
 ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (run make demo first).
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate --config configs/demo.json --max-steps 200 --workers 0
 
-table1: $(STAMP) ## Rows 1 (no TG) and 7 (full FTGN) of Table 1 for 12 epochs each on the demo cache (~1.5 h on 2 cores).
+table1: $(STAMP) ## Rows 1 (no TG) and 7 (full FTGN) of Table 1 for 12 epochs each on the demo cache (63 min here on 2 cores).
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1 --rows 1,7 --config configs/table1.json --workers 0
 
 test: $(STAMP) ## Run the test suite.
