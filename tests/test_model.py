@@ -107,14 +107,17 @@ def test_table1_presets() -> None:
         ModelConfig(tg=False)  # memories need the temporal graph
     with pytest.raises(ConfigError):
         ModelConfig(endpoint_source="map")  # type: ignore[arg-type]
+    assert not any(c.tg_residual for c in TABLE1_ROWS.values())  # presets = the official loop
 
 
 # --- canonical padding ---------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("row", [1, 5, 7])
-def test_scene_alone_equals_scene_in_padded_batch(row: int) -> None:
-    config = dataclasses.replace(ModelConfig.table1_row(row), size_buckets=1)  # one padded batch
+@pytest.mark.parametrize(("row", "residual"), [(1, False), (5, False), (7, False), (7, True)])
+def test_scene_alone_equals_scene_in_padded_batch(row: int, residual: bool) -> None:
+    config = dataclasses.replace(  # one padded batch
+        ModelConfig.table1_row(row), size_buckets=1, tg_residual=residual
+    )
     small = _samples(1, [(2, 3)])[0]
     big = _samples(2, [(6, 12), (4, 9)])
     model = _model(config).eval()
@@ -124,9 +127,11 @@ def test_scene_alone_equals_scene_in_padded_batch(row: int) -> None:
         last = model(collate([*big, small], config))
     for other, i in ((mixed, 1), (last, 2)):
         for name in ("trajectories", "logits", "probabilities", "goals"):
-            torch.testing.assert_close(
-                getattr(other, name)[i], getattr(alone, name)[0], atol=1e-5, rtol=1e-5
-            )
+            ref = getattr(alone, name)[0]
+            # 1e-5 of the output's scale: float32 rounding is relative, and an untrained
+            # residual loop (tg_residual) outputs tens of metres
+            atol = 1e-5 * max(1.0, float(ref.abs().max()))
+            torch.testing.assert_close(getattr(other, name)[i], ref, atol=atol, rtol=1e-5)
 
 
 def test_size_buckets_change_nothing() -> None:
@@ -297,6 +302,25 @@ def test_time_fusion_touches_agent_rows_only(tiny: list[Sample]) -> None:
     g1, phi = model.temporal.time_fuser, model.temporal.time_encode
     ref = x + g1((x + phi(t)[:, None]) * batch.agent_mask[..., None])
     torch.testing.assert_close(fast, ref)
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_tg_residual_keeps_the_input(residual: bool, tiny: list[Sample]) -> None:
+    """With the temporal attention's values zeroed (and no time fusion), the official loop
+    zeroes every node while ``tg_residual`` passes X^VN through (layer-normalized)."""
+    config = dataclasses.replace(FULL, tg_residual=residual, fuse_time=False)
+    model = _model(config)
+    for head in model.temporal.attn.heads:
+        torch.nn.init.zeros_(head.value.weight)
+        torch.nn.init.zeros_(head.value.bias)
+    batch = collate(tiny, config)
+    x = torch.randn(3, batch.max_nodes, 128)
+    with torch.no_grad():
+        state = model.temporal(
+            x, batch.step_mask, batch.step_time_s, FTGN.node_index(batch), model.memory, False
+        )
+    expected = F.layer_norm(x, (128,)) if residual else torch.zeros_like(x)
+    torch.testing.assert_close(state.x, expected, atol=1e-5, rtol=1e-5)
 
 
 def test_dual_attention_is_two_independent_heads() -> None:

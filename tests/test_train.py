@@ -115,6 +115,12 @@ def test_cli_train_eval_predict_render(cache_root, tmp_path) -> None:
                               "--scene", "0", "--out", str(png)])  # fmt: skip
     assert res.exit_code == 0, res.output
     assert png.stat().st_size > 10_000
+    res = runner.invoke(app, ["info", "--checkpoint", str(run / "last.pt"), "--cache", str(cache_root),
+                              "--scenes", "4"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "X^VN" in res.output and "s=10" in res.output and "s=11" not in res.output
+    res = runner.invoke(app, ["info", "--cache", str(cache_root)])
+    assert res.exit_code != 0 and "--cache needs --checkpoint" in res.output
 
 
 def test_cli_errors_are_one_line(tmp_path) -> None:

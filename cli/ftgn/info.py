@@ -10,7 +10,12 @@ from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.configs import build_configs
-from ftgn.modeling.model import TABLE1_ROWS, build_model, count_parameters
+from ftgn.modeling.diagnostics import node_spread
+from ftgn.modeling.evaluate import eval_loader
+from ftgn.modeling.model import FTGN, TABLE1_ROWS, build_model, count_parameters
+from ftgn.modeling.train import load_checkpoint, model_from_checkpoint
+from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.errors import ConfigError
 
 SPEC_TOTAL = 1_859_587
 """FTGN_SPEC §6.1: the official full model (endpoint_source = both, H = 128)."""
@@ -20,10 +25,26 @@ SPEC_TOTAL = 1_859_587
 def info(
     config: Annotated[Path | None, typer.Option(help='JSON {"model": {...}}.')] = None,
     row: Annotated[int | None, typer.Option(help="Table 1 preset.")] = None,
+    checkpoint: Annotated[
+        Path | None, typer.Option(help="A trained model instead of a config.")
+    ] = None,
+    cache: Annotated[
+        str | None,
+        typer.Option(help="With --checkpoint: also measure the node spread per temporal step."),
+    ] = None,
+    split: Annotated[str, typer.Option(help="Split for --cache.")] = "val",
+    scenes: Annotated[int, typer.Option(help="Scenes (one batch) for the node spread.")] = 64,
 ) -> None:
-    """Print the parameter count per module and per Table 1 row."""
-    model_cfg, _ = build_configs(config, row=row)
-    model = build_model(model_cfg)
+    """Print the parameter count per module and per Table 1 row; with a checkpoint and a cache,
+    how distinct the temporal graph keeps a scene's nodes at every step."""
+    if cache is not None and checkpoint is None:
+        raise ConfigError("--cache needs --checkpoint", field="cache")
+    if checkpoint is not None:
+        model = model_from_checkpoint(load_checkpoint(checkpoint))
+        model_cfg = model.config
+    else:
+        model_cfg, _ = build_configs(config, row=row)
+        model = build_model(model_cfg)
     table = Table(title="FTGN parameters")
     table.add_column("module")
     table.add_column("parameters", justify="right")
@@ -45,3 +66,20 @@ def info(
         ]
         rows.add_row(str(r), *flags, f"{count_parameters(build_model(cfg)):,}")
     console.print(rows)
+    if cache is not None:
+        console.print(spread_table(model, cache, split, scenes))
+
+
+def spread_table(model: FTGN, cache: str, split: str, scenes: int) -> Table:
+    """``node_spread`` (ftgn.modeling.diagnostics) of the first ``scenes`` scenes of a split."""
+    data = open_cache(cache, split)
+    batch = next(iter(eval_loader(data, model.config, batch_size=scenes)))
+    table = Table(
+        title=f"temporal graph: node spread, {batch.batch_size} {split} scenes "
+        f"(0 = every node of a scene is the same vector)"
+    )
+    for col in ("step", "mean node norm", "spread"):
+        table.add_column(col, justify="right")
+    for r in node_spread(model, batch):
+        table.add_row(r.step, f"{r.norm:.2f}", f"{r.spread:.3f}")
+    return table

@@ -29,6 +29,12 @@ class ModelConfig:
     """S: observed frames merged into one temporal-graph step (ceil(obs_steps / S) steps)."""
     tg: bool = True
     """Temporal graph on (off = Table 1 row 1, the static VectorNet "no-TG" variant, §6.2)."""
+    tg_residual: bool = False
+    """``X <- LN(X + DualAttn_TG(X, A_s))`` (LayerNorm without parameters) instead of the
+    official ``X <- DualAttn_TG(X, A_s)``. Ten attention steps without a residual smooth every
+    node of a scene into nearly the same vector (rank collapse), so the lanes and agents of X_T
+    that the cross attentions, the map pool and the goal heads read carry almost nothing; the
+    residual keeps them apart and the norm keeps their scale from growing step by step."""
     fuse_time: bool = True
     """Add g1((X + phi(t)) * agent_mask) before each temporal attention (§2.4 step 3)."""
     seq_memory: bool = True

@@ -95,13 +95,17 @@ class FTGN(nn.Module):
             proposals=merge("proposals") if parts[0].proposals is not None else None,
         )
 
-    def _forward(self, batch: Batch) -> ModelOutput:
-        """The model on one padded (sub-)batch."""
-        cfg = self.config
+    def static_features(self, batch: Batch) -> tuple[Tensor, NodeIndex]:
+        """X^VN (B, N, H), the VectorNet encoding of a padded (sub-)batch, and its node index."""
         b, n = batch.node_mask.shape
         index = self.node_index(batch)
         slot = batch.polyline_scene * n + batch.polyline_node
-        g = self.vectornet(batch.vectors, batch.vector_mask, slot, b * n, index.key_mask)
+        return self.vectornet(batch.vectors, batch.vector_mask, slot, b * n, index.key_mask), index
+
+    def _forward(self, batch: Batch) -> ModelOutput:
+        """The model on one padded (sub-)batch."""
+        cfg = self.config
+        g, index = self.static_features(batch)
         need_m = cfg.goal_pred  # the map feature uses m_T (m_0 without scene memory)
         if cfg.tg:
             state = self.temporal(g, batch.step_mask, batch.step_time_s, index, self.memory, need_m)

@@ -2,15 +2,18 @@
 
 For each step s (frames s*S .. s*S+S-1 merged):
 1. ``X <- X + g1((X + phi(t_s)) * agent_mask)``  (if fuse_time; lanes and padding get g1(0));
-2. ``X <- DualAttn_TG(X, A_s)``, rows without an edge attend over the scene's valid nodes;
+2. ``X <- DualAttn_TG(X, A_s)``, rows without an edge attend over the scene's valid nodes
+   (``tg_residual``: ``X <- LN(X + DualAttn_TG(X, A_s))``, LayerNorm without parameters);
 3. ``h_seq <- GRU_seq(X[:, 0], h_seq)``  (if seq_memory, h_seq starts at 0);
 4. ``m <- GRU_scene(Phi_mem(X), m)``  (if scene_memory, m starts at m_0 = Phi_mem(X^VN)).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ftgn.modeling.model.config import ModelConfig
@@ -72,10 +75,12 @@ class TemporalGraph(nn.Module):
         index: NodeIndex,
         memory: SceneMemoryEncoder,
         need_m: bool,
+        observe: Callable[[int, Tensor], None] | None = None,
     ) -> TemporalState:
         """x: X^VN (B, N, H); masks: (B, S, N, N) bool step masks (``Batch.step_mask``: edges,
         or the valid nodes for edge-less rows); step_time_s: (B, S); ``need_m``: return m_0
-        even without scene_memory (the goal heads' map feature uses it)."""
+        even without scene_memory (the goal heads' map feature uses it); ``observe(s, X_s)``
+        is called after every step (diagnostics)."""
         cfg = self.config
         h_seq = x.new_zeros(x.shape[0], x.shape[2]) if cfg.seq_memory else None
         m = None
@@ -84,7 +89,10 @@ class TemporalGraph(nn.Module):
         for s in range(masks.shape[1]):
             if cfg.fuse_time:
                 x = self._fuse_time(x, step_time_s[:, s], index)
-            x = self.attn(x, masks[:, s].unsqueeze(1))
+            update = self.attn(x, masks[:, s].unsqueeze(1))
+            x = F.layer_norm(x + update, x.shape[-1:]) if cfg.tg_residual else update
+            if observe is not None:
+                observe(s, x)
             if h_seq is not None:
                 h_seq = self.seq_gru(x[:, 0], h_seq)
             if cfg.scene_memory:
