@@ -11,10 +11,10 @@ DEMO_SCENES ?= 10000
 DEMO_WORKERS ?= 2
 DEMO_TRAIN_MINUTES ?= 6
 
-.PHONY: help setup demo ablate table1 test check lint format bench clean
+.PHONY: help setup demo ablate table1 table1-residual test check lint format bench clean
 
 help: ## Show this help.
-	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-8s\033[0m %s\n", $$1, $$2}'
+	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -45,6 +45,9 @@ ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (
 
 table1: $(STAMP) ## Rows 1 (no TG) and 7 (full FTGN) of Table 1 for 12 epochs each on the demo cache (63 min here on 2 cores).
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1 --rows 1,7 --config configs/table1.json --workers 0
+
+table1-residual: $(STAMP) ## Table 1 rows 7 and 1 again, the temporal loop with tg_residual (same 12-epoch recipe).
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1-residual --rows 7,1 --config configs/table1-residual.json --workers 0
 
 test: $(STAMP) ## Run the test suite.
 	$(BIN)/pytest -q
