@@ -56,6 +56,7 @@ def node_spread(model: FTGN, batch: Batch) -> list[StepSpread]:
     """The spread of X^VN and of X after every temporal step (the model's own loop)."""
     if not model.config.tg:
         raise ConfigError("the model has no temporal graph (tg is off)", field="tg")
+    was_training = model.training
     model.eval()
     g, index = model.static_features(batch)
     rows = [StepSpread("X^VN", *spread(g, batch.node_mask))]
@@ -65,4 +66,5 @@ def node_spread(model: FTGN, batch: Batch) -> list[StepSpread]:
 
     model.temporal(g, batch.step_mask, batch.step_time_s, index, model.memory, False,
                    observe=observe)  # fmt: skip
+    model.train(was_training)
     return rows
