@@ -1,0 +1,196 @@
+"""Golden fixtures: today's scene building and model outputs, frozen (shared by the generator
+``tests/data/golden/make_golden.py`` and ``tests/test_golden.py``).
+
+ftgn's model inputs were checked equal to the official FTGN preprocessing, and its forward pass
+equal to the official model; these fixtures keep that true through refactors and optimizations:
+
+- ``scenes.npz``: every field of the :class:`SceneRecord` and its vectors for the committed inputs
+  (``tests/data/av1_tiny`` and the synthetic Argoverse 1 files in ``golden/inputs.tar.xz``);
+- ``av2_digest.json``: digests of the same for the real AV2 sample in ``../shared/data`` (only
+  digests: the real data is never committed);
+- ``model.npz``: outputs, losses and gradient norms of every Table 1 row (and the residual loop)
+  at hidden 128, with weights drawn from each tensor's *name* (no stored weights: the names and
+  shapes are the frozen interface that official weights are mapped through).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import tarfile
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ftgn.modeling.collate import Sample, collate
+from ftgn.modeling.model import ModelConfig, build_model
+from ftgn.pipeline.augment import AugmentParams, apply_augmentation
+from ftgn.pipeline.config import SceneConfig, av2_scene_config
+from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.records import SceneRecord
+from ftgn.pipeline.vectors import vectorize
+
+GOLDEN = Path(__file__).parent / "data" / "golden"
+TINY = Path(__file__).parent / "data" / "av1_tiny"
+INPUTS_TAR = GOLDEN / "inputs.tar.xz"
+MODEL_CONFIGS: dict[str, ModelConfig] = {
+    **{f"row{r}": ModelConfig.table1_row(r) for r in range(1, 8)},
+    "row7-residual": dataclasses.replace(ModelConfig.table1_row(7), tg_residual=True),
+}
+
+
+def unpack_inputs(dest: Path) -> Path:
+    """The golden AV1 inputs (synthetic release layout) unpacked under ``dest``; returns the root."""
+    with tarfile.open(INPUTS_TAR, "r:xz") as tar:
+        tar.extractall(dest, filter="data")
+    return dest / "av1"
+
+
+def av1_inputs(raw: Path) -> list[tuple[str, Path, Path]]:
+    """(split, csv, maps folder) of every golden AV1 input: the tiny fixture, then the synth."""
+    out = []
+    for root in (TINY, raw):
+        for split, folder in (("train", "train"), ("val", "val"), ("test", "test_obs")):
+            for f in sorted((root / folder / "data").glob("*.csv"), key=lambda p: int(p.stem)):
+                out.append((split, f, root / "map_files"))
+    return out
+
+
+def build_av1_scenes(raw: Path) -> list[SceneRecord]:
+    fmt = get_format("av1")
+    stores: dict[Path, MapStore] = {}
+    scenes = []
+    for split, path, maps in av1_inputs(raw):
+        store = stores.setdefault(maps, MapStore(fmt.map_files(maps)))
+        scenes.append(fmt.read_scene(path, split, SceneConfig(), store))
+    return scenes
+
+
+def build_av2_scene(shared: Path) -> SceneRecord:
+    path = next((shared / "av2").glob("*/scenario_*.parquet"))
+    return get_format("av2").read_scene(path, "train", av2_scene_config(), MapStore({}))
+
+
+def scene_arrays(scene: SceneRecord) -> dict[str, np.ndarray]:
+    """Every field of a record and of its vectors as arrays (strings joined by newlines)."""
+    out: dict[str, np.ndarray] = {}
+    for f in dataclasses.fields(scene):
+        v = getattr(scene, f.name)
+        if isinstance(v, np.ndarray):
+            out[f.name] = v
+        elif isinstance(v, tuple):
+            out[f.name] = np.array("\n".join(v))
+        else:
+            out[f.name] = np.array(v)
+    vec = vectorize(scene)
+    out["vectors.values"] = vec.values
+    out["vectors.polyline_offsets"] = vec.polyline_offsets
+    return out
+
+
+def array_digest(a: np.ndarray) -> dict[str, Any]:
+    """Exact sha256 for integers, bools and strings; moments for floats (compared with a
+    tolerance, since a faithful refactor may round differently in the last bit)."""
+    a = np.asarray(a)
+    if a.dtype.kind == "f":
+        v = a.astype(np.float64).ravel()
+        return {
+            "dtype": str(a.dtype), "shape": list(a.shape), "sum": float(v.sum()),
+            "abs_sum": float(np.abs(v).sum()), "sq_sum": float((v * v).sum()),
+            "weighted": float((v * np.arange(v.size) % 7).sum()) if v.size else 0.0,
+        }  # fmt: skip
+    return {
+        "dtype": str(a.dtype), "shape": list(a.shape),
+        "sha256": hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest(),
+    }  # fmt: skip
+
+
+# --------------------------------------------------------------------------- model
+
+
+def golden_weights(model: torch.nn.Module) -> None:
+    """Fill every parameter from a generator seeded by its name (independent of construction
+    order): N(0, 1/fan_in) for matrices, N(0, 0.1²) for vectors, 1 + N(0, 0.1²) for norm gains."""
+    with torch.no_grad():
+        for name, p in model.named_parameters():
+            rng = np.random.default_rng(zlib.crc32(name.encode()))
+            noise = rng.standard_normal(tuple(p.shape))
+            if p.ndim >= 2:
+                value = noise / np.sqrt(p.shape[-1])
+            elif name.endswith("norm.weight"):
+                value = 1.0 + 0.1 * noise
+            else:
+                value = 0.1 * noise
+            p.copy_(torch.from_numpy(value.astype(np.float32)))
+
+
+def golden_samples(scenes: list[SceneRecord]) -> list[Sample]:
+    """Samples of the scenes with a future; every other one augmented with fixed parameters."""
+    out = []
+    for i, s in enumerate(x for x in scenes if x.future_xy.shape[0]):
+        vectors, future, variant = vectorize(s), s.future_xy, -1
+        if i % 2:
+            rng = np.random.default_rng(i)
+            params = AugmentParams(
+                scale=float(rng.uniform(0.75, 1.25)),
+                offsets=(0.2 * rng.standard_normal((vectors.num_polylines, 2))).astype(np.float32),
+            )
+            vectors, future = apply_augmentation(vectors, future, params)
+            variant = 0
+        out.append(Sample(scene=s, vectors=vectors, future_xy=future, variant=variant))
+    return out
+
+
+def batch_arrays(samples: list[Sample], config: ModelConfig) -> dict[str, np.ndarray]:
+    batch = collate(samples, config)
+    return {
+        f.name: getattr(batch, f.name).numpy()
+        for f in dataclasses.fields(batch)
+        if isinstance(getattr(batch, f.name), torch.Tensor)
+    }
+
+
+def model_outputs(name: str, samples: list[Sample]) -> dict[str, np.ndarray]:
+    """Eval-mode outputs of the whole batch, then train-mode losses and gradient norms."""
+    config = MODEL_CONFIGS[name]
+    torch.manual_seed(0)
+    model = build_model(config)
+    golden_weights(model)
+    batch = collate(samples, config)
+    model.eval()
+    with torch.no_grad():
+        out = model(batch)
+    result = {
+        "trajectories": out.trajectories.numpy(),
+        "logits": out.logits.numpy(),
+        "probabilities": out.probabilities.numpy(),
+        "goals": out.goals.numpy(),
+    }
+    model.train()
+    out = model(batch)
+    losses = model.loss(batch, out)
+    losses["total"].backward()
+    result["train_trajectories"] = out.trajectories.detach().numpy()
+    result["losses"] = np.array(
+        [float(losses[k].detach()) for k in ("traj", "goal", "score", "total")]
+    )
+    names = [n for n, p in model.named_parameters() if p.grad is not None]
+    result["grad_names"] = np.array("\n".join(names))
+    result["grad_norms"] = np.array(
+        [float(p.grad.norm()) for n, p in model.named_parameters() if p.grad is not None]
+    )
+    return result
+
+
+def single_scene_trajectories(name: str, samples: list[Sample]) -> list[np.ndarray]:
+    """Eval-mode trajectories of each scene alone (batch 1)."""
+    config = MODEL_CONFIGS[name]
+    model = build_model(config)
+    golden_weights(model)
+    model.eval()
+    with torch.no_grad():
+        return [model(collate([s], config)).trajectories[0].numpy() for s in samples]
