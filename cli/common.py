@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 
-from ftgn.pipeline.errors import FtgnError
+from ftgn.errors import FtgnError
 
 console = Console()
 err_console = Console(stderr=True)

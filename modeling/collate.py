@@ -15,8 +15,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ftgn.errors import DataError
 from ftgn.modeling.model.config import ModelConfig
-from ftgn.pipeline.errors import ConfigError
 from ftgn.pipeline.records import F32, SceneRecord
 from ftgn.pipeline.vectors import VectorSet
 
@@ -127,7 +127,7 @@ def _vectors(samples: list[Sample], max_vectors: int) -> tuple[np.ndarray, ...]:
     """(P, V, C) values, (P, V) mask, (P,) scene, (P,) node."""
     counts = np.concatenate([np.diff(s.vectors.polyline_offsets) for s in samples])
     if counts.size and (counts.min() < 1 or counts.max() > max_vectors):
-        raise ConfigError(
+        raise DataError(
             f"every polyline needs 1..{max_vectors} vectors (obs_steps - 1), "
             f"got {counts.min()}..{counts.max()}"
         )
@@ -164,15 +164,15 @@ def _check(sample: Sample, config: ModelConfig) -> None:
     if scene.obs_time_s.shape[0] != config.obs_steps or scene.edge_offsets.shape[0] != (
         config.obs_steps + 1
     ):
-        raise ConfigError(
+        raise DataError(
             f"scene {scene.scene_id} has {scene.obs_time_s.shape[0]} observed frames, "
             f"the model expects obs_steps={config.obs_steps}",
             field="obs_steps",
         )
     if sample.vectors.num_polylines != scene.num_nodes:
-        raise ConfigError(f"scene {scene.scene_id}: vectors do not match the scene's nodes")
+        raise DataError(f"scene {scene.scene_id}: vectors do not match the scene's nodes")
     if sample.future_xy.shape[0] not in (0, config.future_steps):
-        raise ConfigError(
+        raise DataError(
             f"scene {scene.scene_id} has {sample.future_xy.shape[0]} future steps, "
             f"the model expects future_steps={config.future_steps}",
             field="future_steps",
@@ -182,7 +182,7 @@ def _check(sample: Sample, config: ModelConfig) -> None:
 def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     """Pad B samples into one :class:`Batch` (see the module docstring for the layout)."""
     if not samples:
-        raise ConfigError("cannot collate an empty batch")
+        raise DataError("cannot collate an empty batch")
     for s in samples:
         _check(s, config)
     vectors, vector_mask, poly_scene, poly_node = _vectors(samples, config.max_vectors)

@@ -32,7 +32,7 @@ Resume: the position (epoch, consumed) is explicit state, advanced by the consum
 epoch when one is exhausted. At each ``iter()`` it copies the position into a small shared-memory
 tensor that the (persistent) workers read, so they see ``set_epoch`` and ``load_state_dict`` made
 in the main process and never the position it advances while they run. A state saved with one
-world size is refused by a stream of another (:class:`~ftgn.pipeline.errors.ConfigError`): the
+world size is refused by a stream of another (:class:`~ftgn.errors.ConfigError`): the
 per-rank orders differ, so "the remaining samples" is not defined; start a new epoch instead.
 A training loop::
 
@@ -57,11 +57,11 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
+from ftgn.errors import ConfigError, VersionMismatchError
 from ftgn.modeling.collate import Sample
 from ftgn.pipeline.augment import AugmentParams, apply_augmentation
 from ftgn.pipeline.cache.reader import CacheSplit
 from ftgn.pipeline.cache.shard import ShardData
-from ftgn.pipeline.errors import ConfigError, VersionMismatchError
 from ftgn.pipeline.records import I64, SceneRecord
 from ftgn.pipeline.vectors import vectorize
 

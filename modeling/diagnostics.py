@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import torch
 from torch import Tensor
 
-from ftgn.pipeline.errors import ConfigError
+from ftgn.errors import ConfigError
 
 if TYPE_CHECKING:
     from ftgn.modeling.collate import Batch

@@ -16,8 +16,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from ftgn.errors import DataError
 from ftgn.modeling.model.config import ModelConfig
-from ftgn.pipeline.errors import ConfigError
 
 if TYPE_CHECKING:
     from ftgn.modeling.collate import Batch
@@ -41,7 +41,7 @@ def best_mode(goals: Tensor, future_xy: Tensor) -> Tensor:
 def ftgn_loss(output: ModelOutput, batch: Batch, config: ModelConfig) -> dict[str, Tensor]:
     """Loss terms (scalars) and their sum under the key ``total``."""
     if not bool(batch.has_future.all()):
-        raise ConfigError("the loss needs the ground-truth future of every scene in the batch")
+        raise DataError("the loss needs the ground-truth future of every scene in the batch")
     future = batch.future_xy
     k_star = best_mode(output.goals, future)
     rows = torch.arange(future.shape[0], device=future.device)

@@ -22,13 +22,13 @@ import torch
 import torch.distributed as dist
 
 import ftgn
+from ftgn.errors import CheckpointError, ConfigError, VersionMismatchError
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.evaluate import evaluate
 from ftgn.modeling.model import FTGN, ModelConfig, build_model
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.config import from_dict, to_dict
-from ftgn.pipeline.errors import ConfigError, VersionMismatchError
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -178,7 +178,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     except FileNotFoundError:
         raise ConfigError("checkpoint not found", path=path) from None
     except Exception as exc:
-        raise ConfigError(
+        raise CheckpointError(
             f"not an ftgn checkpoint ({type(exc).__name__}: {exc})", path=path
         ) from None
 

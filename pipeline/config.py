@@ -12,7 +12,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Literal, Self, TypeVar
 
-from ftgn.pipeline.errors import ConfigError
+from ftgn.errors import ConfigError
 
 T = TypeVar("T")
 

@@ -18,12 +18,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+from ftgn.errors import ConfigError
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.av1.vector_map import find_map_files
 from ftgn.pipeline.av2.map import map_file_for, read_lane_table
 from ftgn.pipeline.av2.scenario import read_scenario
 from ftgn.pipeline.config import INPUT_FORMATS, SceneConfig, av2_scene_config
-from ftgn.pipeline.errors import ConfigError
 from ftgn.pipeline.maps import LaneIndex, MapStore
 from ftgn.pipeline.records import SceneRecord
 from ftgn.pipeline.scene import build_scene
@@ -51,6 +51,10 @@ class InputFormat(Protocol):
         ...
 
     def default_scene_config(self) -> SceneConfig: ...
+
+    def open_maps(self, map_files: dict[str, Path], max_points: int) -> MapStore:
+        """The map store a worker hands to :meth:`read_scene` (maps parsed lazily, once)."""
+        ...
 
     def read_scene(
         self, path: Path, split: str, config: SceneConfig, city_maps: MapStore
@@ -112,6 +116,9 @@ class Av1Format:
     def default_scene_config(self) -> SceneConfig:
         return SceneConfig()
 
+    def open_maps(self, map_files: dict[str, Path], max_points: int) -> MapStore:
+        return MapStore(map_files, max_points)
+
     def read_scene(
         self, path: Path, split: str, config: SceneConfig, city_maps: MapStore
     ) -> SceneRecord:
@@ -153,6 +160,9 @@ class Av2Format:
 
     def default_scene_config(self) -> SceneConfig:
         return av2_scene_config()
+
+    def open_maps(self, map_files: dict[str, Path], max_points: int) -> MapStore:
+        return MapStore({}, max_points)  # every scenario carries its own small map
 
     def read_scene(
         self, path: Path, split: str, config: SceneConfig, city_maps: MapStore

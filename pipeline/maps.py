@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import shapely
 
+from ftgn.errors import MapError
 from ftgn.pipeline.av1.vector_map import find_map_files, read_vector_map
-from ftgn.pipeline.errors import MapError
 from ftgn.pipeline.records import F64, I64, LaneTable
 
 LANE_WIDTH_M = 3.8

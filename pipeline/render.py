@@ -16,8 +16,8 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from ftgn.errors import ConfigError
 from ftgn.pipeline.augment import AugmentParams
-from ftgn.pipeline.errors import ConfigError
 from ftgn.pipeline.records import F32, AgentKind, SceneRecord
 
 LANE_GREY = "#9a9a9a"

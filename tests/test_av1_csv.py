@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ftgn.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.av1.csv import COLUMNS, read_sequence
-from ftgn.pipeline.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.records import AgentKind
 from ftgn.schemas import load_schema
 

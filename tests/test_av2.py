@@ -23,6 +23,7 @@ from typer.testing import CliRunner
 
 from ftgn.cli.prep import app as prep_app
 from ftgn.cli.prep.build_cache import load_config
+from ftgn.errors import ConfigError, MapError, ScenarioFormatError, SequenceError
 from ftgn.modeling.evaluate import evaluate, predict
 from ftgn.modeling.metrics import batch_metrics
 from ftgn.modeling.model import ModelConfig
@@ -34,7 +35,6 @@ from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.shard import SHARD_SCHEMA
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import AV2_CITIES, CacheConfig, SceneConfig, av2_scene_config
-from ftgn.pipeline.errors import ConfigError, MapError, ScenarioFormatError, SequenceError
 from ftgn.pipeline.formats import detect_format, get_format
 from ftgn.pipeline.maps import MapStore, resample_polyline
 from ftgn.pipeline.records import AgentKind, ObjectType, TrackCategory, TurnDirection

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 from helpers import cache_files
 
+from ftgn.errors import CorruptShardError, VersionMismatchError
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache, plan_build
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig, SceneConfig
-from ftgn.pipeline.errors import CorruptShardError, VersionMismatchError
 from ftgn.pipeline.maps import MapStore
 from ftgn.pipeline.scene import build_scene
 

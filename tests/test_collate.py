@@ -10,9 +10,9 @@ import pytest
 import torch
 from scene_factory import make_sample, make_scene
 
+from ftgn.errors import DataError
 from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import ModelConfig
-from ftgn.pipeline.errors import ConfigError
 from ftgn.pipeline.vectors import vectorize
 
 CONFIG = ModelConfig()
@@ -137,9 +137,9 @@ def test_step_mask(samples: list[Sample]) -> None:
 
 
 def test_rejects_mismatched_scenes(samples: list[Sample]) -> None:
-    with pytest.raises(ConfigError, match="obs_steps"):
+    with pytest.raises(DataError, match="obs_steps"):
         collate(samples, dataclasses.replace(CONFIG, obs_steps=25))
-    with pytest.raises(ConfigError, match="future_steps"):
+    with pytest.raises(DataError, match="future_steps"):
         collate(samples, dataclasses.replace(CONFIG, future_steps=12))
-    with pytest.raises(ConfigError, match="empty"):
+    with pytest.raises(DataError, match="empty"):
         collate([], CONFIG)

@@ -14,13 +14,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.utils.data import DataLoader, get_worker_info
 
+from ftgn.errors import ConfigError
 from ftgn.modeling.collate import Batch, collate
 from ftgn.modeling.data import UNAUGMENTED, ShardStream, make_loader, plan_epoch
 from ftgn.modeling.model.config import ModelConfig
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import CacheSplit, open_cache, open_manifest
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import ConfigError
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
 BUFFER = 5

@@ -10,10 +10,10 @@ import pytest
 import torch
 from scene_factory import make_sample
 
+from ftgn.errors import ConfigError
 from ftgn.modeling.collate import collate
 from ftgn.modeling.diagnostics import node_spread, spread
 from ftgn.modeling.model import ModelConfig, build_model
-from ftgn.pipeline.errors import ConfigError
 
 
 def test_spread_of_known_scenes() -> None:

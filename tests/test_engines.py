@@ -17,10 +17,10 @@ from helpers import cache_files
 from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
+from ftgn.errors import CacheError, ConfigError
 from ftgn.pipeline.cache import engines
 from ftgn.pipeline.cache.build import BuildReport, ShardResult, build_cache, plan_build, run_local
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import CacheError, ConfigError
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
 BAD_FILE = "train/data/bad.csv"

@@ -24,9 +24,9 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from ftgn.errors import InputError
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.errors import InputError
 from ftgn.pipeline.maps import MapStore
 
 TINY = Path(__file__).parent / "data" / "av1_tiny"

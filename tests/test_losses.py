@@ -10,10 +10,10 @@ import torch
 import torch.nn.functional as F
 from scene_factory import make_sample
 
+from ftgn.errors import DataError
 from ftgn.modeling.collate import Batch, Sample, collate
 from ftgn.modeling.losses import best_mode, ftgn_loss, score_logits
 from ftgn.modeling.model import ModelConfig, ModelOutput
-from ftgn.pipeline.errors import ConfigError
 
 K, T = 6, 30
 
@@ -90,5 +90,5 @@ def test_needs_a_future(batch: Batch) -> None:
     out = _output(batch)
     out = ModelOutput(*(t[:1] for t in (out.trajectories, out.logits, out.probabilities)),
                       out.goals[:1], None)  # fmt: skip
-    with pytest.raises(ConfigError, match="future"):
+    with pytest.raises(DataError, match="future"):
         ftgn_loss(out, blind, ModelConfig())

@@ -12,12 +12,12 @@ import torch
 import torch.nn.functional as F
 from scene_factory import make_sample
 
+from ftgn.errors import ConfigError
 from ftgn.modeling.collate import Batch, Sample, collate
 from ftgn.modeling.model import FTGN, TABLE1_ROWS, ModelConfig, build_model, count_parameters
 from ftgn.modeling.model.buckets import size_buckets
 from ftgn.modeling.model.temporal import NodeIndex
 from ftgn.modeling.model.vectornet import SubGraph
-from ftgn.pipeline.errors import ConfigError
 from ftgn.pipeline.vectors import VECTOR_COLUMNS
 
 FULL = ModelConfig()

@@ -22,13 +22,13 @@ import pyarrow.parquet as pq
 import pytest
 from test_scene import check_edges
 
+from ftgn.errors import CsvFormatError, InputError, ScenarioFormatError
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.av2.scenario import read_scenario
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import CacheConfig, SceneConfig, av2_scene_config
-from ftgn.pipeline.errors import CsvFormatError, InputError, ScenarioFormatError
 from ftgn.pipeline.formats import InputFormat, get_format
 from ftgn.pipeline.maps import MapStore
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from ftgn.errors import CacheError, CheckpointError, CorruptShardError
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, load_checkpoint, save_checkpoint, train
@@ -27,7 +28,6 @@ from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.shard import ARRAYS, array_checksums, combined_checksum
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import CacheError, ConfigError, CorruptShardError
 
 CFG = CacheConfig(scenes_per_shard=2, augment=AugmentConfig(variants=2))
 SHARD = "train/shard-00000.zarr"
@@ -254,6 +254,6 @@ class _Exploit:
 def test_a_checkpoint_that_would_run_code_is_refused(tmp_path: Path) -> None:
     marker, ckpt = tmp_path / "pwned", tmp_path / "evil.pt"
     torch.save({"model": _Exploit(marker)}, ckpt)
-    with pytest.raises(ConfigError, match="not an ftgn checkpoint"):
+    with pytest.raises(CheckpointError, match="not an ftgn checkpoint"):
         load_checkpoint(ckpt)
     assert not marker.exists()

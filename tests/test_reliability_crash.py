@@ -32,13 +32,13 @@ from helpers import cache_files
 from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
+from ftgn.errors import CacheError, LockedError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import ShardTask, build_cache, finished_shard, plan_build
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.shard import ARRAYS
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import CacheError, LockedError
 
 TINY = Path(__file__).parent / "data" / "av1_tiny"
 SCENES_PER_SHARD = 3

@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
+from ftgn.errors import CacheError, ConfigError, CorruptShardError
 from ftgn.modeling.data import ShardStream
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache import storage
@@ -17,7 +18,6 @@ from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.shard import array_checksums
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import CacheError, ConfigError, CorruptShardError
 
 CFG = CacheConfig(scenes_per_shard=8, augment=AugmentConfig(variants=2))
 _bucket = itertools.count()

@@ -12,11 +12,11 @@ from typer.testing import CliRunner
 
 from ftgn.cli.prep.inspect import inspect
 from ftgn.cli.prep.render import render
+from ftgn.errors import ConfigError
 from ftgn.pipeline.augment import apply_augmentation
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import CacheSplit, open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import ConfigError
 from ftgn.pipeline.render import augmented_points, edge_segments, render_histograms, render_scene
 from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, vectorize
 

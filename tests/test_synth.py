@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ftgn.errors import ConfigError
 from ftgn.pipeline.av1.synth import (
     HEADER,
     SynthConfig,
@@ -21,7 +22,6 @@ from ftgn.pipeline.av1.synth import (
     write_dataset,
 )
 from ftgn.pipeline.av1.synth_roads import build_city
-from ftgn.pipeline.errors import ConfigError
 
 CFG = SynthConfig(scenes=30, seed=7)
 STEPS = {"train": 50, "val": 50, "test_obs": 20}

@@ -13,11 +13,11 @@ import torch
 from typer.testing import CliRunner
 
 from ftgn.cli.ftgn import app
+from ftgn.errors import ConfigError, VersionMismatchError
 from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
-from ftgn.pipeline.errors import ConfigError, VersionMismatchError
 
 SMALL = ModelConfig(hidden=32)
 TC = TrainConfig(epochs=2, batch_size=8, num_workers=0, log_every=1, val_every=1, threads=1)

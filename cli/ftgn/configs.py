@@ -7,10 +7,10 @@ import json
 from pathlib import Path
 from typing import Any
 
+from ftgn.errors import ConfigError
 from ftgn.modeling.model import TABLE1_ROWS, ModelConfig
 from ftgn.modeling.train import TrainConfig
 from ftgn.pipeline.config import from_dict, to_dict
-from ftgn.pipeline.errors import ConfigError
 
 
 def read_json(path: Path | None) -> dict[str, Any]:

@@ -10,10 +10,10 @@ import typer
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.train import metrics_table
+from ftgn.errors import VersionMismatchError
 from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
 from ftgn.modeling.train import load_checkpoint, model_from_checkpoint
 from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.errors import VersionMismatchError
 
 
 @cli_errors

@@ -10,12 +10,12 @@ from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.configs import build_configs
+from ftgn.errors import ConfigError
 from ftgn.modeling.diagnostics import node_spread
 from ftgn.modeling.evaluate import eval_loader
 from ftgn.modeling.model import FTGN, TABLE1_ROWS, build_model, count_parameters
 from ftgn.modeling.train import load_checkpoint, model_from_checkpoint
 from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.errors import ConfigError
 
 SPEC_TOTAL = 1_859_587
 """FTGN_SPEC §6.1: the official full model (endpoint_source = both, H = 128)."""

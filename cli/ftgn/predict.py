@@ -8,11 +8,11 @@ from typing import Annotated
 import typer
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.errors import ConfigError
 from ftgn.modeling.evaluate import predict
 from ftgn.modeling.export import write_forecasting_h5
 from ftgn.modeling.train import load_checkpoint, model_from_checkpoint
 from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.errors import ConfigError
 
 
 @cli_errors

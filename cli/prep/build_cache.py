@@ -21,12 +21,12 @@ from rich.progress import (
 from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.errors import ConfigError
 from ftgn.pipeline.cache import storage
 from ftgn.pipeline.cache.build import BuildPlan, ShardResult
 from ftgn.pipeline.cache.build import build_cache as run_build
 from ftgn.pipeline.cache.engines import get_runner
 from ftgn.pipeline.config import CacheConfig, from_dict, to_dict
-from ftgn.pipeline.errors import ConfigError
 from ftgn.pipeline.formats import detect_format, get_format
 
 

@@ -12,13 +12,13 @@ from rich import box
 from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.errors import ConfigError, InputError
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.av2.map import map_file_for, read_lane_table
 from ftgn.pipeline.av2.scenario import read_scenario
 from ftgn.pipeline.cache.shard import scene_columns
 from ftgn.pipeline.cache.stats import shard_scene_values
 from ftgn.pipeline.config import SceneConfig, av2_scene_config
-from ftgn.pipeline.errors import ConfigError, InputError
 from ftgn.pipeline.maps import LaneIndex, MapStore
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
 from ftgn.pipeline.scene import build_scene

@@ -8,8 +8,8 @@ from typing import Annotated
 import typer
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.errors import CacheError, ConfigError
 from ftgn.pipeline.cache.reader import CacheSplit, open_cache, open_manifest
-from ftgn.pipeline.errors import CacheError, ConfigError
 
 
 def find_scene(root: Path, scene: str, split: str | None) -> tuple[CacheSplit, int]:

@@ -9,8 +9,8 @@ import typer
 from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.errors import CacheError
 
 
 @cli_errors

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
-from ftgn.pipeline.errors import ConfigError
+from ftgn.errors import ConfigError
 
 EndpointSource = Literal["both", "agent", "context"]
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 
+from ftgn.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.records import AgentKind, RawSequence
 from ftgn.pipeline.tracks import first_appearance_codes, group_rows, missing_frames
 from ftgn.schemas import load_schema

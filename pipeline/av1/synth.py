@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ftgn.errors import ConfigError
 from ftgn.pipeline.av1.synth_roads import CONTROL_NONE, CityMap, build_city
 from ftgn.pipeline.av1.synth_traffic import (
     Route,
@@ -26,7 +27,6 @@ from ftgn.pipeline.av1.synth_traffic import (
     simulate,
     visibility,
 )
-from ftgn.pipeline.errors import ConfigError
 
 HEADER = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n"
 AV_TRACK_ID = "00000000-0000-0000-0000-000000000000"

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ftgn.pipeline.errors import MapError
+from ftgn.errors import MapError
 from ftgn.pipeline.records import F64, I32, LaneTable, TurnDirection
 
 MAP_FILE = re.compile(r"^log_map_archive_(?P<id>.+)\.json$")

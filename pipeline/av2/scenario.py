@@ -21,8 +21,8 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from ftgn.errors import ScenarioFormatError, SequenceError
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.errors import ScenarioFormatError, SequenceError
 from ftgn.pipeline.records import AgentKind, ObjectType, RawSequence, TrackCategory
 from ftgn.pipeline.tracks import first_appearance_codes, group_rows, missing_frames
 from ftgn.schemas import load_schema

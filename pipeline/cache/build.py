@@ -25,6 +25,12 @@ from typing import Any
 
 import numpy as np
 
+from ftgn.errors import (
+    CacheError,
+    InputError,
+    LockedError,
+    VersionMismatchError,
+)
 from ftgn.pipeline.augment import derive_params
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.shard import (
@@ -36,12 +42,6 @@ from ftgn.pipeline.cache.shard import (
     write_shard,
 )
 from ftgn.pipeline.config import CacheConfig, to_dict
-from ftgn.pipeline.errors import (
-    CacheError,
-    InputError,
-    LockedError,
-    VersionMismatchError,
-)
 from ftgn.pipeline.formats import AV1_SPLIT_DIRS, get_format
 from ftgn.pipeline.maps import MapStore
 from ftgn.pipeline.records import SceneRecord

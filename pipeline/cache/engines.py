@@ -21,10 +21,10 @@ from collections.abc import Callable, Iterator, Sequence
 from functools import partial
 from typing import Any
 
+from ftgn.errors import CacheError, ConfigError, FtgnError, MapError
 from ftgn.pipeline.cache import build
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import ShardResult, ShardTask, run_local
-from ftgn.pipeline.errors import CacheError, ConfigError, FtgnError, MapError
 
 ENGINES = ("local", "ray")
 RAY_INSTALL_HINT = "Ray is not installed; pip install 'ftgn[ray]' (or pip install 'ray[default]')"

@@ -23,8 +23,8 @@ from typing import Any
 
 import ftgn
 import ftgn.schemas
+from ftgn.errors import CacheError
 from ftgn.pipeline.config import canonical_json
-from ftgn.pipeline.errors import CacheError
 from ftgn.schemas import load_schema
 
 MANIFEST = "manifest.json"

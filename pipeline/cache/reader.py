@@ -13,11 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ftgn.errors import CacheError, CorruptShardError
 from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache import storage
 from ftgn.pipeline.cache.shard import SCHEMA_VERSION, ShardData, read_shard
-from ftgn.pipeline.errors import CacheError, CorruptShardError
 from ftgn.pipeline.records import SceneRecord
 
 

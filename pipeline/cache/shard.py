@@ -17,7 +17,7 @@ import numpy as np
 import zarr
 from zarr.codecs import BloscCodec
 
-from ftgn.pipeline.errors import CorruptShardError
+from ftgn.errors import CorruptShardError
 from ftgn.pipeline.records import SceneRecord
 from ftgn.schemas import load_schema
 

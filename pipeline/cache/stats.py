@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 import zarr
 
+from ftgn.errors import CorruptShardError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.shard import ARRAYS, CITY_NAMES
-from ftgn.pipeline.errors import CorruptShardError
 
 HIST_BINS = 20
 NEEDED = (

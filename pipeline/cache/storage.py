@@ -18,9 +18,9 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 from urllib.parse import unquote, urlsplit
 
+from ftgn.errors import CacheError, ConfigError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.shard import ARRAYS, array_checksums
-from ftgn.pipeline.errors import CacheError, ConfigError
 
 Root = Path | str
 """A version root: a local ``Path``, or a URL string (never ``file://``: those become paths)."""

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import zarr
 
+from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.reader import ShardInfo, check_shard
 from ftgn.pipeline.cache.shard import (
@@ -27,7 +28,6 @@ from ftgn.pipeline.cache.shard import (
     SHARD_SCHEMA,
     combined_checksum,
 )
-from ftgn.pipeline.errors import CacheError
 
 COUNT_OF_LEVEL = {
     "agent": "scene_num_agents",

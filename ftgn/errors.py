@@ -1,8 +1,12 @@
-"""One error hierarchy for the whole toolkit.
+"""One error hierarchy for the whole toolkit (pipeline, modeling and both command lines).
 
 Every error raised on user input is an :class:`FtgnError`; the CLI alone turns it into one clear
 line and an exit code. :class:`InputError` marks errors that belong to one raw input file: a batch
 build quarantines that file with the message and goes on.
+
+Exit codes, one rule for both tools: **2** when the command line or a config is wrong
+(:class:`ConfigError`, and Typer's own usage errors), **1** when the data or the environment is
+(every other :class:`FtgnError`: a bad input, cache, checkpoint or batch, a lock, a full disk).
 """
 
 from __future__ import annotations
@@ -43,9 +47,18 @@ class FtgnError(Exception):
 
 
 class ConfigError(FtgnError):
-    """A configuration value or command-line option is invalid."""
+    """A configuration value or command-line option is invalid (a usage error: exit 2)."""
 
     exit_code = 2
+
+
+class DataError(FtgnError):
+    """Data handed to a stage does not fit it: a batch whose scenes do not match the model, a
+    scene without the ground truth a loss needs (a data fault, not a usage error: exit 1)."""
+
+
+class CheckpointError(DataError):
+    """A checkpoint file is missing, unreadable, foreign or inconsistent."""
 
 
 class InputError(FtgnError):
