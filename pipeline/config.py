@@ -16,6 +16,12 @@ from ftgn.errors import ConfigError
 
 T = TypeVar("T")
 
+AV1_OBS_STEPS = 20
+"""Argoverse 1: 2 s observed at 10 Hz ..."""
+AV1_FUTURE_STEPS = 30
+"""... and 3 s to forecast."""
+FRAME_RATE_HZ = 10.0
+"""Both Argoverse releases sample every track at 10 Hz."""
 AV1_CITIES: tuple[str, ...] = ("MIA", "PIT")
 AV1_CITY_MAP_IDS: dict[str, int] = {"MIA": 10316, "PIT": 10314}
 AV2_CITIES: tuple[str, ...] = (
@@ -34,11 +40,11 @@ INPUT_FORMATS: tuple[str, ...] = ("av1", "av2")
 class SceneConfig:
     """How one raw sequence becomes one normalized scene (FTGN_SPEC §1)."""
 
-    obs_steps: int = 20
+    obs_steps: int = AV1_OBS_STEPS
     """Observed steps; the AGENT's last observed frame (index obs_steps - 1) is the origin."""
-    future_steps: int = 30
+    future_steps: int = AV1_FUTURE_STEPS
     """Ground-truth steps after the observation window (0 for a test split)."""
-    frame_rate_hz: float = 10.0
+    frame_rate_hz: float = FRAME_RATE_HZ
     timestamp_jitter_s: float = 0.03
     """A timestamp may deviate this much from the 10 Hz grid before the file is rejected."""
     heading_points: int = 6
