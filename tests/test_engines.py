@@ -19,7 +19,10 @@ from typer.testing import CliRunner
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, ConfigError
 from ftgn.pipeline.cache import engines
-from ftgn.pipeline.cache.build import BuildReport, ShardResult, build_cache, plan_build, run_local
+from ftgn.pipeline.cache.build import BuildReport, build_cache
+from ftgn.pipeline.cache.plan import plan_build
+from ftgn.pipeline.cache.pool import run_local
+from ftgn.pipeline.cache.worker import ShardResult
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
@@ -120,14 +123,13 @@ def test_a_failed_shard_write_is_one_clear_error(runner, raw: Path, tmp_path) ->
     (tmp_path / "not-a-folder").write_text("")
     plan = plan_build(raw, raw / "map_files", tmp_path / "not-a-folder", ["val"], CFG)
     with pytest.raises(CacheError, match="cannot write the shard") as info:
-        list(runner(plan.tasks, 2, plan.map_files, CFG.scene.max_lane_points))
+        list(runner(plan.tasks, 2, plan.worker))
     assert type(info.value) is CacheError and "\n" not in str(info.value)
 
 
 def test_more_actors_than_cpus_are_capped(ray_session: str, raw: Path, tmp_path) -> None:
     plan = plan_build(raw, raw / "map_files", tmp_path, ["train"], CFG)
-    results = list(engines.run_ray(plan.tasks, 2, plan.map_files, CFG.scene.max_lane_points,
-                                   actors=16))  # fmt: skip
+    results = list(engines.run_ray(plan.tasks, 2, plan.worker, actors=16))
     assert sorted(r.index for r in results) == [t.index for t in plan.tasks]
 
 

@@ -24,8 +24,10 @@ from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, load_checkpoint, save_checkpoint, train
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.checksum import combined_checksum, shard_checksums
 from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.shard import ARRAYS, array_checksums, combined_checksum
+from ftgn.pipeline.cache.shard import ARRAYS
+from ftgn.pipeline.cache.store import LocalStore
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
@@ -190,7 +192,7 @@ def test_consistent_forgery_of_the_shard_schema_is_refused(version: Path) -> Non
 
 
 def refresh_checksums(version: Path) -> None:
-    sums = array_checksums(version / SHARD)
+    sums = shard_checksums(LocalStore(version), SHARD)
     edit_manifest(
         version, lambda m: shard_entry(m).update(arrays=sums, checksum=combined_checksum(sums))
     )

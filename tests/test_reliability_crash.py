@@ -34,10 +34,12 @@ from typer.testing import CliRunner
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, LockedError
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import ShardTask, build_cache, finished_shard, plan_build
+from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.plan import ShardTask, plan_build
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.shard import ARRAYS
 from ftgn.pipeline.cache.verify import verify_cache
+from ftgn.pipeline.cache.worker import finished_shard
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 TINY = Path(__file__).parent / "data" / "av1_tiny"
@@ -53,10 +55,10 @@ from pathlib import Path
 
 spec = json.loads(sys.argv[1])
 import zarr
-from ftgn.pipeline.cache import build, manifest as mf
+from ftgn.pipeline.cache import atomic, build
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
-OWNERS = {"os": os, "mf": mf, "Group": zarr.Group}
+OWNERS = {"os": os, "atomic": atomic, "Group": zarr.Group}
 owner = OWNERS[spec["owner"]]
 original = getattr(owner, spec["name"])
 seen = [0]
@@ -114,13 +116,13 @@ class KillPoint:
 KILL_POINTS = [
     KillPoint("first-array-of-first-shard", "Group", "create_array", "", 1, "before"),
     KillPoint("mid-shard-write", "Group", "create_array", "", ARRAYS_PER_SHARD + 7, "after"),
-    KillPoint("torn-sidecar", "mf", "write_json_atomic", "shard.json", 2, "torn"),
+    KillPoint("torn-sidecar", "atomic", "write_json_atomic", "shard.json", 2, "torn"),
     KillPoint("before-shard-rename", "os", "rename", ".incomplete-", 3, "before"),
     KillPoint("after-shard-rename", "os", "rename", ".incomplete-", 3, "after"),
     KillPoint("before-quarantine-replace", "os", "replace", "quarantine.jsonl", 1, "before"),
-    KillPoint("torn-manifest-temp", "mf", "write_json_atomic", "manifest.json", 1, "torn"),
+    KillPoint("torn-manifest-temp", "atomic", "write_json_atomic", "manifest.json", 1, "torn"),
     KillPoint("before-manifest-rename", "os", "replace", "manifest.json", 1, "before"),
-    KillPoint("torn-manifest-in-place", "mf", "write_json_atomic", "manifest.json", 1, "torn", True),
+    KillPoint("torn-manifest-in-place", "atomic", "write_json_atomic", "manifest.json", 1, "torn", True),
     KillPoint("after-manifest-before-latest", "os", "replace", "LATEST", 1, "before"),
 ]  # fmt: skip
 """``torn-manifest-in-place`` goes beyond a crash of this code (its writes are atomic): a file

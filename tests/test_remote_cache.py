@@ -13,10 +13,11 @@ from ftgn.cli.prep import app
 from ftgn.errors import CacheError, ConfigError, CorruptShardError
 from ftgn.modeling.data import ShardStream
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache import storage
+from ftgn.pipeline.cache import store as storage
 from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.checksum import shard_checksums
 from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.shard import array_checksums
+from ftgn.pipeline.cache.store import FsspecStore, LocalStore
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 CFG = CacheConfig(scenes_per_shard=8, augment=AugmentConfig(variants=2))
@@ -96,7 +97,7 @@ def test_remote_checksums_equal_local_ones(uploaded) -> None:  # type: ignore[no
     shards = [s["path"] for info in manifest["splits"].values() for s in info["shards"]]
     url = f"memory://{base}/{version.name}"
     for rel in shards:
-        assert storage.shard_checksums(url, rel) == array_checksums(version / rel), rel
+        assert shard_checksums(FsspecStore(url), rel) == shard_checksums(LocalStore(version), rel), rel
 
 
 @pytest.mark.parametrize("split", ["train", "val"])

@@ -16,8 +16,9 @@ from ftgn.cli.prep.verify import verify
 from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.consistency import check_columns
 from ftgn.pipeline.cache.shard import read_shard
-from ftgn.pipeline.cache.verify import check_cache, check_columns, verify_cache
+from ftgn.pipeline.cache.verify import check_cache, verify_cache
 from ftgn.pipeline.config import CacheConfig
 
 SHARD = "train/shard-00001.zarr"

@@ -22,10 +22,11 @@ from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.errors import ConfigError
-from ftgn.pipeline.cache import storage
-from ftgn.pipeline.cache.build import BuildPlan, ShardResult
 from ftgn.pipeline.cache.build import build_cache as run_build
 from ftgn.pipeline.cache.engines import get_runner
+from ftgn.pipeline.cache.plan import BuildPlan
+from ftgn.pipeline.cache.store import local_path
+from ftgn.pipeline.cache.worker import ShardResult
 from ftgn.pipeline.config import CacheConfig, from_dict, to_dict
 from ftgn.pipeline.formats import detect_format, get_format
 
@@ -112,7 +113,7 @@ def build_cache(
     cfg = load_config(config, scenes_per_shard, augment_variants, input_format, raw)
     n_workers = workers or os.cpu_count() or 1
     runner = get_runner(engine, address=address, actors=workers)
-    out_root = storage.local_path(out)
+    out_root = local_path(out)
     progress = Progress(
         TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TimeRemainingColumn(),

@@ -10,9 +10,10 @@ import typer
 from ftgn.cli.common import cli_errors, console
 from ftgn.errors import CacheError, ConfigError
 from ftgn.pipeline.cache.reader import CacheSplit, open_cache, open_manifest
+from ftgn.pipeline.cache.store import StoreLike
 
 
-def find_scene(root: Path, scene: str, split: str | None) -> tuple[CacheSplit, int]:
+def find_scene(root: StoreLike, scene: str, split: str | None) -> tuple[CacheSplit, int]:
     """A scene id (searched in ``split``, else val first, then the other splits); failing that,
     an integer is an index into ``split`` (default val, else the first split)."""
     version, manifest = open_manifest(root)
@@ -31,13 +32,15 @@ def find_scene(root: Path, scene: str, split: str | None) -> tuple[CacheSplit, i
             return cache, int(scene)
     where = f"split {split!r}" if split else f"splits {names}"
     raise CacheError(
-        f"no scene with id {scene!r} (nor index, if a number) in {where}", path=version
+        f"no scene with id {scene!r} (nor index, if a number) in {where}", path=version.where()
     )
 
 
 @cli_errors
 def render(
-    root: Annotated[Path, typer.Argument(help="Cache root or version folder.")],
+    root: Annotated[
+        str, typer.Argument(help="Cache root or version folder: a path or a URL (s3://, ...).")
+    ],
     scene: Annotated[str, typer.Option(help="Scene id, or an index into --split.")],
     out: Annotated[
         Path | None, typer.Option(help="PNG to write (default: scene-<id>.png).")

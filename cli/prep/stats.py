@@ -55,7 +55,9 @@ def tables(stats: dict[str, Any]) -> list[Table]:
 
 @cli_errors
 def stats(
-    root: Annotated[Path, typer.Argument(help="Cache root or version folder.")],
+    root: Annotated[
+        str, typer.Argument(help="Cache root or version folder: a path or a URL (s3://, ...).")
+    ],
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the statistics as JSON to stdout.")
     ] = False,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import time
-from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -13,7 +12,11 @@ from ftgn.pipeline.cache.verify import check_cache
 
 
 @cli_errors
-def verify(root: Annotated[Path, typer.Argument(help="Cache root or version folder.")]) -> None:
+def verify(
+    root: Annotated[
+        str, typer.Argument(help="Cache root or version folder: a path or a URL (s3://, ...).")
+    ],
+) -> None:
     """Check the manifest, every shard's checksums, decoding and offsets; exit 1 on any problem."""
     t0 = time.perf_counter()
     report = check_cache(root)
@@ -21,7 +24,7 @@ def verify(root: Annotated[Path, typer.Argument(help="Cache root or version fold
         console.print(f"[yellow]warning:[/] {w}", highlight=False, soft_wrap=True)
     for p in report.problems:
         console.print(f"[red]problem:[/] {p}", highlight=False, soft_wrap=True)
-    name = report.version_root.name if report.version_root else str(root)
+    name = report.version.name if report.version else root
     if report.problems:
         console.print(f"[bold red]{len(report.problems)} problem(s)[/] in {name}", highlight=False)
         raise typer.Exit(1)

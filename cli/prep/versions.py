@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -11,17 +10,20 @@ from rich.table import Table
 from ftgn.cli.common import cli_errors, console
 from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache.store import as_store
 
 
 @cli_errors
-def versions(root: Annotated[Path, typer.Argument(help="Cache root.")]) -> None:
+def versions(
+    root: Annotated[str, typer.Argument(help="Cache root: a path or a URL (s3://, ...).")],
+) -> None:
     """List every complete version under ROOT (the LATEST one marked)."""
-    found = mf.list_versions(root)
+    store = as_store(root)
+    found = mf.list_versions(store)
     if not found:
-        raise CacheError("no cache versions here", path=root)
-    latest_file = root / mf.LATEST
-    latest = latest_file.read_text().strip() if latest_file.is_file() else None
-    table = Table(title=f"cache versions in {root}")
+        raise CacheError("no cache versions here", path=store.where())
+    latest = mf.read_latest(store)
+    table = Table(title=f"cache versions in {store.where()}")
     for col in ("", "version", "code", "splits (scenes)", "quarantined", "variants", "shard size"):
         table.add_column(col)
     for v in found:

@@ -1,9 +1,12 @@
 """Engines that run ``build-cache`` shard tasks: the local process pool, or a Ray cluster.
 
-An engine is a *runner* for :func:`ftgn.pipeline.cache.build.build_cache`: it takes the shard
-tasks still to build and yields one :class:`ShardResult` per task as each completes. Planning,
-resume (reusing intact shards), the lock and the manifest stay in ``build_cache``; every engine
-calls the same :func:`build_shard`, so every engine writes the same bytes.
+An engine is a *runner* for :func:`ftgn.pipeline.cache.build.build_cache`
+(:data:`~ftgn.pipeline.cache.pool.Runner`): it takes the shard tasks still to build and the
+worker spec, and yields one :class:`ShardResult` per task as each completes. Planning, resume
+(reusing intact shards), the lock and the manifest stay in ``build_cache``; every engine builds
+through the same :class:`~ftgn.pipeline.cache.worker.ShardWorker`, made the same way
+(``worker_for(spec)``), so every engine writes the same bytes and refuses a task of another code
+version alike.
 
 :func:`run_ray` runs one Ray actor per worker. Each actor parses the vector maps once, in its
 constructor, and then builds whole shards; Ray places the actors on the cluster's CPUs and the
@@ -17,14 +20,15 @@ from __future__ import annotations
 import contextlib
 import logging
 import socket
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from functools import partial
 from typing import Any
 
 from ftgn.errors import CacheError, ConfigError, FtgnError, MapError
-from ftgn.pipeline.cache import build
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import ShardResult, ShardTask, run_local
+from ftgn.pipeline.cache.fingerprint import code_version
+from ftgn.pipeline.cache.plan import ShardTask, WorkerSpec
+from ftgn.pipeline.cache.pool import Runner, run_local
+from ftgn.pipeline.cache.worker import ShardResult, worker_for
 
 ENGINES = ("local", "ray")
 RAY_INSTALL_HINT = "Ray is not installed; pip install 'ftgn[ray]' (or pip install 'ray[default]')"
@@ -45,21 +49,20 @@ def import_ray() -> Any:
 
 
 class ShardBuilder:
-    """A Ray actor's body: the worker-process state of the local engine, set up once."""
+    """A Ray actor's body: the worker of its process, as a local pool process makes it."""
 
-    def __init__(self, map_files: dict[str, str], max_points: int) -> None:
-        build._init_worker(map_files, max_points)
-        assert build._MAPS is not None
-        for city in build._MAPS:  # parse every map now, once per actor process
+    def __init__(self, spec: WorkerSpec) -> None:
+        self.worker = worker_for(spec)
+        for city in self.worker.maps:  # parse every map now, once per actor process
             with contextlib.suppress(MapError):  # kept: that city's scenes are quarantined
-                build._MAPS[city]
+                self.worker.maps[city]
 
     def describe(self) -> tuple[str, str]:
         """(host name, ftgn code version) of this actor's process."""
-        return socket.gethostname(), mf.code_version()
+        return socket.gethostname(), self.worker.code_version
 
     def build(self, task: ShardTask) -> ShardResult:
-        return build.build_shard(task)
+        return self.worker.build(task)
 
 
 def check_code_versions(found: Sequence[tuple[str, str]], expected: str) -> None:
@@ -94,8 +97,8 @@ def connect_ray(address: str | None, workers: int) -> tuple[Any, bool]:
 
 
 def run_ray(
-    tasks: Sequence[ShardTask], workers: int, map_files: dict[str, str], max_points: int,
-    address: str | None = None, actors: int | None = None,
+    tasks: Sequence[ShardTask], workers: int, spec: WorkerSpec, address: str | None = None,
+    actors: int | None = None,
 ) -> Iterator[ShardResult]:  # fmt: skip
     """Run shard tasks on Ray actors; results in completion order.
 
@@ -113,12 +116,12 @@ def run_ray(
         wanted = workers if actors is None else actors
         n = min(wanted if wanted > 0 else cpus, cpus, len(tasks))
         remote = ray.remote(num_cpus=1, max_restarts=ACTOR_RETRIES, max_task_retries=ACTOR_RETRIES)
-        handles = [remote(ShardBuilder).remote(map_files, max_points) for _ in range(n)]
+        handles = [remote(ShardBuilder).remote(spec) for _ in range(n)]
         running: dict[Any, Any] = {}
         """In-flight task → its actor. Ray places the actors; this loop only hands each free
         actor the next task."""
         try:
-            check_code_versions(ray.get([h.describe.remote() for h in handles]), mf.code_version())
+            check_code_versions(ray.get([h.describe.remote() for h in handles]), code_version())
             todo, idle = list(reversed(tasks)), list(handles)
             while todo or running:
                 while idle and todo:
@@ -150,9 +153,7 @@ def run_ray(
             ray.shutdown()
 
 
-def get_runner(
-    engine: str, *, address: str | None = None, actors: int | None = None
-) -> Callable[..., Iterator[ShardResult]]:
+def get_runner(engine: str, *, address: str | None = None, actors: int | None = None) -> Runner:
     """The runner for ``build_cache(..., runner=...)`` of an engine name (``ENGINES``)."""
     if engine == "local":
         if address is not None:

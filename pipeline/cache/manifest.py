@@ -1,4 +1,4 @@
-"""Dataset versions: the version id, the manifest file, and the cache-root layout.
+"""A version's manifest and the layout of a cache root: read from any store, written locally.
 
 Layout of a cache root::
 
@@ -7,25 +7,28 @@ Layout of a cache root::
     ROOT/v-<id16>/quarantine.jsonl   one JSON line per rejected input file
     ROOT/v-<id16>/<split>/shard-NNNNN.zarr/   shards (Zarr v3 groups)
 
-The version id hashes the sorted content hashes of every input CSV and map, the canonical config,
-the shard schema version and the code version; nothing else (no time, host or worker count), so
-the same inputs and config always give the same id.
+Reading goes through a :class:`~ftgn.pipeline.cache.store.Store`, so a local root and a URL
+resolve and validate alike; writing is local (a build needs rename and ``flock``). The quarantine
+file, the manifest and then ``LATEST`` are each replaced atomically, in that order, so a reader
+never finds a manifest whose quarantine or shards are not there yet.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-from functools import cache
-from pathlib import Path
-from typing import Any
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+from typing import TYPE_CHECKING, Any
 
-import ftgn
-import ftgn.schemas
 from ftgn.errors import CacheError
-from ftgn.pipeline.config import canonical_json
+from ftgn.pipeline.cache import atomic
+from ftgn.pipeline.cache.store import Store, StoreLike, as_store
 from ftgn.schemas import load_schema
+
+if TYPE_CHECKING:
+    from ftgn.pipeline.cache.worker import ShardResult
 
 MANIFEST = "manifest.json"
 LATEST = "LATEST"
@@ -34,76 +37,41 @@ MANIFEST_SCHEMA = load_schema("manifest_v1")
 MANIFEST_VERSION: int = MANIFEST_SCHEMA["version"]
 
 
-SHARD_CODE = (
-    "records.py", "config.py", "tracks.py", "scene.py", "graph.py", "maps.py", "augment.py",
-    "vectors.py", "formats.py",
-    "av1/csv.py", "av1/vector_map.py", "av2/*.py", "cache/shard.py", "cache/build.py",
-)  # fmt: skip
-"""The pipeline modules whose code decides shard content (relative to ftgn.pipeline)."""
+@dataclass(frozen=True, kw_only=True)
+class ShardEntry:
+    """One shard as a (validated) manifest lists it."""
+
+    path: str
+    first_scene: int
+    num_scenes: int
+    checksum: str
+    arrays: dict[str, str]
 
 
-@cache
-def code_version() -> str:
-    """Package version plus a hash of the code that decides shard content and of the schemas:
-    a change there yields a new dataset version; a change to, say, the renderer does not."""
-    h = hashlib.sha256()
-    pkg_root = Path(__file__).resolve().parents[1]
-    schema_root = Path(ftgn.schemas.__file__).resolve().parent
-    files = sorted({f for pattern in SHARD_CODE for f in pkg_root.glob(pattern)})
-    files += sorted(schema_root.glob("*.json"))
-    for f in files:
-        h.update(f.name.encode() + b"\0" + f.read_bytes())
-    return f"{ftgn.__version__}+{h.hexdigest()[:12]}"
+def shard_entries(manifest: Mapping[str, Any], split: str) -> list[ShardEntry]:
+    """The shards of ``split``, in order, from a manifest that :func:`validate_manifest` passed."""
+    return [
+        ShardEntry(path=s["path"], first_scene=s["first_scene"], num_scenes=s["num_scenes"],
+                   checksum=s["checksum"], arrays=dict(s["arrays"]))
+        for s in manifest["splits"][split]["shards"]
+    ]  # fmt: skip
 
 
-def file_digest(path: Path) -> str:
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
+# --------------------------------------------------------------------------- reading
 
 
-def inputs_digest(file_hashes: dict[str, str]) -> str:
-    """Digest of (relative path, content hash) pairs in sorted order."""
-    h = hashlib.sha256()
-    for name in sorted(file_hashes):
-        h.update(f"{name}\0{file_hashes[name]}\n".encode())
-    return h.hexdigest()
-
-
-def version_id(input_hashes: dict[str, str], config: Any, schema_version: int, code: str) -> str:
-    h = hashlib.sha256()
-    h.update(inputs_digest(input_hashes).encode())
-    h.update(canonical_json(config).encode())
-    h.update(f"schema={schema_version};code={code}".encode())
-    return h.hexdigest()
-
-
-def version_dir_name(vid: str) -> str:
-    return f"v-{vid[:16]}"
-
-
-def write_json_atomic(path: Path, payload: Any) -> None:
-    """Write JSON to a temporary sibling, fsync, then rename over ``path``."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    data = json.dumps(payload, indent=1, sort_keys=True).encode()
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-def read_manifest(version_root: Path) -> dict[str, Any]:
-    """Load and validate a manifest; typed errors for missing, foreign or unsafe manifests."""
-    path = Path(version_root) / MANIFEST
+def read_manifest(where: StoreLike) -> dict[str, Any]:
+    """Load and validate a version's manifest; typed errors for missing, foreign or unsafe ones."""
+    store = as_store(where)
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
+        manifest: dict[str, Any] = json.loads(store.read_bytes(MANIFEST).decode("utf-8"))
     except FileNotFoundError:
         raise CacheError(
-            "no manifest.json; not a complete cache version", path=version_root
+            "no manifest.json; not a complete cache version", path=store.where()
         ) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise CacheError(f"unreadable manifest ({exc})", path=path) from None
-    validate_manifest(manifest, path)
+        raise CacheError(f"unreadable manifest ({exc})", path=store.where(MANIFEST)) from None
+    validate_manifest(manifest, store.where(MANIFEST))
     return manifest
 
 
@@ -139,7 +107,7 @@ def validate_manifest(manifest: Any, path: str | Path) -> None:
             for key, kind in _SHARD_KEYS.items():
                 if not isinstance(shard.get(key), kind):
                     raise bad(f"shard entry {shard.get('path')!r} lacks a valid {key!r}", key)
-            rel = Path(shard["path"])
+            rel = PurePosixPath(shard["path"])
             if rel.is_absolute() or ".." in rel.parts or rel.parts[:1] != (split,):
                 raise CacheError(
                     f"shard path {shard['path']!r} points outside the cache version; expected "
@@ -157,30 +125,53 @@ _SHARD_KEYS: dict[str, type | tuple[type, ...]] = {
 """Keys every shard entry must have, with their JSON types."""
 
 
-def resolve_version(path: str | Path) -> Path:
+def read_latest(root: Store) -> str | None:
+    """The version name that ``root``'s LATEST holds (None without a LATEST)."""
+    try:
+        return root.read_bytes(LATEST).decode("utf-8", errors="replace").strip()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise CacheError(f"cannot read ({exc})", path=root.where(LATEST)) from None
+
+
+def find_version(where: StoreLike) -> Store:
     """A version folder, or a cache root (then its LATEST version, or its only one)."""
-    p = Path(path)
-    if (p / MANIFEST).is_file():
-        return p
-    latest = p / LATEST
-    if latest.is_file():
-        name = latest.read_text(encoding="utf-8").strip()
+    store = as_store(where)
+    if store.is_file(MANIFEST):
+        return store
+    name = read_latest(store)
+    if name is not None:
         if "/" in name or name.startswith("."):
-            raise CacheError(f"LATEST names {name!r}; expected a version folder name", path=latest)
-        return p / name
-    versions = list_versions(p)
+            raise CacheError(
+                f"LATEST names {name!r}; expected a version folder name", path=store.where(LATEST)
+            )
+        return store.child(name)
+    versions = list_versions(store)
     if len(versions) == 1:
         return versions[0]
     if not versions:
-        raise CacheError("no cache version here; run `ftgn-prep build-cache` first", path=p)
-    raise CacheError(f"{len(versions)} versions and no LATEST; name one of them", path=p)
+        raise CacheError(
+            "no cache version here; run `ftgn-prep build-cache` first", path=store.where()
+        )
+    raise CacheError(
+        f"{len(versions)} versions and no LATEST; name one of them", path=store.where()
+    )
 
 
-def list_versions(root: str | Path) -> list[Path]:
-    p = Path(root)
-    if not p.is_dir():
-        return []
-    return sorted(d for d in p.iterdir() if d.is_dir() and (d / MANIFEST).is_file())
+def resolve_version(location: str | Path) -> Path | str:
+    """The location (a ``Path``, or a URL) of :func:`find_version`'s version folder."""
+    return find_version(location).location
+
+
+def list_versions(root: StoreLike) -> list[Store]:
+    """The complete versions (folders with a manifest) under a cache root, by name."""
+    store = as_store(root)
+    return [
+        store.child(e.name)
+        for e in store.entries()
+        if e.is_dir and store.is_file(f"{e.name}/{MANIFEST}")
+    ]
 
 
 def explain_difference(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
@@ -188,7 +179,7 @@ def explain_difference(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     reasons = []
     if old.get("code_version") != new.get("code_version"):
         reasons.append(f"code version {old.get('code_version')} → {new.get('code_version')}")
-    if old.get("schema_version") != new.get("schema_version"):
+    if old.get("shard_schema_version") != new.get("shard_schema_version"):
         reasons.append("shard schema version changed")
 
     def flat(d: Any, prefix: str = "") -> dict[str, Any]:
@@ -215,3 +206,55 @@ def explain_difference(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
                 f"({sa.get('files', 0)} → {sb.get('files', 0)} files)"
             )
     return reasons
+
+
+# --------------------------------------------------------------------------- writing (local)
+
+
+def write_manifest(
+    version_root: Path, base: Mapping[str, Any], results: Sequence[ShardResult]
+) -> None:
+    """Write the quarantine file, the manifest (``base`` plus shards and quarantine) and then
+    LATEST, each atomically; a failed write (a full disk) is a :class:`CacheError`."""
+    results = sorted(results, key=lambda r: (r.split, r.index))
+    splits: dict[str, Any] = {}
+    for r in results:
+        s = splits.setdefault(r.split, {"scenes": 0, "cities": Counter(), "shards": []})
+        s["shards"].append(
+            {"path": r.path, "first_scene": s["scenes"], "num_scenes": r.num_scenes,
+             "checksum": r.checksum, "arrays": r.checksums, "bytes": r.bytes}
+        )  # fmt: skip
+        s["scenes"] += r.num_scenes
+        s["cities"].update(r.cities)
+    for s in splits.values():
+        s["cities"] = dict(sorted(s["cities"].items()))
+    quarantine = sorted((q for r in results for q in r.quarantine),
+                        key=lambda q: (q["split"], q["file"]))  # fmt: skip
+    manifest = {
+        "schema": MANIFEST_SCHEMA["schema"], "schema_version": MANIFEST_VERSION, **base,
+        "splits": splits, "quarantine": quarantine,
+    }  # fmt: skip
+    try:
+        qpath = version_root / QUARANTINE
+        lines = "".join(json.dumps(q, sort_keys=True) + "\n" for q in quarantine)
+        atomic.write_text_atomic(qpath, lines, tmp=qpath.with_name(f".{qpath.name}.tmp"))
+        atomic.write_json_atomic(version_root / MANIFEST, manifest)
+        atomic.write_text_atomic(
+            version_root.parent / LATEST, version_root.name + "\n", tmp=_latest_tmp(version_root)
+        )
+    except OSError as exc:
+        raise CacheError(
+            f"cannot write the manifest ({exc.strerror or exc}); free space, then rerun to finish",
+            path=version_root / MANIFEST,
+        ) from exc
+
+
+def stale_temporaries(version_root: Path) -> list[Path]:
+    """What a manifest write cut short may have left (only this version's builder writes them)."""
+    return [*version_root.glob(".*.tmp*"), _latest_tmp(version_root)]
+
+
+def _latest_tmp(version_root: Path) -> Path:
+    """The temporary LATEST of one version: named by the version, so that only the holder of
+    that version's lock writes (or removes) it."""
+    return version_root.parent / f".{LATEST}.tmp-{version_root.name}"

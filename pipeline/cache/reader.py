@@ -9,67 +9,46 @@ from __future__ import annotations
 
 import bisect
 from collections import OrderedDict
-from dataclasses import dataclass
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from ftgn.errors import CacheError, CorruptShardError
 from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache import storage
+from ftgn.pipeline.cache.checksum import check_shard
 from ftgn.pipeline.cache.shard import SCHEMA_VERSION, ShardData, read_shard
+from ftgn.pipeline.cache.store import Store, StoreLike, as_store
 from ftgn.pipeline.records import SceneRecord
-
-
-@dataclass(frozen=True)
-class ShardInfo:
-    path: str
-    first_scene: int
-    num_scenes: int
-    checksum: str
-    arrays: dict[str, str]
-
-
-def check_shard(root: storage.Root, info: ShardInfo) -> list[str]:
-    """Problems of one shard against its manifest entry (empty when intact)."""
-    if not storage.shard_exists(root, info.path):
-        return [f"{info.path}: shard folder missing"]
-    actual = storage.shard_checksums(root, info.path)
-    problems = [
-        f"{info.path}: array {name!r} checksum mismatch (content changed or truncated)"
-        for name in sorted(info.arrays)
-        if actual.get(name) != info.arrays[name]
-    ]
-    return problems
 
 
 class CacheSplit:
     """One split of one cache version. Decoded shards are kept in a small LRU."""
 
     def __init__(
-        self, version_root: storage.Root, manifest: dict[str, Any], split: str, *,
+        self, version: StoreLike, manifest: dict[str, Any], split: str, *,
         verify: bool = True, max_cached_shards: int = 2,
     ) -> None:  # fmt: skip
+        store = as_store(version)
         if manifest.get("shard_schema_version") != SCHEMA_VERSION:
             raise CacheError(
                 f"shard schema version {manifest.get('shard_schema_version')!r}; this ftgn reads "
                 f"version {SCHEMA_VERSION}",
-                path=storage.join(version_root, mf.MANIFEST),
+                path=store.where(mf.MANIFEST),
                 field="shard_schema_version",
             )
         if split not in manifest["splits"]:
             raise CacheError(
                 f"no split {split!r}; this version has {sorted(manifest['splits'])}",
-                path=version_root,
+                path=store.where(),
             )
-        self.root = version_root
+        self.store = store
+        self.root: Path | str = store.location
+        """The version folder: a ``Path``, or the URL of a remote version."""
         self.manifest = manifest
         self.split = split
         self.verify = verify
-        self.shards = [
-            ShardInfo(s["path"], s["first_scene"], s["num_scenes"], s["checksum"], s["arrays"])
-            for s in manifest["splits"][split]["shards"]
-        ]
+        self.shards = mf.shard_entries(manifest, split)
         self._starts = [s.first_scene for s in self.shards]
         self._cache: OrderedDict[int, ShardData] = OrderedDict()
         self._max_cached = max_cached_shards
@@ -96,20 +75,20 @@ class CacheSplit:
             return self._cache[j]
         info = self.shards[j]
         if self.verify:
-            problems = check_shard(self.root, info)
+            problems = check_shard(self.store, info.path, info.arrays)
             if problems:
-                raise CorruptShardError("; ".join(problems), path=self.root)
-        data = read_shard(storage.join(self.root, info.path))
+                raise CorruptShardError("; ".join(problems), path=self.store.where())
+        data = read_shard(self.store, info.path)
         if data.attrs.get("schema_version") != SCHEMA_VERSION:
             raise CorruptShardError(
                 f"shard schema version {data.attrs.get('schema_version')!r}; expected "
                 f"{SCHEMA_VERSION}",
-                path=storage.join(self.root, info.path),
+                path=self.store.where(info.path),
             )
         if len(data) != info.num_scenes:
             raise CorruptShardError(
                 f"{len(data)} scenes; the manifest says {info.num_scenes}",
-                path=storage.join(self.root, info.path),
+                path=self.store.where(info.path),
             )
         self._cache[j] = data
         if len(self._cache) > self._max_cached:
@@ -143,21 +122,24 @@ class CacheSplit:
                 return info.first_scene + ids.index(scene_id)
         raise KeyError(f"scene {scene_id!r} not in split {self.split!r}")
 
-    def iter_shard(self, j: int):  # type: ignore[no-untyped-def]
+    def iter_shard(self, j: int) -> Iterator[SceneRecord]:
         data = self.read_shard(j)
         for k in range(len(data)):
             yield data.scene(k, self.split)
 
-    def __iter__(self):  # type: ignore[no-untyped-def]
+    def __iter__(self) -> Iterator[SceneRecord]:
         for j in range(self.num_shards):
             yield from self.iter_shard(j)
 
 
-def open_cache(path: str | Path, split: str = "train", *, verify: bool = True) -> CacheSplit:
-    """Open one split of a cache version (``path``: a version folder or a cache root)."""
-    root, manifest = storage.open_version(path)
-    return CacheSplit(root, manifest, split, verify=verify)
+def open_manifest(where: StoreLike) -> tuple[Store, dict[str, Any]]:
+    """(version store, validated manifest) of a version folder or cache root, local or remote."""
+    version = mf.find_version(where)
+    return version, mf.read_manifest(version)
 
 
-def open_manifest(path: str | Path) -> tuple[storage.Root, dict[str, Any]]:
-    return storage.open_version(path)
+def open_cache(where: StoreLike, split: str = "train", *, verify: bool = True) -> CacheSplit:
+    """Open one split of a cache version (``where``: a version folder or a cache root, as a path,
+    a URL or a store)."""
+    version, manifest = open_manifest(where)
+    return CacheSplit(version, manifest, split, verify=verify)

@@ -1,13 +1,14 @@
-"""Encode scene records into one Zarr v3 shard group, and decode a shard back.
+"""The shard format: scene records → one Zarr v3 group (arrays and attributes), and back.
 
 Layout and dtypes come from ``schemas/shard_v1.json``. Ragged levels are flat arrays whose
 per-item counts live in the parent level; every array is a single chunk so a reader decodes a
-whole shard with one call per array and slices in numpy.
+whole shard with one call per array and slices in numpy. :func:`decode_arrays` is the one
+decoder: the reader, ``verify`` and ``stats`` all decode through it (``stats`` asks for the few
+arrays it needs; ``verify`` gets every failing array named).
 """
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,7 @@ import zarr
 from zarr.codecs import BloscCodec
 
 from ftgn.errors import CorruptShardError
+from ftgn.pipeline.cache.store import StoreLike, as_store
 from ftgn.pipeline.records import SceneRecord
 from ftgn.schemas import load_schema
 
@@ -28,6 +30,8 @@ CITY_CODES: dict[str, int] = SHARD_SCHEMA["enums"]["city"]
 CITY_NAMES: dict[int, str] = {v: k for k, v in CITY_CODES.items()}
 SHARD_INFO = "shard.json"
 """Sidecar written last inside a shard: its scene ids, checksums and counts."""
+SHARD_KIND = "ftgn-shard"
+"""The ``schema`` attribute of every shard group."""
 
 
 def _offsets(counts: np.ndarray) -> np.ndarray:
@@ -40,8 +44,9 @@ def _text(items: Sequence[str]) -> np.ndarray:
     return np.frombuffer("\n".join(items).encode("utf-8"), np.uint8)
 
 
-def _untext(blob: np.ndarray) -> list[str]:
-    return blob.tobytes().decode("utf-8").split("\n") if blob.size else []
+def untext(blob: np.ndarray, *, errors: str = "strict") -> list[str]:
+    """The strings of a text array (UTF-8, newline-joined); ``errors`` as for ``bytes.decode``."""
+    return blob.tobytes().decode("utf-8", errors=errors).split("\n") if blob.size else []
 
 
 def scene_columns(
@@ -108,6 +113,18 @@ def _codec(dtype: np.dtype, level: int) -> BloscCodec:
     return BloscCodec(cname="zstd", clevel=level, shuffle="shuffle", typesize=dtype.itemsize)
 
 
+def shard_attrs(
+    *, version_id: str, split: str, index: int, obs_steps: int, future_steps: int,
+    augment_variants: int,
+) -> dict[str, Any]:  # fmt: skip
+    """The attributes of a shard group: what a reader checks before it trusts the arrays."""
+    return {
+        "schema": SHARD_KIND, "schema_version": SCHEMA_VERSION, "version_id": version_id,
+        "split": split, "index": index, "obs_steps": obs_steps, "future_steps": future_steps,
+        "augment_variants": augment_variants,
+    }  # fmt: skip
+
+
 def write_shard(
     path: Path, columns: dict[str, np.ndarray], attrs: dict[str, Any], level: int
 ) -> None:
@@ -126,29 +143,6 @@ def write_shard(
         )
         if data.size:
             arr[...] = data
-
-
-def array_checksums(path: Path) -> dict[str, str]:
-    """sha256 of each array's stored files (metadata and chunks), plus the group metadata."""
-    out: dict[str, str] = {}
-    root = Path(path)
-    for name in [*sorted(ARRAYS), ""]:
-        base = root / name if name else root
-        files = sorted(base.rglob("*")) if name else [root / "zarr.json"]
-        h = hashlib.sha256()
-        for f in files:
-            if f.is_file():
-                h.update(f.relative_to(root).as_posix().encode() + b"\0")
-                h.update(f.read_bytes())
-        out[name or "zarr.json"] = h.hexdigest()
-    return out
-
-
-def combined_checksum(checksums: dict[str, str]) -> str:
-    h = hashlib.sha256()
-    for name in sorted(checksums):
-        h.update(f"{name}={checksums[name]}\n".encode())
-    return h.hexdigest()
 
 
 @dataclass(frozen=True, eq=False)
@@ -214,30 +208,76 @@ class ShardData:
         return scale, self.columns["aug_offset"][n0:n1, variant]
 
 
-def read_shard(path: Path) -> ShardData:
-    """Decode every array of a shard (one zarr call per array)."""
+@dataclass(frozen=True, kw_only=True)
+class DecodedArrays:
+    """What :func:`decode_arrays` got from a shard."""
+
+    columns: dict[str, np.ndarray]
+    """The arrays that decoded whole with the schema's dtype."""
+    attrs: dict[str, Any]
+    problems: tuple[str, ...]
+    """One line per array that did not (``array 'x' ...``), or one for unreadable metadata."""
+
+
+def decode_arrays(
+    where: StoreLike, rel: str = "", names: Sequence[str] = tuple(ARRAYS)
+) -> DecodedArrays:
+    """Decode arrays ``names`` of the shard at ``rel`` of ``where``, one zarr call each.
+
+    Each array is decoded on its own so that a failure names it; an array whose chunk file is
+    missing is a problem too (zarr would return its fill value, zeros, without a word).
+    """
+    store = as_store(where)
     try:
-        group = zarr.open_group(str(path), mode="r", zarr_format=3)
-        columns = {name: np.asarray(group[name][...]) for name in ARRAYS}
+        group = store.open_group(rel)
         attrs = dict(group.attrs)
     except Exception as exc:  # zarr raises many types for damaged stores
+        problem = f"group metadata unreadable ({type(exc).__name__}: {exc})"
+        return DecodedArrays(columns={}, attrs={}, problems=(problem,))
+    present = store.files(rel)
+    columns: dict[str, np.ndarray] = {}
+    problems: list[str] = []
+    for name in names:
+        want = ARRAYS[name]["dtype"]
+        try:
+            data = np.asarray(group[name][...])
+        except Exception as exc:
+            problems.append(f"array {name!r} cannot be decoded ({type(exc).__name__}: {exc})")
+            continue
+        chunk = f"{name}/c/" + "/".join(["0"] * max(data.ndim, 1))
+        if str(data.dtype) != want:
+            problems.append(f"array {name!r} has dtype {data.dtype}; expected {want}")
+        elif data.size and chunk not in present:
+            problems.append(f"array {name!r} chunk file missing (would read as zeros)")
+        else:
+            columns[name] = data
+    return DecodedArrays(columns=columns, attrs=attrs, problems=tuple(problems))
+
+
+def read_columns(
+    where: StoreLike, rel: str = "", names: Sequence[str] = tuple(ARRAYS)
+) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """(columns, attributes) of a shard: :func:`decode_arrays`, or a
+    :class:`CorruptShardError` naming the first array that failed."""
+    decoded = decode_arrays(where, rel, names)
+    if decoded.problems:
         raise CorruptShardError(
-            f"cannot decode shard ({type(exc).__name__}: {exc})", path=path
-        ) from None
-    for name, spec in ARRAYS.items():
-        if str(columns[name].dtype) != spec["dtype"]:
-            raise CorruptShardError(
-                f"array dtype {columns[name].dtype}; expected {spec['dtype']}",
-                path=path,
-                field=name,
-            )
+            f"cannot decode shard ({decoded.problems[0]}); run `ftgn-prep verify`",
+            path=as_store(where).where(rel),
+        )
+    return decoded.columns, decoded.attrs
+
+
+def read_shard(where: StoreLike, rel: str = "") -> ShardData:
+    """Decode every array of the shard at ``rel`` of ``where`` (a store, path or URL)."""
+    columns, attrs = read_columns(where, rel)
     agents = columns["scene_num_agents"].astype(np.int64)
     lanes = columns["scene_num_lanes"].astype(np.int64)
     return ShardData(
         columns=columns,
         attrs=attrs,
-        scene_ids=_untext(columns["scene_id"]),
-        track_ids=_untext(columns["agent_track_id"]),
+        scene_ids=untext(columns["scene_id"]),
+        track_ids=untext(columns["agent_track_id"]),
         agent_start=_offsets(agents),
         lane_start=_offsets(lanes),
         apoint_offsets=_offsets(columns["agent_num_points"].astype(np.int64)),

@@ -2,21 +2,20 @@
 
 Per-scene quantities come straight from the count arrays (``scene_num_agents``, ``lane_num_points``,
 ``frame_num_edges`` ...) with numpy reductions, one pass per shard and no per-scene Python loop, so
-10k scenes take about a second. Only the arrays a statistic needs are decoded.
+10k scenes take about a second. Only the arrays a statistic needs are decoded (through the one
+shard decoder), from any store: a local root or a URL.
 """
 
 from __future__ import annotations
 
 from collections import Counter
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import zarr
 
-from ftgn.errors import CorruptShardError
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.shard import ARRAYS, CITY_NAMES
+from ftgn.pipeline.cache.shard import CITY_NAMES, read_columns
+from ftgn.pipeline.cache.store import Store, StoreLike
 
 HIST_BINS = 20
 NEEDED = (
@@ -24,21 +23,6 @@ NEEDED = (
     "lane_num_points", "agent_xy", "agent_frame", "obs_time_s", "future_xy",
 )  # fmt: skip
 PER_SCENE = ("agents", "lanes", "vectors", "edges")
-
-
-def read_columns(path: Path, names: tuple[str, ...] = NEEDED) -> dict[str, np.ndarray]:
-    """Decode just ``names`` of a shard, with the schema's dtypes."""
-    try:
-        group = zarr.open_group(str(path), mode="r", zarr_format=3)
-        cols = {n: np.asarray(group[n][...]) for n in names}
-    except Exception as exc:  # zarr raises many types for damaged stores
-        raise CorruptShardError(
-            f"cannot decode shard ({type(exc).__name__}: {exc}); run `ftgn-prep verify`", path=path
-        ) from None
-    for n, data in cols.items():
-        if str(data.dtype) != ARRAYS[n]["dtype"]:
-            raise CorruptShardError(f"dtype {data.dtype}; expected {ARRAYS[n]['dtype']}", path=path)
-    return cols
 
 
 def shard_scene_values(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -86,24 +70,19 @@ def distribution(values: np.ndarray, bins: int = HIST_BINS) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def _bytes_on_disk(path: Path) -> int:
-    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
-
-
-def split_stats(root: Path, info: dict[str, Any]) -> dict[str, Any]:
+def split_stats(version: Store, info: dict[str, Any]) -> dict[str, Any]:
     parts: dict[str, list[np.ndarray]] = {}
     cities: Counter[str] = Counter()
     size = 0
     for shard in info["shards"]:
-        path = root / shard["path"]
-        cols = read_columns(path)
+        cols, _ = read_columns(version, shard["path"], NEEDED)
         for k, v in shard_scene_values(cols).items():
             parts.setdefault(k, []).append(v)
         codes, n = np.unique(cols["city"], return_counts=True)
         cities.update(
             {CITY_NAMES.get(int(a), str(a)): int(b) for a, b in zip(codes, n, strict=True)}
         )
-        size += _bytes_on_disk(path)
+        size += sum(version.files(shard["path"]).values())
     values = {k: np.concatenate(v) for k, v in parts.items()}
     scenes = int(values["agents"].shape[0]) if values else 0
     out: dict[str, Any] = {
@@ -116,16 +95,17 @@ def split_stats(root: Path, info: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def cache_stats(path: str | Path) -> dict[str, Any]:
-    """JSON-able statistics of a cache version (a version folder or a cache root)."""
-    root = mf.resolve_version(path)
-    manifest = mf.read_manifest(root)
+def cache_stats(where: StoreLike) -> dict[str, Any]:
+    """JSON-able statistics of a cache version (a version folder or a cache root; a path or a
+    URL)."""
+    version = mf.find_version(where)
+    manifest = mf.read_manifest(version)
     quarantine = manifest["quarantine"]
     return {
-        "version": root.name,
+        "version": version.name,
         "version_id": manifest["version_id"],
-        "path": str(root),
-        "splits": {s: split_stats(root, info) for s, info in sorted(manifest["splits"].items())},
+        "path": version.where(),
+        "splits": {s: split_stats(version, info) for s, info in sorted(manifest["splits"].items())},
         "quarantine": {
             "total": len(quarantine),
             "by_kind": dict(sorted(Counter(q["kind"] for q in quarantine).items())),

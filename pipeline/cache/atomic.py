@@ -1,0 +1,30 @@
+"""Atomic file writes: a temporary sibling, then one rename over the final name.
+
+A reader (or a rerun after a crash) sees either the old file or the new one, never half of one.
+The temporary names start with a dot so that a cleanup can find what a killed writer left.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+
+def write_json_atomic(path: Path, payload: Any) -> None:
+    """Write JSON (sorted keys, indent 1) to a temporary sibling, fsync, then rename over
+    ``path``."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    data = json.dumps(payload, indent=1, sort_keys=True).encode()
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def write_text_atomic(path: Path, text: str, *, tmp: Path) -> None:
+    """Write ``text`` to ``tmp``, then rename it over ``path``."""
+    tmp.write_text(text)
+    os.replace(tmp, path)

@@ -1,0 +1,46 @@
+"""The local engine: shard tasks on a pool of worker processes on this machine.
+
+Each pool process makes its worker on its first task (``worker.worker_for``: the maps are parsed
+once per process) and checks every task's code version against its own, as a Ray actor does. With
+one worker the tasks run in this process.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import get_context
+
+from ftgn.errors import CacheError
+from ftgn.pipeline.cache.plan import ShardTask, WorkerSpec
+from ftgn.pipeline.cache.worker import ShardResult, run_task
+
+Runner = Callable[[Sequence[ShardTask], int, WorkerSpec], Iterator[ShardResult]]
+"""What ``build_cache(..., runner=...)`` takes: (tasks, workers, worker spec) → results in
+completion order."""
+
+
+def run_local(tasks: Sequence[ShardTask], workers: int, spec: WorkerSpec) -> Iterator[ShardResult]:
+    """Run shard tasks on a local process pool; results in completion order."""
+    if workers <= 1:
+        for task in tasks:
+            yield run_task(spec, task)
+        return
+    # spawn: polars and zarr keep thread pools that do not survive fork.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        pending: set[Future[ShardResult]] = {pool.submit(run_task, spec, t) for t in tasks}
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    try:
+                        result = fut.result()
+                    except BrokenProcessPool:
+                        raise CacheError(
+                            "a worker process died (killed, or out of memory); rerun to resume"
+                        ) from None
+                    yield result
+        finally:  # stopped early (an error, the consumer gone): start no further task
+            for fut in pending:
+                fut.cancel()
