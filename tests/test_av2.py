@@ -30,6 +30,7 @@ from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, load_checkpoint, model_from_checkpoint, train
 from ftgn.pipeline.av2.map import map_file_for, read_map, resample_polylines
 from ftgn.pipeline.av2.scenario import read_scenario
+from ftgn.pipeline.cache import fingerprint
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.shard import SHARD_SCHEMA
@@ -354,10 +355,10 @@ def test_detect_format(av2_dir: Path, tiny_root: Path, tmp_path: Path) -> None:
 
 def test_format_is_config_and_enters_the_version_id() -> None:
     hashes = {"train/x": "0" * 64}
-    code = mf.code_version()
-    a = mf.version_id(hashes, CacheConfig(), 1, code)
-    b = mf.version_id(hashes, CacheConfig(format="av2", scene=CFG), 1, code)
-    c = mf.version_id(hashes, CacheConfig(format="av2"), 1, code)
+    code = fingerprint.code_version()
+    a = fingerprint.version_id(hashes, CacheConfig(), 1, code)
+    b = fingerprint.version_id(hashes, CacheConfig(format="av2", scene=CFG), 1, code)
+    c = fingerprint.version_id(hashes, CacheConfig(format="av2"), 1, code)
     assert len({a, b, c}) == 3
     with pytest.raises(ConfigError, match="format 'av3'"):
         CacheConfig(format="av3")

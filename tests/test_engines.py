@@ -6,6 +6,8 @@ installed (``pip install '.[ray]'``).
 
 from __future__ import annotations
 
+import dataclasses
+import re
 import shutil
 import subprocess
 import sys
@@ -22,7 +24,7 @@ from ftgn.pipeline.cache import engines
 from ftgn.pipeline.cache.build import BuildReport, build_cache
 from ftgn.pipeline.cache.plan import plan_build
 from ftgn.pipeline.cache.pool import run_local
-from ftgn.pipeline.cache.worker import ShardResult
+from ftgn.pipeline.cache.worker import ShardResult, ShardWorker
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
@@ -125,6 +127,43 @@ def test_a_failed_shard_write_is_one_clear_error(runner, raw: Path, tmp_path) ->
     with pytest.raises(CacheError, match="cannot write the shard") as info:
         list(runner(plan.tasks, 2, plan.worker))
     assert type(info.value) is CacheError and "\n" not in str(info.value)
+
+
+def test_a_worker_of_other_code_refuses_and_a_rerun_resumes(
+    runner, raw: Path, reference: BuildReport, tmp_path
+) -> None:
+    """ftgn edited while a build runs: the tasks after the second were planned by other code than
+    the workers run. Each worker refuses them, on every engine; the build stops without a
+    manifest, and a rerun keeps the shards built so far and builds the same bytes."""
+    other = "0.0.0+planned-elsewhere"
+
+    def edited_midway(tasks, workers, spec):  # type: ignore[no-untyped-def]
+        tasks = [
+            t if k < 2 else dataclasses.replace(t, code_version=other) for k, t in enumerate(tasks)
+        ]
+        yield from runner(tasks, workers, spec)
+
+    with pytest.raises(
+        CacheError,
+        match=rf"runs ftgn code version \S+, the build was planned with {re.escape(other)}",
+    ) as info:
+        build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=edited_midway)
+    assert type(info.value) is CacheError and "\n" not in str(info.value)
+    vroot = tmp_path / reference.version_root.name
+    assert not (vroot / "manifest.json").exists()
+    resumed = build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=runner)
+    assert sum(r.reused for r in resumed.results) >= 2
+    assert cache_files(resumed.version_root) == cache_files(reference.version_root)
+
+
+def test_a_task_of_other_code_is_refused_in_process(raw: Path, tmp_path) -> None:
+    plan = plan_build(raw, raw / "map_files", tmp_path, ["val"], CFG)
+    task = dataclasses.replace(plan.tasks[0], code_version="0.0.0+other")
+    with pytest.raises(CacheError, match=r"planned with 0\.0\.0\+other"):
+        ShardWorker(plan.worker).build(task)
+    with pytest.raises(CacheError, match="rerun to build the version of the current code"):
+        list(run_local([task], 1, plan.worker))
+    assert not list(tmp_path.rglob("shard-*"))
 
 
 def test_more_actors_than_cpus_are_capped(ray_session: str, raw: Path, tmp_path) -> None:

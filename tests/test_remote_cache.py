@@ -95,9 +95,9 @@ def test_remote_checksums_equal_local_ones(uploaded) -> None:  # type: ignore[no
     _, base, version = uploaded
     manifest = mf.read_manifest(version)
     shards = [s["path"] for info in manifest["splits"].values() for s in info["shards"]]
-    url = f"memory://{base}/{version.name}"
+    remote, local = FsspecStore(f"memory://{base}/{version.name}"), LocalStore(version)
     for rel in shards:
-        assert shard_checksums(FsspecStore(url), rel) == shard_checksums(LocalStore(version), rel), rel
+        assert shard_checksums(remote, rel) == shard_checksums(local, rel), rel
 
 
 @pytest.mark.parametrize("split", ["train", "val"])
@@ -170,3 +170,32 @@ def test_ftgn_eval_and_predict_read_a_url(uploaded, built: Path, tmp_path: Path)
     with h5py.File(tmp_path / "1.h5") as a, h5py.File(tmp_path / "2.h5") as b:
         assert sorted(a) == sorted(b) and len(a) > 0
         assert all((a[k][()] == b[k][()]).all() for k in a)
+
+
+def test_prep_commands_read_a_url(uploaded, built: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    """``ftgn-prep verify``, ``stats``, ``render`` and ``versions`` on a memory:// root say what they
+    say on the local root."""
+    import json
+
+    _, base, version = uploaded
+    url, runner = f"memory://{base}", CliRunner()
+    res = runner.invoke(app, ["verify", url])
+    assert res.exit_code == 0 and f"ok {version.name}" in res.output, res.output
+    local, remote = (json.loads(runner.invoke(app, ["stats", where, "--json"]).stdout)
+                     for where in (str(built), url))  # fmt: skip
+    assert remote.pop("path") == f"{url}/{version.name}" and local.pop("path") == str(version)
+    assert remote == local
+    png = tmp_path / "scene.png"
+    res = runner.invoke(app, ["render", url, "--scene", "0", "--split", "val", "--out", str(png)])
+    assert res.exit_code == 0 and png.stat().st_size > 10_000, res.output
+    res = runner.invoke(app, ["versions", url])
+    assert res.exit_code == 0 and f"cache versions in {url}" in res.output, res.output
+    assert "│ * │ v-" in res.output and "train 32" in res.output
+    fs, _, _ = uploaded
+    (chunk,) = fs.find(f"{base}/{version.name}/val/shard-00000.zarr/lane_xy/c")
+    fs.pipe(chunk, fs.cat_file(chunk)[:-1])
+    res = runner.invoke(app, ["verify", url])
+    assert (
+        res.exit_code == 1
+        and "val/shard-00000.zarr: array 'lane_xy' checksum mismatch" in res.output
+    )

@@ -7,7 +7,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.progress import (
@@ -40,7 +40,7 @@ def load_config(
     ``input_format`` (av1, av2; None or auto: the file's ``format``, else detected from ``raw``,
     else av1) picks the scene defaults: AV2 horizons for av2 unless the file sets them.
     """
-    data: dict = {}
+    data: dict[str, Any] = {}
     if path is not None:
         try:
             data = json.loads(path.read_text())
@@ -119,7 +119,7 @@ def build_cache(
         TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TimeRemainingColumn(),
         console=console,
     )  # fmt: skip
-    state: dict = {}
+    state: dict[str, Any] = {}
 
     def on_plan(plan: BuildPlan, previous: list[str]) -> None:
         console.print(f"version [bold]{plan.version_root.name}[/] → {plan.version_root}")

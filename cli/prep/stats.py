@@ -18,7 +18,8 @@ QUANTITIES = (*((k, f"{k} / scene") for k in PER_SCENE),
 
 
 def _dist(split: dict[str, Any], key: str) -> dict[str, Any]:
-    return split["per_scene"][key] if key in PER_SCENE else split[key]
+    dist: dict[str, Any] = split["per_scene"][key] if key in PER_SCENE else split[key]
+    return dist
 
 
 def tables(stats: dict[str, Any]) -> list[Table]:

@@ -240,7 +240,10 @@ def decode_arrays(
     for name in names:
         want = ARRAYS[name]["dtype"]
         try:
-            data = np.asarray(group[name][...])
+            node = group[name]
+            if not isinstance(node, zarr.Array):
+                raise TypeError("a group, not an array")
+            data = np.asarray(node[...])
         except Exception as exc:
             problems.append(f"array {name!r} cannot be decoded ({type(exc).__name__}: {exc})")
             continue

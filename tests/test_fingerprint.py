@@ -1,0 +1,102 @@
+"""The code version: derived from what the shard writer imports, deterministic, and loud when a
+module it names cannot be found."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+import ftgn
+from ftgn.errors import CacheError
+from ftgn.pipeline.cache.fingerprint import (
+    SHARD_WRITER,
+    code_version,
+    shard_code_modules,
+    source_digest,
+)
+
+DECIDE_CONTENT = [
+    "ftgn.errors",  # quarantine reasons are its messages
+    "ftgn.pipeline.augment", "ftgn.pipeline.av1.csv", "ftgn.pipeline.av1.vector_map",
+    "ftgn.pipeline.av2.map", "ftgn.pipeline.av2.scenario", "ftgn.pipeline.cache.checksum",
+    "ftgn.pipeline.cache.fingerprint", "ftgn.pipeline.cache.plan", "ftgn.pipeline.cache.shard",
+    "ftgn.pipeline.cache.worker", "ftgn.pipeline.config", "ftgn.pipeline.formats",
+    "ftgn.pipeline.graph", "ftgn.pipeline.maps", "ftgn.pipeline.records", "ftgn.pipeline.scene",
+    "ftgn.pipeline.tracks", "ftgn.pipeline.vectors", "ftgn.schemas",
+]  # fmt: skip
+DO_NOT = [
+    "ftgn.pipeline.render", "ftgn.pipeline.av1.synth", "ftgn.pipeline.av1.synth_roads",
+    "ftgn.pipeline.av1.synth_traffic", "ftgn.pipeline.cache.stats", "ftgn.pipeline.cache.verify",
+    "ftgn.pipeline.cache.consistency", "ftgn.pipeline.cache.reader", "ftgn.pipeline.cache.build",
+    "ftgn.pipeline.cache.engines", "ftgn.pipeline.cache.manifest", "ftgn.cli", "ftgn.modeling",
+]  # fmt: skip
+
+
+def test_the_shard_writers_imports_are_covered_and_nothing_else() -> None:
+    modules = shard_code_modules()
+    assert modules == sorted(set(modules)) == shard_code_modules()  # sorted, stable
+    assert SHARD_WRITER in modules
+    missing = [m for m in DECIDE_CONTENT if m not in modules]
+    assert not missing, f"modules that decide shard content are not hashed: {missing}"
+    extra = [m for m in modules for no in DO_NOT if m == no or m.startswith(f"{no}.")]
+    assert not extra, f"modules that do not decide shard content are hashed: {extra}"
+
+
+def test_code_version_is_the_package_version_and_a_short_hash() -> None:
+    version, digest = code_version().split("+")
+    assert version == ftgn.__version__ and len(digest) == 12
+    assert code_version() == code_version()
+
+
+# --------------------------------------------------------------------------- a package of its own
+
+
+@pytest.fixture
+def fakepkg(tmp_path: Path) -> Iterator[Path]:
+    """A package on sys.path: ``a`` imports ``b`` (absolute) and ``sub.c`` (relative, inside a
+    function); ``sub.c`` imports a name from ``b``; ``unused`` is imported by nobody."""
+    pkg = tmp_path / "fakepkg"
+    (pkg / "sub").mkdir(parents=True)
+    files = {
+        "__init__.py": "",
+        "a.py": "import json\nfrom fakepkg import b\n\ndef f():\n    from .sub import c\n",
+        "b.py": "VALUE = 1\n",
+        "sub/__init__.py": "",
+        "sub/c.py": "from ..b import VALUE\n",
+        "unused.py": "import fakepkg.a\n",
+    }
+    for rel, text in files.items():
+        (pkg / rel).write_text(text)
+    sys.path.insert(0, str(tmp_path))
+    try:
+        yield pkg
+    finally:
+        sys.path.remove(str(tmp_path))
+        for name in [m for m in sys.modules if m == "fakepkg" or m.startswith("fakepkg.")]:
+            del sys.modules[name]
+
+
+def test_imports_are_followed_transitively(fakepkg: Path) -> None:
+    assert shard_code_modules("fakepkg.a", package="fakepkg") == [
+        "fakepkg", "fakepkg.a", "fakepkg.b", "fakepkg.sub", "fakepkg.sub.c",
+    ]  # fmt: skip
+
+
+def test_an_edit_changes_the_digest_only_inside_the_closure(fakepkg: Path) -> None:
+    modules = shard_code_modules("fakepkg.a", package="fakepkg")
+    before = source_digest(modules)
+    (fakepkg / "unused.py").write_text("# edited\n")
+    assert source_digest(shard_code_modules("fakepkg.a", package="fakepkg")) == before
+    (fakepkg / "sub" / "c.py").write_text("from ..b import VALUE  # edited\n")
+    assert source_digest(modules) != before
+
+
+def test_a_module_that_cannot_be_found_is_an_error(fakepkg: Path) -> None:
+    (fakepkg / "b.py").write_text("import fakepkg.gone\n")
+    with pytest.raises(CacheError, match=r"cannot find the source of module 'fakepkg\.gone'"):
+        shard_code_modules("fakepkg.a", package="fakepkg")
+    with pytest.raises(CacheError, match=r"'fakepkg\.nothing'"):
+        shard_code_modules("fakepkg.nothing", package="fakepkg")
