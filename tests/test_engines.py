@@ -24,7 +24,7 @@ from ftgn.pipeline.cache import engines
 from ftgn.pipeline.cache.build import BuildReport, build_cache
 from ftgn.pipeline.cache.plan import plan_build
 from ftgn.pipeline.cache.pool import run_local
-from ftgn.pipeline.cache.worker import ShardResult, ShardWorker
+from ftgn.pipeline.cache.worker import ShardResult, worker_for
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
@@ -160,7 +160,7 @@ def test_a_task_of_other_code_is_refused_in_process(raw: Path, tmp_path) -> None
     plan = plan_build(raw, raw / "map_files", tmp_path, ["val"], CFG)
     task = dataclasses.replace(plan.tasks[0], code_version="0.0.0+other")
     with pytest.raises(CacheError, match=r"planned with 0\.0\.0\+other"):
-        ShardWorker(plan.worker).build(task)
+        worker_for(plan.worker).build(task)
     with pytest.raises(CacheError, match="rerun to build the version of the current code"):
         list(run_local([task], 1, plan.worker))
     assert not list(tmp_path.rglob("shard-*"))

@@ -91,13 +91,13 @@ def _check_values(label: str, c: dict[str, np.ndarray], obs: int, max_lane: int)
         label, "agent_kind", first & (kind != 0), "scenes whose node 0 is not the AGENT", kind
     )
     npts = c["agent_num_points"].astype(np.int64)
-    out += _bad(
-        label,
-        "agent_num_points",
-        (npts < 2) | (npts > obs),
-        f"agents outside 2..{obs} points",
-        npts,
-    )
+    lpts = c["lane_num_points"].astype(np.int64)
+    for name, counts, most in (
+        ("agent_num_points", npts, obs),
+        ("lane_num_points", lpts, max_lane),
+    ):
+        what = f"{name.split('_')[0]}s outside 2..{most} points"
+        out += _bad(label, name, (counts < 2) | (counts > most), what, counts)
     frame = c["agent_frame"].astype(np.int64)
     out += _bad(label, "agent_frame", frame >= obs, f"frames >= obs_steps {obs}", frame)
     p_first = np.zeros(frame.shape[0], bool)
@@ -111,14 +111,6 @@ def _check_values(label: str, c: dict[str, np.ndarray], obs: int, max_lane: int)
             "frames not increasing within an agent",
             frame,
         )
-    lpts = c["lane_num_points"].astype(np.int64)
-    out += _bad(
-        label,
-        "lane_num_points",
-        (lpts < 2) | (lpts > max_lane),
-        f"lanes outside 2..{max_lane} points",
-        lpts,
-    )
     for name, allowed in (("lane_turn", [-1, 0, 1]), ("lane_intersection", [-1, 1]),
                           ("lane_traffic_control", [-1, 1])):  # fmt: skip
         out += _bad(label, name, ~np.isin(c[name], allowed), f"values outside {allowed}", c[name])

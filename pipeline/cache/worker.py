@@ -1,8 +1,8 @@
 """Build one shard end to end, in whichever process runs it (a local pool worker, a Ray actor).
 
-A :class:`ShardWorker` is handed everything it needs: its map store comes from the format object
-(``open_maps``), built from a small frozen :class:`WorkerSpec`, and :func:`worker_for` keeps one
-per process and spec, so the maps are parsed once per process. Every engine calls
+A :class:`ShardWorker` is handed its map store; :func:`worker_for` makes one from a small frozen
+:class:`WorkerSpec` (the map store comes from the format object, ``open_maps``) and keeps it for
+the process, so the maps are parsed once per process. Every engine calls
 :func:`run_task` (or ``worker_for(spec).build``), so every engine writes the same bytes.
 
 A shard's content depends only on its files, the config and the code: the worker refuses a task
@@ -77,11 +77,11 @@ class ShardResult:
 
 
 class ShardWorker:
-    """Builds whole shards with the map store of one :class:`WorkerSpec`."""
+    """Builds whole shards with the map store it is handed (the city maps of AV1; empty for AV2,
+    whose scenarios carry their own)."""
 
-    def __init__(self, spec: WorkerSpec) -> None:
-        self.spec = spec
-        self.maps: MapStore = get_format(spec.format).open_maps(spec.map_paths(), spec.max_points)
+    def __init__(self, maps: MapStore) -> None:
+        self.maps = maps
         self.code_version = code_version()
         """This process's code version, taken when the worker is made (after its imports)."""
 
@@ -179,7 +179,7 @@ def _tmp_name(task: ShardTask) -> str:
 def worker_for(spec: WorkerSpec) -> ShardWorker:
     """This process's worker for ``spec`` (made on first use; one at a time, so that a process
     that builds another dataset lets the old maps go)."""
-    return ShardWorker(spec)
+    return ShardWorker(get_format(spec.format).open_maps(spec.map_paths(), spec.max_points))
 
 
 def run_task(spec: WorkerSpec, task: ShardTask) -> ShardResult:
