@@ -7,7 +7,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.progress import (
@@ -22,10 +22,11 @@ from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.errors import ConfigError
-from ftgn.pipeline.cache import storage
-from ftgn.pipeline.cache.build import BuildPlan, ShardResult
 from ftgn.pipeline.cache.build import build_cache as run_build
 from ftgn.pipeline.cache.engines import get_runner
+from ftgn.pipeline.cache.plan import BuildPlan
+from ftgn.pipeline.cache.store import local_path
+from ftgn.pipeline.cache.worker import ShardResult
 from ftgn.pipeline.config import CacheConfig, from_dict, to_dict
 from ftgn.pipeline.formats import detect_format, get_format
 
@@ -39,7 +40,7 @@ def load_config(
     ``input_format`` (av1, av2; None or auto: the file's ``format``, else detected from ``raw``,
     else av1) picks the scene defaults: AV2 horizons for av2 unless the file sets them.
     """
-    data: dict = {}
+    data: dict[str, Any] = {}
     if path is not None:
         try:
             data = json.loads(path.read_text())
@@ -112,13 +113,13 @@ def build_cache(
     cfg = load_config(config, scenes_per_shard, augment_variants, input_format, raw)
     n_workers = workers or os.cpu_count() or 1
     runner = get_runner(engine, address=address, actors=workers)
-    out_root = storage.local_path(out)
+    out_root = local_path(out)
     progress = Progress(
         TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
         TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TimeRemainingColumn(),
         console=console,
     )  # fmt: skip
-    state: dict = {}
+    state: dict[str, Any] = {}
 
     def on_plan(plan: BuildPlan, previous: list[str]) -> None:
         console.print(f"version [bold]{plan.version_root.name}[/] → {plan.version_root}")

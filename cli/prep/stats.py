@@ -18,7 +18,8 @@ QUANTITIES = (*((k, f"{k} / scene") for k in PER_SCENE),
 
 
 def _dist(split: dict[str, Any], key: str) -> dict[str, Any]:
-    return split["per_scene"][key] if key in PER_SCENE else split[key]
+    dist: dict[str, Any] = split["per_scene"][key] if key in PER_SCENE else split[key]
+    return dist
 
 
 def tables(stats: dict[str, Any]) -> list[Table]:
@@ -55,7 +56,9 @@ def tables(stats: dict[str, Any]) -> list[Table]:
 
 @cli_errors
 def stats(
-    root: Annotated[Path, typer.Argument(help="Cache root or version folder.")],
+    root: Annotated[
+        str, typer.Argument(help="Cache root or version folder: a path or a URL (s3://, ...).")
+    ],
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the statistics as JSON to stdout.")
     ] = False,
