@@ -14,7 +14,7 @@ import polars as pl
 
 from ftgn.pipeline.av1.csv import POLARS_SCHEMA, read_sequence
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.formats import get_format
 from ftgn.pipeline.scene import build_scene
 
 Row = tuple[str, str, str]
@@ -50,7 +50,8 @@ def bench_parse_and_build(raw: Path, n: int) -> list[Row]:
         pl.read_csv(io.BytesIO(b), schema=POLARS_SCHEMA)
     parse = len(blobs) / (time.perf_counter() - t0)
     cfg = SceneConfig()
-    maps = MapStore.from_dir(raw / "map_files")
+    av1 = get_format("av1")
+    maps = av1.open_maps(av1.map_files(raw / "map_files"))
     t0 = time.perf_counter()
     for city in maps:
         maps[city]

@@ -32,6 +32,8 @@ AV2_OBS_STEPS = 50
 """Argoverse 2: 5 s observed at 10 Hz ..."""
 AV2_FUTURE_STEPS = 60
 """... and 6 s to forecast."""
+MAX_LANE_POINTS = 10
+"""Lane centerlines with more waypoints are resampled (arc length) to this many."""
 INPUT_FORMATS: tuple[str, ...] = ("av1", "av2")
 """Raw input formats ``build-cache`` reads (``ftgn.pipeline.formats``)."""
 
@@ -55,7 +57,7 @@ class SceneConfig:
     """Query lanes around every observed point of every agent (FTGN) or the AGENT only."""
     edge_distance_m: float = 2.0
     """Agent–lane edge when a lane waypoint is strictly closer than this."""
-    max_lane_points: int = 10
+    max_lane_points: int = MAX_LANE_POINTS
     """Lane centerlines are resampled (arc length) to this many points when they have more."""
     cities: tuple[str, ...] = AV1_CITIES
 
@@ -91,7 +93,7 @@ class SceneConfig:
 
 
 def av2_scene_config(**changes: Any) -> SceneConfig:
-    """The scene config for Argoverse 2: 50 observed + 60 future steps, AV2's cities."""
+    """The scene config for Argoverse 2: AV2's observed and future steps and its cities."""
     base = {"obs_steps": AV2_OBS_STEPS, "future_steps": AV2_FUTURE_STEPS, "cities": AV2_CITIES}
     return SceneConfig(**{**base, **changes})
 

@@ -6,20 +6,23 @@ with closed comparisons, the square [x-R, x+R] × [y-R, y+R]. :class:`LaneIndex`
 question for many query points at once with a shapely STRtree over those boxes.
 
 Maps are parsed once per process (:class:`MapStore`) and kept read-only: building a scene never
-re-reads a map.
+re-reads a map. The store knows no file format: a format hands it a :class:`LaneLoader` (its
+cities, and city → :class:`LaneTable`), and the store calls it only when a scene first asks for a
+city's lanes, so a loader may even find its maps lazily (``ftgn-prep inspect`` validates a file
+before it looks for a map folder).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
-from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import shapely
 
 from ftgn.errors import MapError
-from ftgn.pipeline.av1.vector_map import find_map_files, read_vector_map
+from ftgn.pipeline.config import MAX_LANE_POINTS
 from ftgn.pipeline.records import F64, I64, LaneTable
 
 LANE_WIDTH_M = 3.8
@@ -81,7 +84,7 @@ class LaneIndex:
     tree: shapely.STRtree = field(repr=False)
 
     @classmethod
-    def build(cls, table: LaneTable, max_points: int = 10) -> LaneIndex:
+    def build(cls, table: LaneTable, max_points: int = MAX_LANE_POINTS) -> LaneIndex:
         table = limit_points(table, max_points)
         bboxes = hallucinated_bboxes(table)
         boxes = shapely.box(bboxes[:, 0], bboxes[:, 1], bboxes[:, 2], bboxes[:, 3])
@@ -107,44 +110,54 @@ class LaneIndex:
         return np.sort(cand[hit]).astype(np.int64)
 
 
-class MapStore(Mapping[str, LaneIndex]):
-    """City → :class:`LaneIndex`, each map parsed at most once per process, on first use."""
+class LaneLoader(Protocol):
+    """What a format hands a :class:`MapStore`: the cities it has maps for, and one city's lanes."""
 
-    def __init__(self, map_files: Mapping[str, Path], max_points: int = 10) -> None:
-        self._files = dict(map_files)
+    def cities(self) -> tuple[str, ...]: ...
+
+    def load(self, city: str) -> LaneTable:
+        """The city's lanes; a MapError when it has no map or its map is broken."""
+        ...
+
+
+@dataclass(frozen=True)
+class NoCityMaps:
+    """The loader of a format whose inputs carry their own maps (AV2): no shared city maps."""
+
+    def cities(self) -> tuple[str, ...]:
+        return ()
+
+    def load(self, city: str) -> LaneTable:
+        raise MapError(f"no shared map for city {city!r}; this format reads each input's own map")
+
+
+class MapStore(Mapping[str, LaneIndex]):
+    """City → :class:`LaneIndex`, each map loaded at most once per process, on first use."""
+
+    def __init__(self, loader: LaneLoader, max_points: int = MAX_LANE_POINTS) -> None:
+        self._loader = loader
         self._max_points = max_points
         self._cache: dict[str, LaneIndex] = {}
         self._failed: dict[str, MapError] = {}
-        """A broken map is parsed once: every later scene of its city gets the same error."""
-
-    @classmethod
-    def from_dir(cls, maps_dir: str | Path, max_points: int = 10) -> MapStore:
-        return cls(find_map_files(maps_dir), max_points)
+        """A broken map is loaded once: every later scene of its city gets the same error."""
 
     def __getitem__(self, city: str) -> LaneIndex:
         if city not in self._cache:
-            if city not in self._files:
-                raise MapError(
-                    f"no vector map for city {city!r} (have {sorted(self._files)}); expected "
-                    f"pruned_argoverse_{city}_<ID>_vector_map.xml in the maps folder",
-                    field="CITY_NAME",
-                )
             if city in self._failed:
                 raise self._failed[city].with_traceback(None)
             try:
-                table = read_vector_map(self._files[city], city)
+                table = self._loader.load(city)
             except MapError as exc:
                 self._failed[city] = exc
                 raise
             self._cache[city] = LaneIndex.build(table, self._max_points)
         return self._cache[city]
 
-    def __iter__(self):  # type: ignore[no-untyped-def]
-        return iter(self._files)
+    def __contains__(self, city: object) -> bool:
+        return city in self._loader.cities()
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._loader.cities())
 
     def __len__(self) -> int:
-        return len(self._files)
-
-    @property
-    def files(self) -> dict[str, Path]:
-        return dict(self._files)
+        return len(self._loader.cities())

@@ -65,14 +65,15 @@ def build_av1_scenes(raw: Path) -> list[SceneRecord]:
     stores: dict[Path, MapStore] = {}
     scenes = []
     for split, path, maps in av1_inputs(raw):
-        store = stores.setdefault(maps, MapStore(fmt.map_files(maps)))
+        store = stores.setdefault(maps, fmt.open_maps(fmt.map_files(maps)))
         scenes.append(fmt.read_scene(path, split, SceneConfig(), store))
     return scenes
 
 
 def build_av2_scene(shared: Path) -> SceneRecord:
     path = next((shared / "av2").glob("*/scenario_*.parquet"))
-    return get_format("av2").read_scene(path, "train", av2_scene_config(), MapStore({}))
+    fmt = get_format("av2")
+    return fmt.read_scene(path, "train", av2_scene_config(), fmt.open_maps({}))
 
 
 def scene_arrays(scene: SceneRecord) -> dict[str, np.ndarray]:

@@ -36,7 +36,7 @@ from ftgn.pipeline.cache.shard import SHARD_SCHEMA
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import AV2_CITIES, CacheConfig, SceneConfig, av2_scene_config
 from ftgn.pipeline.formats import detect_format, get_format
-from ftgn.pipeline.maps import MapStore, resample_polyline
+from ftgn.pipeline.maps import resample_polyline
 from ftgn.pipeline.records import AgentKind, ObjectType, TrackCategory, TurnDirection
 from ftgn.pipeline.render import render_scene
 
@@ -80,7 +80,8 @@ def map_json(av2_dir: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def scene(parquet: Path):  # type: ignore[no-untyped-def]
-    return get_format("av2").read_scene(parquet, "val", CFG, MapStore({}))
+    fmt = get_format("av2")
+    return fmt.read_scene(parquet, "val", CFG, fmt.open_maps({}))
 
 
 # ----------------------------------------------------------------------------- reader
@@ -156,11 +157,12 @@ def test_scene_invariants(parquet: Path, scene) -> None:  # type: ignore[no-unty
 
 
 def test_av1_scenes_get_the_documented_default_labels(tiny_root: Path, tiny_maps: Path) -> None:
-    s = get_format("av1").read_scene(
+    av1 = get_format("av1")
+    s = av1.read_scene(
         tiny_root / "train" / "data" / "101.csv",
         "train",
         SceneConfig(),
-        MapStore.from_dir(tiny_maps),
+        av1.open_maps(av1.map_files(tiny_maps)),
     )
     assert (s.agent_object_type == ObjectType.UNKNOWN).all()
     want = [TrackCategory.FOCAL_TRACK] + [TrackCategory.UNSCORED_TRACK] * (s.num_agents - 1)

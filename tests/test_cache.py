@@ -20,7 +20,7 @@ from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache, plan_build
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig, SceneConfig
-from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.formats import get_format
 from ftgn.pipeline.scene import build_scene
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
@@ -35,7 +35,8 @@ def built(synth_raw, tmp_path_factory):  # type: ignore[no-untyped-def]
 
 def test_round_trip_equals_in_memory_scene_and_city_coordinates(built, synth_raw) -> None:
     root, report = built
-    maps = MapStore.from_dir(synth_raw / "map_files")
+    av1 = get_format("av1")
+    maps = av1.open_maps(av1.map_files(synth_raw / "map_files"))
     for split, folder in (("train", "train"), ("val", "val"), ("test", "test_obs")):
         cache = open_cache(root, split)
         assert len(cache) == len(list((synth_raw / folder / "data").glob("*.csv")))

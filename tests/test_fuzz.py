@@ -4,8 +4,8 @@ Inputs are arbitrary bytes and mutations of the tiny fixtures (flipped and inser
 truncations, lines dropped or repeated, cells and attributes replaced by awkward tokens). A reader
 may accept an input (then its output is checked for the invariants the next stage relies on) or
 raise an :class:`InputError`; anything else (a crash, a panic, an untyped exception, a hang past
-the deadline) fails. The map reader is fuzzed through :class:`MapStore`, which also builds the
-lane index, since that is what a build calls. Entity-expansion bombs are refused by expat
+the deadline) fails. The map reader is fuzzed through the AV1 format's :class:`MapStore`, which
+also builds the lane index, since that is what a build calls. Entity-expansion bombs are refused by expat
 (2.4.1 and later), which the last tests pin down.
 
 Bounded for CI: 200 examples per test with a per-example deadline; the examples are derandomized
@@ -27,13 +27,14 @@ from hypothesis import strategies as st
 from ftgn.errors import InputError
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.formats import get_format
 
 TINY = Path(__file__).parent / "data" / "av1_tiny"
 GOOD_CSV = (TINY / "train" / "data" / "101.csv").read_bytes()
 GOOD_TEST_CSV = (TINY / "test_obs" / "data" / "201.csv").read_bytes()
 GOOD_MAP = (TINY / "map_files" / "pruned_argoverse_MIA_10316_vector_map.xml").read_bytes()
 CONFIG = SceneConfig()
+AV1 = get_format("av1")
 FUZZ = settings(
     max_examples=200,
     deadline=timedelta(seconds=2),  # generous for a shared CI machine; a hang is far beyond
@@ -131,7 +132,7 @@ def test_csv_mutated_test_split(scratch: Path, data: bytes) -> None:
 def read_map_or_typed_error(path: Path, data: bytes) -> None:
     path.write_bytes(data)
     try:
-        index = MapStore({"MIA": path})["MIA"]
+        index = AV1.open_maps({"MIA": path})["MIA"]
     except InputError as exc:
         assert str(exc).startswith(str(path)), str(exc)
         return
@@ -191,4 +192,4 @@ def test_entity_bombs_are_refused(scratch: Path, data: bytes, reason: str) -> No
     path = scratch / "bomb.xml"
     path.write_bytes(data)
     with pytest.raises(InputError, match=f"malformed XML .*{reason}"):
-        MapStore({"MIA": path})["MIA"]
+        AV1.open_maps({"MIA": path})["MIA"]

@@ -20,7 +20,7 @@ import numpy as np
 import polars as pl
 import pyarrow.parquet as pq
 import pytest
-from test_scene import check_edges
+from scene_checks import check_edges
 
 from ftgn.errors import CsvFormatError, InputError, ScenarioFormatError
 from ftgn.pipeline.av1.csv import read_sequence
@@ -64,7 +64,7 @@ class Case:
         return CacheConfig(format=self.format, scene=self.scene)
 
     def city_maps(self) -> MapStore:
-        return MapStore.from_dir(self.maps) if self.maps else MapStore({})
+        return self.fmt.open_maps(self.fmt.map_files(self.maps))
 
     def inputs(self) -> list[tuple[str, Path]]:
         found = self.fmt.discover(self.raw, None)

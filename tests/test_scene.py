@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scene_checks import check_edges
 
 from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.formats import get_format
 from ftgn.pipeline.graph import temporal_edges
-from ftgn.pipeline.maps import LaneIndex, MapStore
+from ftgn.pipeline.maps import LaneIndex
 from ftgn.pipeline.records import AgentKind, LaneTable, RawSequence, rotation_matrix
 from ftgn.pipeline.scene import build_scene, normalize
 from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, vectorize
@@ -23,7 +25,8 @@ CFG = SceneConfig()
 @pytest.fixture(scope="module")
 def tiny_scene(tiny_root, tiny_maps):
     raw = read_sequence(tiny_root / "train" / "data" / "101.csv", "train", CFG)
-    index = MapStore.from_dir(tiny_maps)["MIA"]
+    av1 = get_format("av1")
+    index = av1.open_maps(av1.map_files(tiny_maps))["MIA"]
     return raw, index, build_scene(raw, index, "train", CFG)
 
 
@@ -106,34 +109,6 @@ def test_lane_query_matches_brute_force(tiny_scene) -> None:
 
 
 # ----------------------------------------------------------------------------- edges
-
-
-def brute_force_edges(s) -> list[set[tuple[int, int]]]:  # type: ignore[no-untyped-def]
-    """The spec's edge rule written as plain loops."""
-    frames: list[set[tuple[int, int]]] = [set() for _ in range(len(s.obs_time_s))]
-    lanes = [s.lane_points(k).astype(np.float64) for k in range(s.num_lanes)]
-    for k in range(s.num_agents):
-        pts = s.agent_points(k).astype(np.float64)
-        fr = s.agent_frame[s.agent_offsets[k] : s.agent_offsets[k + 1]]
-        for p, t in zip(pts, fr, strict=True):
-            frames[t].add((0, k))
-            for lk, w in enumerate(lanes):
-                if np.sqrt(((w - p) ** 2).sum(1)).min() < CFG.edge_distance_m:
-                    frames[t].add((k, s.num_agents + lk))
-    return frames
-
-
-def check_edges(s) -> None:  # type: ignore[no-untyped-def]
-    ref = brute_force_edges(s)
-    for t in range(len(s.obs_time_s)):
-        src, dst = s.edges_at(t)
-        got = list(zip(src.tolist(), dst.tolist(), strict=True))
-        assert got == sorted(set(got)), "sorted and unique"
-        assert all(a <= b for a, b in got)
-        assert set(got) == {(min(a, b), max(a, b)) for a, b in ref[t]}
-        assert (0, 0) in got
-        assert not any(a >= s.num_agents and b >= s.num_agents for a, b in got), "no lane-lane"
-        assert all(a == 0 or b >= s.num_agents or a == b == 0 for a, b in got if b < s.num_agents)
 
 
 def test_edges_match_brute_force(tiny_scene) -> None:

@@ -12,16 +12,10 @@ from rich import box
 from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
-from ftgn.errors import ConfigError, InputError
-from ftgn.pipeline.av1.csv import read_sequence
-from ftgn.pipeline.av2.map import map_file_for, read_lane_table
-from ftgn.pipeline.av2.scenario import read_scenario
 from ftgn.pipeline.cache.shard import scene_columns
 from ftgn.pipeline.cache.stats import shard_scene_values
-from ftgn.pipeline.config import SceneConfig, av2_scene_config
-from ftgn.pipeline.maps import LaneIndex, MapStore
+from ftgn.pipeline.formats import format_of_input
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
-from ftgn.pipeline.scene import build_scene
 
 SPLIT_OF_DIR = {"train": "train", "val": "val", "test_obs": "test", "test": "test"}
 
@@ -32,14 +26,6 @@ def detect_split(file: Path) -> str:
         if parent.name in SPLIT_OF_DIR:
             return SPLIT_OF_DIR[parent.name]
     return "val"
-
-
-def find_maps(file: Path) -> Path:
-    """The release's ``map_files`` folder next to one of the file's parents."""
-    for parent in file.resolve().parents:
-        if (parent / "map_files").is_dir():
-            return parent / "map_files"
-    raise ConfigError(f"no map_files folder above {file}; pass --maps")
 
 
 def scene_summary(scene: SceneRecord) -> dict[str, float]:
@@ -73,18 +59,14 @@ def edge_table(scene: SceneRecord) -> Table:
 
 
 def read_input(file: Path, split: str, maps: Path | None) -> tuple[RawSequence, SceneRecord]:
-    """One input as build-cache reads it: ``*.parquet`` is an AV2 scenario with its own local
-    map (next to it), anything else an AV1 CSV with the city maps of ``maps``."""
-    if file.suffix == ".parquet":
-        config = av2_scene_config()
-        raw = read_scenario(file, split, config)
-        table = read_lane_table(map_file_for(file), raw.city, config.max_lane_points)
-        index = LaneIndex.build(table, config.max_lane_points)
-    else:
-        config = SceneConfig()
-        raw = read_sequence(file, split, config)
-        index = MapStore.from_dir(maps or find_maps(file), config.max_lane_points)[raw.city]
-    return raw, build_scene(raw, index, split, config)
+    """One input through its format's two stages, as build-cache reads it: the file is read and
+    validated before its maps are looked for (``maps``, else a ``map_files`` folder above an AV1
+    CSV; an AV2 scenario's own map lies next to it), and every input error names the file."""
+    fmt = format_of_input(file)
+    config = fmt.default_scene_config()
+    raw = fmt.read_raw(file, split, config)
+    scene = fmt.build_scene(raw, file, split, config, fmt.maps_for_input(file, maps))
+    return raw, scene
 
 
 @cli_errors
@@ -102,17 +84,15 @@ def inspect(
         typer.Option(help="train, val or test (default: from FILE's parent folders, else val)."),
     ] = None,
     png: Annotated[Path | None, typer.Option(help="Also draw the scene to this PNG.")] = None,
-    t: Annotated[int, typer.Option("--t", help="Observed frame whose edges --png draws.")] = 19,
+    t: Annotated[
+        int | None,
+        typer.Option("--t", help="Observed frame whose edges --png draws (default: the last)."),
+    ] = None,
 ) -> None:
     """Build one file's scene as build-cache would, and summarize it; a bad file exits non-zero
     with the reason the cache would quarantine it for."""
     split = split or detect_split(file)
-    try:
-        raw, scene = read_input(file, split, maps)
-    except InputError as exc:
-        if exc.path is None:  # name the file, as the quarantine record does
-            raise type(exc)(exc.reason, path=file, row=exc.row, field=exc.field) from None
-        raise
+    raw, scene = read_input(file, split, maps)
     kinds = np.bincount(scene.agent_kind.astype(np.int64), minlength=3)
     values = scene_summary(scene)
     info = Table.grid(padding=(0, 2))

@@ -4,6 +4,9 @@ Layout: ``<ArgoverseVectorMap>`` holds ``<node id x y [height]>`` elements and `
 elements whose children are ``<tag k v>`` (has_traffic_control, turn_direction, is_intersection,
 l_neighbor_id, r_neighbor_id, predecessor*, successor*) and ``<nd ref>`` node references in
 centerline order.
+
+:class:`VectorMaps` is the AV1 lane loader that a :class:`~ftgn.pipeline.maps.MapStore` calls:
+one map per city of one maps folder.
 """
 
 from __future__ import annotations
@@ -11,6 +14,7 @@ from __future__ import annotations
 import math
 import re
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +38,41 @@ def find_map_files(maps_dir: str | Path) -> dict[str, Path]:
         if m:
             found[m.group("city")] = p
     return found
+
+
+class VectorMaps:
+    """City → vector-map file of one maps folder, read on demand (a ``LaneLoader``).
+
+    ``locate`` (→ city → file) runs when a city's lanes or the cities are first asked for, so a
+    caller may defer finding the folder until a scene needs it.
+    """
+
+    def __init__(self, locate: Callable[[], Mapping[str, Path]]) -> None:
+        self._locate = locate
+        self._files: dict[str, Path] | None = None
+
+    @classmethod
+    def of(cls, files: Mapping[str, str | Path]) -> VectorMaps:
+        found = {city: Path(p) for city, p in files.items()}
+        return cls(lambda: found)
+
+    def files(self) -> dict[str, Path]:
+        if self._files is None:
+            self._files = dict(self._locate())
+        return self._files
+
+    def cities(self) -> tuple[str, ...]:
+        return tuple(self.files())
+
+    def load(self, city: str) -> LaneTable:
+        files = self.files()
+        if city not in files:
+            raise MapError(
+                f"no vector map for city {city!r} (have {sorted(files)}); expected "
+                f"pruned_argoverse_{city}_<ID>_vector_map.xml in the maps folder",
+                field="CITY_NAME",
+            )
+        return read_vector_map(files[city], city)
 
 
 def _int64(value: str) -> int:

@@ -126,7 +126,9 @@ _MAPS: MapStore | None = None
 
 def _init_worker(map_files: dict[str, str], max_points: int) -> None:
     global _MAPS
-    _MAPS = MapStore({c: Path(p) for c, p in map_files.items()}, max_points)
+    # Only av1 has shared city maps (av2's map_files is empty); r16: the cache split passes the
+    # format here and calls get_format(config.format).open_maps(map_files, max_points).
+    _MAPS = get_format("av1").open_maps(map_files, max_points)
 
 
 def scenes_for_files(
