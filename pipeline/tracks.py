@@ -1,24 +1,130 @@
-"""Grouping a sequence table's rows into ordered tracks (shared by the AV1 and AV2 readers)."""
+"""The checks every sequence table ends with, shared by the AV1 and AV2 readers.
+
+A reader validates what is its own (columns, cells, timestamps, which track is the AGENT) and
+hands the rows here: they are grouped into ordered tracks (AGENT, AV, then OTHERS by first step,
+ties by first row), a repeated (track, step) row, an AGENT without a row at some step and an AV
+never observed are refused, and the :class:`RawSequence` is built. The format's own words
+(:class:`TableWords`) go into the messages, so a user reads the column names of their file.
+
+Row numbers, one rule for both formats: **data rows count from 1** in file order (:func:`data_row`);
+a CSV's header is row 0, so a CSV's row N is its file line N + 1, which CSV messages add as
+"(line N + 1)".
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from ftgn.pipeline.records import I32, I64
+from ftgn.errors import SequenceError
+from ftgn.pipeline.records import F64, I8, I32, I64, RawSequence
+
+
+def data_row(index: int) -> int:
+    """The row number that messages report for table index ``index`` (0-based): 1-based."""
+    return index + 1
+
+
+@dataclass(frozen=True, kw_only=True)
+class TableWords:
+    """How a format names things, for the messages of the shared checks."""
+
+    agent: str
+    """The AGENT track as the user knows it: ``AGENT`` or ``focal track '<id>'``."""
+    agent_field: str
+    av: str
+    av_field: str
+    track_field: str
+    time_field: str
+    step: str
+    """What a frame index is called: ``step`` or ``timestep``."""
+    first_line: int | None = None
+    """File line of data row 1 (2 under a CSV header); None where rows have no lines."""
+
+    def line(self, row: int) -> str:
+        """`` (line N)`` for a row (:func:`data_row`) of a text table, else ``""``."""
+        return "" if self.first_line is None else f" (line {row - 1 + self.first_line})"
+
+
+@dataclass(frozen=True, eq=False)
+class TrackCodes:
+    """Track code of every row, numbered in order of first appearance."""
+
+    code: I64
+    """(R,) track code of each row."""
+    ids: tuple[str, ...]
+    """(A,) track id of each code."""
+    index: dict[str, int]
+    """Track id → code."""
+    first_row: I64
+    """(A,) table index of each track's first row."""
+
+    @classmethod
+    def of(cls, ids: np.ndarray) -> TrackCodes:
+        # A dict beats sorting object arrays on tables of a few hundred rows.
+        seen: dict[str, int] = {}
+        codes = (seen.setdefault(t, len(seen)) for t in ids.tolist())
+        code = np.fromiter(codes, np.int64, len(ids))
+        # Codes count up in order of appearance: code k first occurs where the running max hits k.
+        first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(len(seen)))
+        return cls(code=code, ids=tuple(str(t) for t in seen), index=seen, first_row=first_row)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def per_track(
+        self, values: np.ndarray, field: str, words: TableWords, path: Path
+    ) -> np.ndarray:
+        """(A,) the one value each track has in a per-row column; a SequenceError naming the first
+        row that changes its track's value."""
+        per_track = values[self.first_row]
+        mixed = values != per_track[self.code]
+        if mixed.any():
+            i = int(np.argmax(mixed))
+            row = data_row(i)
+            raise SequenceError(
+                f"track {self.ids[self.code[i]]!r} changes {field}{words.line(row)}; expected one "
+                "value per track",
+                path=path, row=row, field=field,
+            )  # fmt: skip
+        return per_track
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SequenceRows:
+    """One sequence table after its format's own checks: what :func:`raw_sequence` needs."""
+
+    sequence_id: str
+    city: str
+    start_timestamp_s: float
+    frame_time_s: F64
+    """(T,) relative time of each frame (s); T = the steps the split expects."""
+    tracks: TrackCodes
+    track_kind: I8
+    """(A,) AgentKind per track code: exactly one AGENT and one AV."""
+    frame: I64
+    """(R,) frame of each row, 0 ≤ frame < T."""
+    time_value: np.ndarray
+    """(R,) each row's time as the file writes it (for messages)."""
+    city_xy: F64
+    """(R, 2) city-frame position (m) of each row."""
+    track_object_type: I8 | None = None
+    """(A,) ObjectType code per track code, where the format has one."""
+    track_category: I8 | None = None
 
 
 @dataclass(frozen=True, eq=False)
 class TrackRows:
     rows: I64
-    """(R,) table row of each output row: tracks in the given order, frames ascending."""
+    """(R,) table index of each output row: tracks in the given order, frames ascending."""
     frame: np.ndarray
     """(R,) frame of each output row."""
     offsets: I32
     """(A + 1,) output-row offsets of each track."""
-    duplicate_row: int | None
-    """Table row of the first repeated (track, frame) pair, or None."""
+    duplicate: int | None
+    """Table index of the first repeated (track, frame) pair, or None."""
 
     def frames_of(self, k: int) -> np.ndarray:
         return self.frame[self.offsets[k] : self.offsets[k + 1]]
@@ -36,7 +142,7 @@ def group_rows(code: I64, order: I64, frame: np.ndarray) -> TrackRows:
     duplicate = int(rows[int(np.argmax(dup)) + 1]) if dup.any() else None
     offsets = np.zeros(ntracks + 1, np.int32)
     np.cumsum(np.bincount(sorted_rank, minlength=ntracks), out=offsets[1:])
-    return TrackRows(rows=rows, frame=sorted_frame, offsets=offsets, duplicate_row=duplicate)
+    return TrackRows(rows=rows, frame=sorted_frame, offsets=offsets, duplicate=duplicate)
 
 
 def missing_frames(frames: np.ndarray, expected: int) -> np.ndarray:
@@ -46,11 +152,50 @@ def missing_frames(frames: np.ndarray, expected: int) -> np.ndarray:
     return np.flatnonzero(~have)
 
 
-def first_appearance_codes(ids: np.ndarray) -> tuple[I64, dict[str, int], I64]:
-    """Track code per row, numbered in order of first appearance (a dict beats sorting object
-    arrays): ``(code (R,), id -> code, first row of each code (A,))``."""
-    seen: dict[str, int] = {}
-    code = np.fromiter((seen.setdefault(t, len(seen)) for t in ids.tolist()), np.int64, len(ids))
-    # Codes count up in order of appearance, so code k first occurs where the running max hits k.
-    first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(len(seen)))
-    return code, seen, first_row
+def track_order(t: SequenceRows) -> I64:
+    """Track codes in output order: AGENT, AV, then OTHERS by first step, ties by first row."""
+    first_step = np.full(len(t.tracks), np.iinfo(np.int64).max, np.int64)
+    np.minimum.at(first_step, t.tracks.code, t.frame)
+    return np.lexsort((t.tracks.first_row, first_step, t.track_kind))
+
+
+def raw_sequence(t: SequenceRows, obs_steps: int, words: TableWords, path: Path) -> RawSequence:
+    """Group the rows into ordered tracks and refuse what no format may hold."""
+    steps = t.frame_time_s.shape[0]
+    order = track_order(t)
+    grouped = group_rows(t.tracks.code, order, t.frame)
+    if grouped.duplicate is not None:
+        i = grouped.duplicate
+        row = data_row(i)
+        raise SequenceError(
+            f"duplicate row for track {t.tracks.ids[t.tracks.code[i]]!r} at {words.time_field} "
+            f"{t.time_value[i].item()!r}{words.line(row)}; expected one row per "
+            f"({words.track_field}, {words.time_field})",
+            path=path, row=row, field=words.track_field,
+        )  # fmt: skip
+    if grouped.frames_of(0).shape[0] != steps:
+        missing = missing_frames(grouped.frames_of(0), steps)
+        raise SequenceError(
+            f"{words.agent} has no row at {words.step}(s) {missing[:5].tolist()}; expected a row "
+            f"at each of the {steps} steps",
+            path=path, field=words.agent_field,
+        )  # fmt: skip
+    if not (grouped.frames_of(1) < obs_steps).any():
+        raise SequenceError(
+            f"{words.av} has no row in the {obs_steps} observed steps; expected at least one",
+            path=path, field=words.av_field,
+        )  # fmt: skip
+    rows = grouped.rows
+    return RawSequence(
+        sequence_id=t.sequence_id,
+        city=t.city,
+        start_timestamp_s=t.start_timestamp_s,
+        frame_time_s=t.frame_time_s,
+        track_ids=tuple(t.tracks.ids[k] for k in order.tolist()),
+        track_kind=t.track_kind[order].astype(np.int8),
+        track_offsets=grouped.offsets,
+        frame=grouped.frame.astype(np.int16),
+        city_xy=t.city_xy[rows],
+        track_object_type=None if t.track_object_type is None else t.track_object_type[order],
+        track_category=None if t.track_category is None else t.track_category[order],
+    )

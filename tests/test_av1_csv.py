@@ -9,6 +9,7 @@ import pytest
 
 from ftgn.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.av1.csv import COLUMNS, read_sequence
+from ftgn.pipeline.config import AV1_CITIES, AV1_FUTURE_STEPS, AV1_OBS_STEPS
 from ftgn.pipeline.records import AgentKind
 from ftgn.schemas import load_schema
 
@@ -17,6 +18,14 @@ GOOD = Path(__file__).parent / "data" / "av1_tiny" / "train" / "data" / "101.csv
 
 def test_schema_file_drives_columns() -> None:
     assert [c["name"] for c in load_schema("av1_csv")["columns"]] == list(COLUMNS)
+
+
+def test_schema_file_documents_the_format_constants() -> None:
+    schema = load_schema("av1_csv")
+    total = AV1_OBS_STEPS + AV1_FUTURE_STEPS
+    assert schema["steps_per_split"] == {"train": total, "val": total, "test": AV1_OBS_STEPS}
+    city = next(c for c in schema["columns"] if c["name"] == "CITY_NAME")
+    assert tuple(city["enum"]) == AV1_CITIES
 
 
 def test_reads_tiny_sequence(scene_config) -> None:
@@ -56,6 +65,7 @@ def _lines() -> list[str]:
 
 
 def _replace_cell(row: int, col: str, value: str) -> str:
+    """101.csv with one cell replaced (``row``: 1-based file line, i.e. data row ``row - 1``)."""
     lines = _lines()
     cells = lines[row - 1].split(",")
     cells[COLUMNS.index(col)] = value
@@ -90,29 +100,29 @@ _first_ts = float(_lines()[1].split(",")[0])
 
 BAD_CASES = [
     ("empty", b"", CsvFormatError, "empty file", None, None),
-    ("header_only", (",".join(COLUMNS) + "\n").encode(), CsvFormatError, "header only", 2, None),
+    ("header_only", (",".join(COLUMNS) + "\n").encode(), CsvFormatError, "header only, no row 1 (line 2)", 1, None),
     ("missing_column", "\n".join(ln.rsplit(",", 1)[0] for ln in _lines()).encode(),
-     CsvFormatError, "missing columns ['CITY_NAME']", 1, None),
+     CsvFormatError, "missing columns ['CITY_NAME'] (line 1)", 0, None),
     ("extra_column", "\n".join(ln + ",1" for ln in _lines()).encode(),
-     CsvFormatError, "unexpected columns", 1, None),
-    ("non_numeric", _replace_cell(7, "X", "abc").encode(), CsvFormatError, "'abc' is not a number", 7, "X"),
-    ("nan", _replace_cell(5, "Y", "nan").encode(), CsvFormatError, "not finite", 5, "Y"),
-    ("inf", _replace_cell(9, "X", "inf").encode(), CsvFormatError, "not finite", 9, "X"),
+     CsvFormatError, "unexpected columns", 0, None),
+    ("non_numeric", _replace_cell(7, "X", "abc").encode(), CsvFormatError, "'abc' is not a number (line 7)", 6, "X"),
+    ("nan", _replace_cell(5, "Y", "nan").encode(), CsvFormatError, "not finite (line 5)", 4, "Y"),
+    ("inf", _replace_cell(9, "X", "inf").encode(), CsvFormatError, "not finite (line 9)", 8, "X"),
     ("no_agent", _agent_type("OTHERS").encode(), SequenceError, "0 AGENT tracks", None, "OBJECT_TYPE"),
     ("two_agents", _second_agent().encode(), SequenceError, "2 AGENT tracks", None, "OBJECT_TYPE"),
     ("no_av", _drop_rows(lambda ln: ",AV," in ln).encode(), SequenceError, "0 AV tracks", None, None),
-    ("unknown_type", _replace_cell(3, "OBJECT_TYPE", "BUS").encode(), SequenceError, "unknown object type 'BUS'", 3, "OBJECT_TYPE"),
+    ("unknown_type", _replace_cell(3, "OBJECT_TYPE", "BUS").encode(), SequenceError, "unknown object type 'BUS' (line 3)", 2, "OBJECT_TYPE"),
     ("agent_gap", _drop_rows(lambda ln: ",AGENT," in ln and ln.startswith(_lines()[40].split(",")[0])).encode(),
      SequenceError, "AGENT has no row at step", None, None),
     ("unknown_city", "\n".join(ln.replace(",MIA", ",NYC") for ln in _lines()).encode(),
      SequenceError, "city ['NYC']; expected one of", None, "CITY_NAME"),
     ("duplicate", ("\n".join([*_lines()[:5], _lines()[4], *_lines()[5:]]) + "\n").encode(),
-     SequenceError, "duplicate row", 6, "TRACK_ID"),
+     SequenceError, "duplicate row", 5, "TRACK_ID"),
     ("unsorted", ("\n".join([_lines()[0], *_lines()[5:9], *_lines()[1:5], *_lines()[9:]]) + "\n").encode(),
      SequenceError, "not sorted by TIMESTAMP", None, "TIMESTAMP"),
     ("not_10hz", _timestamps(lambda t: _first_ts + (t - _first_ts) * 1.5).encode(),
      SequenceError, "not 10 Hz", None, "TIMESTAMP"),
-    ("non_utf8", GOOD.read_bytes()[:200] + b"\xff\xfe" + GOOD.read_bytes()[200:], CsvFormatError, "not valid UTF-8 (byte 0xff at offset 200)", 3, None),
+    ("non_utf8", GOOD.read_bytes()[:200] + b"\xff\xfe" + GOOD.read_bytes()[200:], CsvFormatError, "not valid UTF-8 (byte 0xff at offset 200) (line 3)", 2, None),
 ]  # fmt: skip
 
 

@@ -34,11 +34,20 @@ from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.shard import SHARD_SCHEMA
 from ftgn.pipeline.cache.verify import verify_cache
-from ftgn.pipeline.config import AV2_CITIES, CacheConfig, SceneConfig, av2_scene_config
+from ftgn.pipeline.config import (
+    AV2_CITIES,
+    AV2_FUTURE_STEPS,
+    AV2_OBS_STEPS,
+    FRAME_RATE_HZ,
+    CacheConfig,
+    SceneConfig,
+    av2_scene_config,
+)
 from ftgn.pipeline.formats import detect_format, get_format
 from ftgn.pipeline.maps import resample_polyline
 from ftgn.pipeline.records import AgentKind, ObjectType, TrackCategory, TurnDirection
 from ftgn.pipeline.render import render_scene
+from ftgn.schemas import load_schema
 
 SCENARIO_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
 FOCAL = "138951"
@@ -93,6 +102,14 @@ def test_enum_tables_match_the_schema() -> None:
     assert enums["track_category"] == {c.name: int(c) for c in TrackCategory}
     assert enums["city"]["MIA"] == 0 and enums["city"]["PIT"] == 1
     assert set(AV2_CITIES) <= set(enums["city"])
+
+
+def test_schema_file_documents_the_format_constants() -> None:
+    schema = load_schema("av2_scenario")
+    steps = {"observed": AV2_OBS_STEPS, "future": AV2_FUTURE_STEPS, "frame_rate_hz": FRAME_RATE_HZ}
+    assert schema["steps"] == steps
+    city = next(c for c in schema["columns"] if c["name"] == "city")
+    assert tuple(city["enum"]) == AV2_CITIES
 
 
 def test_reads_tracks_in_documented_order(parquet: Path) -> None:

@@ -5,7 +5,8 @@ data set, AV2 via the real sample in ../shared/data (skipped when absent). The s
 each: the reader's track order, the scene invariants (origin and heading, inverse transform,
 agent order, lanes, edges against the brute-force rule), raw → cache → scene equals the
 in-memory build, and bad inputs (empty, truncated, missing a column) fail with the format's
-typed error naming the file and are quarantined by build-cache.
+typed error naming the file and are quarantined by build-cache. Row numbers in messages follow
+one rule: data rows count from 1 in file order.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import polars as pl
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from scene_checks import check_edges
@@ -54,6 +56,8 @@ class Case:
     """(raw root, name, content) → path of a new train input with that content (layout kept)."""
     drop_column: Callable[[bytes], bytes]
     """A good input's bytes → the same table without a required column."""
+    poison_x: Callable[[bytes, int], bytes]
+    """(a good input's bytes, table index i) → the same table with a non-finite x in row i."""
 
     @property
     def fmt(self) -> InputFormat:
@@ -84,6 +88,13 @@ def _av1_drop(data: bytes) -> bytes:
     return pl.read_csv(io.BytesIO(data)).drop("X").write_csv().encode()
 
 
+def _av1_poison(data: bytes, i: int) -> bytes:
+    df = pl.read_csv(io.BytesIO(data))
+    x = df["X"].to_numpy().copy()
+    x[i] = np.inf
+    return df.with_columns(pl.Series("X", x)).write_csv().encode()
+
+
 def _av2_add(raw: Path, name: str, data: bytes) -> Path:
     folder = raw / "train" / name
     folder.mkdir(parents=True)
@@ -100,6 +111,16 @@ def _av2_drop(data: bytes) -> bytes:
     return out.getvalue()
 
 
+def _av2_poison(data: bytes, i: int) -> bytes:
+    table = pq.read_table(io.BytesIO(data))
+    x = table["position_x"].to_numpy().copy()
+    x[i] = np.inf
+    out = io.BytesIO()
+    k = table.schema.get_field_index("position_x")
+    pq.write_table(table.set_column(k, "position_x", pa.array(x)), out)
+    return out.getvalue()
+
+
 def _copy_av2_sample(src: Path, raw: Path) -> None:
     for split in ("train", "val"):
         dst = raw / split / AV2_ID
@@ -113,11 +134,11 @@ def make_case(name: str, request: pytest.FixtureRequest, root: Path) -> Case:
         raw = root / "raw"
         shutil.copytree(request.getfixturevalue("tiny_root"), raw)
         return Case(name, "av1", raw, raw / "map_files", SceneConfig(), read_sequence,
-                    CsvFormatError, _av1_add, _av1_drop)  # fmt: skip
+                    CsvFormatError, _av1_add, _av1_drop, _av1_poison)  # fmt: skip
     if name == "av1-synth":
         raw = request.getfixturevalue("synth_raw")  # shared by the session: never modified
         return Case(name, "av1", raw, raw / "map_files", SceneConfig(), read_sequence,
-                    CsvFormatError, _av1_add, _av1_drop)  # fmt: skip
+                    CsvFormatError, _av1_add, _av1_drop, _av1_poison)  # fmt: skip
     shared = request.getfixturevalue("shared_data")
     src = shared / "av2" / AV2_ID
     if not src.is_dir():
@@ -125,7 +146,7 @@ def make_case(name: str, request: pytest.FixtureRequest, root: Path) -> Case:
     raw = root / "raw"
     _copy_av2_sample(src, raw)
     return Case(name, "av2", raw, None, av2_scene_config(), read_scenario, ScenarioFormatError,
-                _av2_add, _av2_drop)  # fmt: skip
+                _av2_add, _av2_drop, _av2_poison)  # fmt: skip
 
 
 @pytest.fixture(scope="module", params=["av1-tiny", "av1-synth", "av2-real"])
@@ -267,6 +288,26 @@ def test_bad_input_gives_typed_error_naming_the_file(case: Case, kind: str, tmp_
     assert str(path) in str(info.value) and info.value.path == str(path)
     if kind != "truncated":  # a cut CSV may still parse, and then fail on its steps
         assert isinstance(info.value, case.format_error), type(info.value)
+
+
+@pytest.mark.parametrize("index", [0, 4])
+def test_rows_count_from_one_in_file_order(case: Case, index: int, tmp_path: Path) -> None:
+    path = tmp_path / case.inputs()[0][1].name  # its own name: AV2 checks the id in it
+    path.write_bytes(case.poison_x(_good_bytes(case), index))
+    with pytest.raises(case.format_error) as info:
+        case.read_raw(path, "train", case.scene)
+    assert info.value.row == index + 1 and info.value.path == str(path)
+    assert f"row {index + 1}," in str(info.value) and "not finite" in str(info.value)
+    if case.format == "av1":  # a CSV's row N is its file line N + 1 (the header is line 1)
+        assert f"(line {index + 2})" in str(info.value)
+
+
+def test_default_scene_config_is_the_format_constants(case: Case) -> None:
+    fmt = case.fmt
+    assert fmt.default_scene_config() == case.scene
+    got = (case.scene.obs_steps, case.scene.future_steps, case.scene.frame_rate_hz)
+    assert got == (fmt.obs_steps, fmt.future_steps, fmt.frame_rate_hz)
+    assert case.scene.cities == fmt.cities
 
 
 @pytest.fixture(scope="module")

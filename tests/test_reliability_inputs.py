@@ -104,7 +104,7 @@ def csv_text(lines: list[str]) -> str:
 
 
 def with_cell(row: int, column: str, value: str) -> str:
-    """101.csv with one cell replaced (``row``: 1-based file line)."""
+    """101.csv with one cell replaced (``row``: 1-based file line, i.e. data row ``row - 1``)."""
     lines = good_lines()
     cells = lines[row - 1].split(",")
     cells[COLUMNS.index(column)] = value
@@ -246,25 +246,25 @@ MAP = f"map_files/{PIT_MAP}"
 E = re.escape
 CASES = [
     Case("empty-file", bad_file(""), "CsvFormatError", E(f": empty file; expected the header {HEADER}")),
-    Case("header-only", bad_file(HEADER + "\n"), "CsvFormatError", E(", row 2: header only; expected at least one data row")),
-    Case("missing-column", bad_file(drop_column("Y")), "CsvFormatError", E(f", row 1: missing columns ['Y']; expected the header {HEADER}")),
+    Case("header-only", bad_file(HEADER + "\n"), "CsvFormatError", E(", row 1: header only, no row 1 (line 2); expected at least one data row")),
+    Case("missing-column", bad_file(drop_column("Y")), "CsvFormatError", E(f", row 0: missing columns ['Y'] (line 1); expected the header {HEADER}")),
     Case("wrong-column", bad_file(csv_text([HEADER.replace(",X,", ",LON,"), *good_lines()[1:]])), "CsvFormatError",
-         E(f", row 1: missing columns ['X']; unexpected columns ['LON']; expected the header {HEADER}")),
+         E(f", row 0: missing columns ['X']; unexpected columns ['LON'] (line 1); expected the header {HEADER}")),
     Case("extra-column", bad_file(mapped(lambda c: [*c, "SPEED" if c[0] == "TIMESTAMP" else "1.0"])), "CsvFormatError",
-         E(f", row 1: unexpected columns ['SPEED']; expected the header {HEADER}")),
+         E(f", row 0: unexpected columns ['SPEED'] (line 1); expected the header {HEADER}")),
     Case("reordered-columns", bad_file(mapped(lambda c: [*c[:3], c[4], c[3], c[5]])), "CsvFormatError",
-         E(", row 1: columns out of order ['TIMESTAMP', 'TRACK_ID', 'OBJECT_TYPE', 'Y', 'X', 'CITY_NAME']; expected the header ") + ".*"),
-    Case("non-numeric-x", bad_file(with_cell(7, "X", "abc")), "CsvFormatError", E(", row 7, field 'X': value 'abc' is not a number; expected a float")),
-    Case("non-numeric-timestamp", bad_file(with_cell(3, "TIMESTAMP", "12:00")), "CsvFormatError", E(", row 3, field 'TIMESTAMP': value '12:00' is not a number; expected a float")),
-    Case("nan-y", bad_file(with_cell(9, "Y", "NaN")), "CsvFormatError", E(", row 9, field 'Y': value nan is not finite; expected a finite float")),
-    Case("inf-x", bad_file(with_cell(5, "X", "inf")), "CsvFormatError", E(", row 5, field 'X': value inf is not finite; expected a finite float")),
-    Case("minus-inf-timestamp", bad_file(with_cell(4, "TIMESTAMP", "-inf")), "CsvFormatError", E(", row 4, field 'TIMESTAMP': value -inf is not finite; expected a finite float")),
-    Case("empty-track-id", bad_file(with_cell(4, "TRACK_ID", "")), "CsvFormatError", E(", row 4, field 'TRACK_ID': empty value; expected a string")),
+         E(", row 0: columns out of order ['TIMESTAMP', 'TRACK_ID', 'OBJECT_TYPE', 'Y', 'X', 'CITY_NAME'] (line 1); expected the header ") + ".*"),
+    Case("non-numeric-x", bad_file(with_cell(7, "X", "abc")), "CsvFormatError", E(", row 6, field 'X': value 'abc' is not a number (line 7); expected a float")),
+    Case("non-numeric-timestamp", bad_file(with_cell(3, "TIMESTAMP", "12:00")), "CsvFormatError", E(", row 2, field 'TIMESTAMP': value '12:00' is not a number (line 3); expected a float")),
+    Case("nan-y", bad_file(with_cell(9, "Y", "NaN")), "CsvFormatError", E(", row 8, field 'Y': value nan is not finite (line 9); expected a finite float")),
+    Case("inf-x", bad_file(with_cell(5, "X", "inf")), "CsvFormatError", E(", row 4, field 'X': value inf is not finite (line 5); expected a finite float")),
+    Case("minus-inf-timestamp", bad_file(with_cell(4, "TIMESTAMP", "-inf")), "CsvFormatError", E(", row 3, field 'TIMESTAMP': value -inf is not finite (line 4); expected a finite float")),
+    Case("empty-track-id", bad_file(with_cell(4, "TRACK_ID", "")), "CsvFormatError", E(", row 3, field 'TRACK_ID': empty value (line 4); expected a string")),
     Case("no-agent", bad_file(retype("AGENT", "OTHERS")), "SequenceError", E(", field 'OBJECT_TYPE': 0 AGENT tracks; expected exactly one")),
     Case("two-agents", bad_file(retype("OTHERS", "AGENT", track="733")), "SequenceError", E(", field 'OBJECT_TYPE': 2 AGENT tracks; expected exactly one")),
     Case("no-av", bad_file(retype("AV", "OTHERS")), "SequenceError", E(", field 'OBJECT_TYPE': 0 AV tracks; expected exactly one")),
     Case("unknown-object-type", bad_file(with_cell(10, "OBJECT_TYPE", "BUS")), "SequenceError",
-         E(", row 10, field 'OBJECT_TYPE': unknown object type 'BUS'; expected one of ['AGENT', 'AV', 'OTHERS']")),
+         E(", row 9, field 'OBJECT_TYPE': unknown object type 'BUS' (line 10); expected one of ['AGENT', 'AV', 'OTHERS']")),
     Case("av-not-observed", bad_file(drop_rows(lambda k, c: c[2] == "AV" and k < 20)), "SequenceError",
          E(", field 'TRACK_ID': AV has no row in the 20 observed steps; expected at least one")),
     Case("agent-missing-step", bad_file(drop_rows(lambda k, c: c[2] == "AGENT" and k == 7)), "SequenceError",
@@ -273,16 +273,16 @@ CASES = [
          E(", field 'TIMESTAMP': 2 distinct timestamps; expected 50 for this split"),
          blamed="train/data/too_short_0.csv", quarantined=("train/data/too_short_0.csv",)),
     Case("unsorted-rows", bad_file(swap_rows(3, 12)), "SequenceError",
-         E(", row 4, field 'TIMESTAMP': rows are not sorted by TIMESTAMP (") + r"[\d.]+ after [\d.]+" + E("); expected time-sorted rows")),
+         E(", row 3, field 'TIMESTAMP': rows are not sorted by TIMESTAMP (") + r"[\d.]+ after [\d.]+" + E(") (line 4); expected time-sorted rows")),
     Case("duplicate-track-timestamp", bad_file(duplicate_row(5)), "SequenceError",
-         E(", row 6, field 'TRACK_ID': duplicate row for track '00000000-0000-0000-0000-000000000000' at TIMESTAMP ") + r"[\d.]+" + E("; expected one row per (TRACK_ID, TIMESTAMP)")),
+         E(", row 5, field 'TRACK_ID': duplicate row for track '00000000-0000-0000-0000-000000000000' at TIMESTAMP ") + r"[\d.]+" + E(" (line 6); expected one row per (TRACK_ID, TIMESTAMP)")),
     Case("5-hz", bad_file(retime(lambda k, t: 315968487.5 + 0.2 * k)), "SequenceError",
          E(", field 'TIMESTAMP': timestamps are not 10 Hz: step ") + r"\d+ → \d+ is 0\.2000 s" + E("; expected 0.1 s ± 0.03 s")),
     Case("timestamp-jump", bad_file(retime(lambda k, t: t + (0.05 if k == 30 else 0.0))), "SequenceError",
          E(", field 'TIMESTAMP': timestamps are not 10 Hz: step ") + r"(29 → 30|30 → 31) is 0\.\d{4} s" + E("; expected 0.1 s ± 0.03 s")),
     Case("unknown-city", bad_file(mapped(lambda c: [*c[:5], "XYZ"] if c[0] != "TIMESTAMP" else c)), "SequenceError",
          E(", field 'CITY_NAME': city ['XYZ']; expected one of ['MIA', 'PIT']")),
-    Case("non-utf8", bad_file(non_utf8()), "CsvFormatError", E(", row 6: not valid UTF-8 (byte 0xff at offset ") + r"\d+" + E("); expected a UTF-8 CSV")),
+    Case("non-utf8", bad_file(non_utf8()), "CsvFormatError", E(", row 5: not valid UTF-8 (byte 0xff at offset ") + r"\d+" + E(") (line 6); expected a UTF-8 CSV")),
     Case("200-mb", oversized, "CsvFormatError",
          E(f": file is 200.0 MB; expected an Argoverse sequence of at most {MAX_CSV_BYTES / 1e6:.0f} MB")),
     Case("truncated-map", edit_map(truncate_map), "MapError",

@@ -2,7 +2,11 @@
 
 The fast path parses the file once with the schema of ``schemas/av1_csv.json`` and validates in
 numpy. Only a file that fails to parse is read again as text, to name the offending row and field.
-Row numbers in messages are 1-based file lines (the header is line 1).
+The checks every format ends with (tracks, duplicates, the AGENT at every step, the AV observed)
+are shared with AV2 (:mod:`ftgn.pipeline.tracks`).
+
+Row numbers in messages (the rule of both formats): data rows count from 1, the header is row 0;
+each message adds the file line, "(line N + 1)" for row N.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import polars as pl
 from ftgn.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.records import AgentKind, RawSequence
-from ftgn.pipeline.tracks import first_appearance_codes, group_rows, missing_frames
+from ftgn.pipeline.tracks import SequenceRows, TableWords, TrackCodes, data_row, raw_sequence
 from ftgn.schemas import load_schema
 
 _SCHEMA = load_schema("av1_csv")
@@ -26,6 +30,12 @@ POLARS_SCHEMA = {c["name"]: _DTYPES[c["dtype"]] for c in _SCHEMA["columns"]}
 OBJECT_TYPES: dict[str, int] = dict(_SCHEMA["object_type_codes"])
 MAX_CSV_BYTES = 50_000_000
 """Largest CSV read; an Argoverse 1 sequence is ~100-300 KB, so a bigger file is not one."""
+HEADER_ROW = 0
+WORDS = TableWords(
+    agent="AGENT", agent_field="TRACK_ID", av="AV", av_field="TRACK_ID", track_field="TRACK_ID",
+    time_field="TIMESTAMP", step="step", first_line=2,
+)  # fmt: skip
+_line = WORDS.line
 
 
 def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
@@ -35,12 +45,12 @@ def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
     try:
         data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        line = data[: exc.start].count(b"\n") + 1
+        row = data[: exc.start].count(b"\n")  # the header (row 0) is line 1
         raise CsvFormatError(
-            f"not valid UTF-8 (byte 0x{data[exc.start]:02x} at offset {exc.start}); "
+            f"not valid UTF-8 (byte 0x{data[exc.start]:02x} at offset {exc.start}){_line(row)}; "
             "expected a UTF-8 CSV",
             path=path,
-            row=line,
+            row=row,
         ) from None
     header_line = data.split(b"\n", 1)[0].decode().strip().lstrip("\ufeff")
     header = [h.strip() for h in header_line.split(",")]
@@ -55,7 +65,9 @@ def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
         if not detail:
             detail.append(f"columns out of order {header}")
         raise CsvFormatError(
-            f"{'; '.join(detail)}; expected the header {','.join(COLUMNS)}", path=path, row=1
+            f"{'; '.join(detail)}{_line(HEADER_ROW)}; expected the header {','.join(COLUMNS)}",
+            path=path,
+            row=HEADER_ROW,
         )
     try:
         df = pl.read_csv(io.BytesIO(data), schema=POLARS_SCHEMA, has_header=True)
@@ -63,7 +75,9 @@ def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
         _locate_parse_error(data, path, exc)
         raise AssertionError("unreachable") from exc  # _locate_parse_error always raises
     if df.height == 0:
-        raise CsvFormatError("header only; expected at least one data row", path=path, row=2)
+        raise CsvFormatError(
+            f"header only, no row 1{_line(1)}; expected at least one data row", path=path, row=1
+        )
     return df
 
 
@@ -82,11 +96,11 @@ def _locate_parse_error(data: bytes, path: str | Path, exc: Exception) -> None:
         parsed = col.str.strip_chars().cast(pl.Float64, strict=False)
         bad = (parsed.is_null() & col.is_not_null()) | col.is_null()
         if bad.any():
-            i = int(bad.arg_max())  # type: ignore[arg-type]
+            row = data_row(int(bad.arg_max()))  # type: ignore[arg-type]
             raise CsvFormatError(
-                f"value {col[i]!r} is not a number; expected a float",
+                f"value {col[row - 1]!r} is not a number{_line(row)}; expected a float",
                 path=path,
-                row=i + 2,
+                row=row,
                 field=name,
             )
     raise CsvFormatError(f"malformed CSV ({str(exc).splitlines()[0]})", path=path)
@@ -123,22 +137,27 @@ def frame_indices(
     return inverse.astype(np.int16), rel
 
 
+def _first(mask: np.ndarray) -> int:
+    """The row number (:func:`data_row`) of the first True."""
+    return data_row(int(np.argmax(mask)))
+
+
 def parse_sequence(
     df: pl.DataFrame, path: str | Path, split: str, config: SceneConfig
 ) -> RawSequence:
     """Validate the semantics of one sequence table and group its rows into ordered tracks."""
+    p = Path(path)
     cfg = config.for_split(split)
-    expected_steps = cfg.total_steps
     x = df["X"].to_numpy()
     y = df["Y"].to_numpy()
     ts = df["TIMESTAMP"].to_numpy()
     for name, col in (("TIMESTAMP", ts), ("X", x), ("Y", y)):
         bad = ~np.isfinite(col)
         if bad.any():
-            i = int(np.argmax(bad))
+            row = _first(bad)
             raise CsvFormatError(
-                f"value {float(col[i])!r} is not finite; expected a finite float",
-                path=path, row=i + 2, field=name,
+                f"value {float(col[row - 1])!r} is not finite{_line(row)}; expected a finite float",
+                path=p, row=row, field=name,
             )  # fmt: skip
     # String columns as numpy object arrays: elementwise numpy beats per-call polars overhead on
     # tables of a few hundred rows.
@@ -146,89 +165,59 @@ def parse_sequence(
     for name, col in text.items():
         nulls = np.equal(col, None)
         if nulls.any():
-            i = int(np.argmax(nulls))
-            raise CsvFormatError("empty value; expected a string", path=path, row=i + 2, field=name)
+            row = _first(nulls)
+            raise CsvFormatError(
+                f"empty value{_line(row)}; expected a string", path=p, row=row, field=name
+            )
     back = np.diff(ts) < 0
     if back.any():
-        i = int(np.argmax(back)) + 1
+        row = _first(back) + 1  # the later of the two rows
         raise SequenceError(
-            f"rows are not sorted by TIMESTAMP ({float(ts[i])!r} after {float(ts[i - 1])!r}); "
-            "expected time-sorted rows",
-            path=path, row=i + 2, field="TIMESTAMP",
+            f"rows are not sorted by TIMESTAMP ({float(ts[row - 1])!r} after "
+            f"{float(ts[row - 2])!r}){_line(row)}; expected time-sorted rows",
+            path=p, row=row, field="TIMESTAMP",
         )  # fmt: skip
 
     cities = sorted(set(text["CITY_NAME"].tolist()))
     if len(cities) != 1 or cities[0] not in cfg.cities:
         raise SequenceError(
             f"city {cities}; expected one of {list(cfg.cities)}",
-            path=path, field="CITY_NAME",
+            path=p, field="CITY_NAME",
         )  # fmt: skip
-    city = str(cities[0])
 
     obj = text["OBJECT_TYPE"]
     kind = np.full(obj.shape[0], -1, np.int8)
     for name, code_value in OBJECT_TYPES.items():
         kind[obj == name] = code_value
     if (kind < 0).any():
-        i = int(np.argmax(kind < 0))
+        row = _first(kind < 0)
         raise SequenceError(
-            f"unknown object type {obj[i]!r}; expected one of {list(OBJECT_TYPES)}",
-            path=path, row=i + 2, field="OBJECT_TYPE",
+            f"unknown object type {obj[row - 1]!r}{_line(row)}; expected one of "
+            f"{list(OBJECT_TYPES)}",
+            path=p, row=row, field="OBJECT_TYPE",
         )  # fmt: skip
 
-    frame, rel_time = frame_indices(ts, expected_steps, cfg, path)
-
-    ids = text["TRACK_ID"]
-    code, seen, first_row = first_appearance_codes(ids)
-    uniq_ids = np.array(list(seen), dtype=object)
-    track_kind = kind[first_row]
-    mixed = kind != track_kind[code]
-    if mixed.any():
-        i = int(np.argmax(mixed))
-        raise SequenceError(
-            f"track {ids[i]!r} changes OBJECT_TYPE; expected one type per track",
-            path=path, row=i + 2, field="OBJECT_TYPE",
-        )  # fmt: skip
-    for kcode, name in ((AgentKind.AGENT, "AGENT"), (AgentKind.AV, "AV")):
+    frame, rel_time = frame_indices(ts, cfg.total_steps, cfg, p)
+    tracks = TrackCodes.of(text["TRACK_ID"])
+    track_kind = tracks.per_track(kind, "OBJECT_TYPE", WORDS, p)
+    for kcode in (AgentKind.AGENT, AgentKind.AV):
         n = int((track_kind == kcode).sum())
         if n != 1:
             raise SequenceError(
-                f"{n} {name} tracks; expected exactly one", path=path, field="OBJECT_TYPE"
+                f"{n} {kcode.name} tracks; expected exactly one", path=p, field="OBJECT_TYPE"
             )
-    # Order: AGENT, AV, then OTHERS by first appearance.
-    order = np.lexsort((first_row, np.minimum(track_kind, 2)))
-    grouped = group_rows(code, order, frame)
-    if grouped.duplicate_row is not None:
-        i = grouped.duplicate_row
-        raise SequenceError(
-            f"duplicate row for track {ids[i]!r} at TIMESTAMP {float(ts[i])!r}; "
-            "expected one row per (TRACK_ID, TIMESTAMP)",
-            path=path, row=i + 2, field="TRACK_ID",
-        )  # fmt: skip
-    if grouped.frames_of(0).shape[0] != expected_steps:
-        missing = missing_frames(grouped.frames_of(0), expected_steps)
-        raise SequenceError(
-            f"AGENT has no row at step(s) {missing[:5].tolist()}; expected a row at each of the "
-            f"{expected_steps} steps",
-            path=path, field="TRACK_ID",
-        )  # fmt: skip
-    if not (grouped.frames_of(1) < cfg.obs_steps).any():
-        raise SequenceError(
-            f"AV has no row in the {cfg.obs_steps} observed steps; expected at least one",
-            path=path, field="TRACK_ID",
-        )  # fmt: skip
-    rows = grouped.rows
-    return RawSequence(
-        sequence_id=Path(path).stem,
-        city=city,
+    rows = SequenceRows(
+        sequence_id=p.stem,
+        city=str(cities[0]),
         start_timestamp_s=float(ts.min()),
         frame_time_s=rel_time,
-        track_ids=tuple(str(s) for s in uniq_ids[order]),
-        track_kind=track_kind[order].astype(np.int8),
-        track_offsets=grouped.offsets,
-        frame=grouped.frame.astype(np.int16),
-        city_xy=np.stack([x[rows], y[rows]], axis=1),
+        tracks=tracks,
+        track_kind=track_kind,
+        frame=frame,
+        time_value=ts,
+        city_xy=np.stack([x, y], axis=1),
     )
+    return raw_sequence(rows, cfg.obs_steps, WORDS, p)
 
 
 def read_sequence(path: str | Path, split: str, config: SceneConfig) -> RawSequence:

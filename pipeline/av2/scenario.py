@@ -1,8 +1,12 @@
 """Argoverse 2 scenario parquet (``scenario_<id>.parquet``) → validated :class:`RawSequence`.
 
 Columns and their type families come from ``schemas/av2_scenario.json``; only the required
-columns are read. Row numbers in messages are 0-based table rows. A scenario's timestamps are
-``linspace(start_timestamp, end_timestamp, num_timestamps)`` (ns), as the release defines them.
+columns are read. A scenario's timestamps are ``linspace(start_timestamp, end_timestamp,
+num_timestamps)`` (ns), as the release defines them. The checks every format ends with are shared
+with AV1 (:mod:`ftgn.pipeline.tracks`).
+
+Row numbers in messages (the rule of both formats): table rows count from 1 in file order, the
+first row is row 1 (``pyarrow`` index 0).
 
 Track order (deterministic): the focal track (AGENT), the ego track ``"AV"`` (AV), then every
 other track (OTHERS) by first appearance: ascending first timestep, ties broken by the position
@@ -24,7 +28,7 @@ import pyarrow.parquet as pq
 from ftgn.errors import ScenarioFormatError, SequenceError
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.records import AgentKind, ObjectType, RawSequence, TrackCategory
-from ftgn.pipeline.tracks import first_appearance_codes, group_rows, missing_frames
+from ftgn.pipeline.tracks import SequenceRows, TableWords, TrackCodes, data_row, raw_sequence
 from ftgn.schemas import load_schema
 
 _SCHEMA = load_schema("av2_scenario")
@@ -100,11 +104,16 @@ def read_scenario_table(path: str | Path) -> dict[str, np.ndarray]:
     for name in REQUIRED:
         col = table.column(name)
         if col.null_count:
-            i = int(np.argmax(col.is_null().to_numpy(zero_copy_only=False)))
+            row = data_row(int(np.argmax(col.is_null().to_numpy(zero_copy_only=False))))
             raise ScenarioFormatError(
-                f"null value; expected {_KIND_WORD[KINDS[name]]}", path=p, row=i, field=name
+                f"null value; expected {_KIND_WORD[KINDS[name]]}", path=p, row=row, field=name
             )
     return {name: _column(table, name) for name in REQUIRED}
+
+
+def _first_bad(mask: np.ndarray) -> int:
+    """The row number (:func:`data_row`) of the first True."""
+    return data_row(int(np.argmax(mask)))
 
 
 def _constant(cols: dict[str, np.ndarray], name: str, path: Path) -> Any:
@@ -112,10 +121,11 @@ def _constant(cols: dict[str, np.ndarray], name: str, path: Path) -> Any:
     col = cols[name]
     differs = col != col[0]
     if differs.any():
-        i = int(np.argmax(differs))
+        row = _first_bad(differs)
         raise SequenceError(
-            f"value {col[i]!r} differs from row 0's {col[0]!r}; expected one value per scenario",
-            path=path, row=i, field=name,
+            f"value {col[row - 1]!r} differs from row 1's {col[0]!r}; expected one value per "
+            "scenario",
+            path=path, row=row, field=name,
         )  # fmt: skip
     return col[0]
 
@@ -148,10 +158,6 @@ def _frame_times(
     return start_ns / NS_PER_S, np.linspace(0.0, span_s, n)[:expected_steps]
 
 
-def _first_bad(mask: np.ndarray) -> int:
-    return int(np.argmax(mask))
-
-
 def parse_scenario(
     cols: dict[str, np.ndarray], path: str | Path, split: str, config: SceneConfig
 ) -> RawSequence:
@@ -178,109 +184,86 @@ def parse_scenario(
     for name, col in (("position_x", x), ("position_y", y)):
         bad = ~np.isfinite(col)
         if bad.any():
-            i = _first_bad(bad)
+            row = _first_bad(bad)
             raise ScenarioFormatError(
-                f"value {float(col[i])!r} is not finite; expected a finite float (m)",
-                path=p, row=i, field=name,
+                f"value {float(col[row - 1])!r} is not finite; expected a finite float (m)",
+                path=p, row=row, field=name,
             )  # fmt: skip
     step = cols["timestep"]
     bad = (step < 0) | (step >= expected_steps)
     if bad.any():
-        i = _first_bad(bad)
+        row = _first_bad(bad)
         raise SequenceError(
-            f"timestep {int(step[i])}; expected 0..{expected_steps - 1} for this split",
-            path=p, row=i, field="timestep",
+            f"timestep {int(step[row - 1])}; expected 0..{expected_steps - 1} for this split",
+            path=p, row=row, field="timestep",
         )  # fmt: skip
     bad = cols["observed"].astype(bool) != (step < obs)
     if bad.any():
-        i = _first_bad(bad)
+        row = _first_bad(bad)
         raise SequenceError(
-            f"observed={bool(cols['observed'][i])} at timestep {int(step[i])}; expected observed "
-            f"exactly at timesteps 0..{obs - 1} (obs_steps {obs})",
-            path=p, row=i, field="observed",
+            f"observed={bool(cols['observed'][row - 1])} at timestep {int(step[row - 1])}; "
+            f"expected observed exactly at timesteps 0..{obs - 1} (obs_steps {obs})",
+            path=p, row=row, field="observed",
         )  # fmt: skip
     obj = cols["object_type"]
     type_code = np.full(obj.shape[0], -1, np.int8)
     for name, code in OBJECT_TYPES.items():
         type_code[obj == name] = code
     if (type_code < 0).any():
-        i = _first_bad(type_code < 0)
+        row = _first_bad(type_code < 0)
         raise SequenceError(
-            f"unknown object_type {obj[i]!r}; expected one of {list(OBJECT_TYPES)}",
-            path=p, row=i, field="object_type",
+            f"unknown object_type {obj[row - 1]!r}; expected one of {list(OBJECT_TYPES)}",
+            path=p, row=row, field="object_type",
         )  # fmt: skip
     category = cols["object_category"]
     bad = ~np.isin(category, [int(c) for c in TrackCategory])
     if bad.any():
-        i = _first_bad(bad)
+        row = _first_bad(bad)
         raise SequenceError(
-            f"unknown object_category {int(category[i])}; expected one of "
+            f"unknown object_category {int(category[row - 1])}; expected one of "
             f"{ {c.name: int(c) for c in TrackCategory} }",
-            path=p, row=i, field="object_category",
+            path=p, row=row, field="object_category",
         )  # fmt: skip
 
-    # Track codes in order of first appearance in the file.
-    ids = cols["track_id"]
-    code, seen, first_row = first_appearance_codes(ids)
-    ntracks = len(seen)
-    for name, values in (("object_type", type_code), ("object_category", category)):
-        mixed = values != values[first_row][code]
-        if mixed.any():
-            i = _first_bad(mixed)
-            raise SequenceError(
-                f"track {ids[i]!r} changes {name}; expected one value per track",
-                path=p, row=i, field=name,
-            )  # fmt: skip
-    if focal not in seen:
+    tracks = TrackCodes.of(cols["track_id"])
+    words = _words(focal)
+    track_type = tracks.per_track(type_code, "object_type", words, p)
+    track_category = tracks.per_track(category, "object_category", words, p).astype(np.int8)
+    if focal not in tracks.index:
         raise SequenceError(
             f"focal track {focal!r} has no rows; expected focal_track_id to name a track",
             path=p, field="focal_track_id",
         )  # fmt: skip
-    if focal == AV_TRACK_ID or AV_TRACK_ID not in seen:
+    if focal == AV_TRACK_ID or AV_TRACK_ID not in tracks.index:
         why = "is the focal track" if focal == AV_TRACK_ID else "has no rows"
         raise SequenceError(
             f"track {AV_TRACK_ID!r} {why}; expected the ego vehicle's own track",
             path=p, field="track_id",
         )  # fmt: skip
-    kind = np.full(ntracks, AgentKind.OTHERS, np.int8)
-    kind[seen[focal]] = AgentKind.AGENT
-    kind[seen[AV_TRACK_ID]] = AgentKind.AV
-    first_step = np.full(ntracks, np.iinfo(np.int64).max, np.int64)
-    np.minimum.at(first_step, code, step)
-    order = np.lexsort((first_row, first_step, kind))
-    grouped = group_rows(code, order, step)
-    if grouped.duplicate_row is not None:
-        i = grouped.duplicate_row
-        raise SequenceError(
-            f"duplicate row for track {ids[i]!r} at timestep {int(step[i])}; expected one row "
-            "per (track_id, timestep)",
-            path=p, row=i, field="track_id",
-        )  # fmt: skip
-    if grouped.frames_of(0).shape[0] != expected_steps:
-        missing = missing_frames(grouped.frames_of(0), expected_steps)
-        raise SequenceError(
-            f"focal track {focal!r} has no row at timestep(s) {missing[:5].tolist()}; expected a "
-            f"row at each of the {expected_steps} steps",
-            path=p, field="focal_track_id",
-        )  # fmt: skip
-    if not (grouped.frames_of(1) < obs).any():
-        raise SequenceError(
-            f"track {AV_TRACK_ID!r} is not observed in the observation window", path=p
-        )
-    rows = grouped.rows
-    return RawSequence(
+    kind = np.full(len(tracks), AgentKind.OTHERS, np.int8)
+    kind[tracks.index[focal]] = AgentKind.AGENT
+    kind[tracks.index[AV_TRACK_ID]] = AgentKind.AV
+    rows = SequenceRows(
         sequence_id=scenario_id,
         city=city,
         start_timestamp_s=start_s,
         frame_time_s=frame_time_s,
-        track_ids=tuple(str(t) for t in np.array(list(seen), dtype=object)[order]),
-        track_kind=kind[order],
-        track_offsets=grouped.offsets,
-        frame=grouped.frame.astype(np.int16),
-        city_xy=np.stack([x[rows], y[rows]], axis=1),
-        track_object_type=type_code[first_row][order],
-        track_category=category[first_row][order].astype(np.int8),
+        tracks=tracks,
+        track_kind=kind,
+        frame=step,
+        time_value=step,
+        city_xy=np.stack([x, y], axis=1),
+        track_object_type=track_type,
+        track_category=track_category,
     )
+    return raw_sequence(rows, obs, words, p)
+
+
+def _words(focal: str) -> TableWords:
+    return TableWords(
+        agent=f"focal track {focal!r}", agent_field="focal_track_id", av=f"track {AV_TRACK_ID!r}",
+        av_field="track_id", track_field="track_id", time_field="timestep", step="timestep",
+    )  # fmt: skip
 
 
 def read_scenario(path: str | Path, split: str, config: SceneConfig) -> RawSequence:
