@@ -1,9 +1,11 @@
 """Scene building: one pure function per stage (FTGN_SPEC §1).
 
-``read_sequence`` (av1/csv.py) → :func:`normalize` → :func:`select_lanes` → :func:`temporal_edges`
-→ :class:`SceneRecord`; :func:`ftgn.pipeline.vectors.vectorize` turns a record into vectors. The
-record stores points, not vectors: the vectors are a cheap, exact function of the points, and
-storing points halves the cache.
+A format's reader (``InputFormat.read_raw``, :mod:`ftgn.pipeline.inputs`) → :func:`normalize` →
+:func:`select_lanes` → :func:`temporal_edges` → :class:`SceneRecord`;
+:func:`ftgn.pipeline.vectors.vectorize` turns a record into vectors. These stages know no file
+format: they take a validated :class:`RawSequence` and a :class:`LaneIndex`, and every count and
+threshold from the :class:`SceneConfig`. The record stores points, not vectors: the vectors are a
+cheap, exact function of the points, and storing points halves the cache.
 """
 
 from __future__ import annotations

@@ -109,7 +109,7 @@ def _locate_parse_error(data: bytes, path: str | Path, exc: Exception) -> None:
 def frame_indices(
     timestamps_s: np.ndarray, expected_steps: int, config: SceneConfig, path: str | Path
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Map raw timestamps to frame indices on the 10 Hz grid, tolerating jitter.
+    """Map raw timestamps to frame indices on the ``config.frame_rate_hz`` grid, tolerating jitter.
 
     Returns ``(frame per row, relative time of each frame)``.
     """

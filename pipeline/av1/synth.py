@@ -1,7 +1,8 @@
 """Synthetic Argoverse 1 motion-forecasting data, in the released file layout.
 
 ``write_dataset`` writes ``map_files/pruned_argoverse_{MIA_10316,PIT_10314}_vector_map.xml`` and
-``{train,val}/data/<id>.csv`` (50 steps) and ``test_obs/data/<id>.csv`` (20 steps). Every scene is
+``{train,val}/data/<id>.csv`` (observed + future steps) and ``test_obs/data/<id>.csv`` (observed
+steps only), at the Argoverse 1 counts and frame rate of ``pipeline/config.py``. Every scene is
 drawn from a generator seeded by ``(seed, scene index)``, so files are byte-identical for a
 config whatever the order or subset of scenes written.
 """
@@ -27,12 +28,15 @@ from ftgn.pipeline.av1.synth_traffic import (
     simulate,
     visibility,
 )
+from ftgn.pipeline.config import AV1_CITIES, AV1_FUTURE_STEPS, AV1_OBS_STEPS, FRAME_RATE_HZ
 
 HEADER = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n"
 AV_TRACK_ID = "00000000-0000-0000-0000-000000000000"
 SPLITS = ("train", "val", "test_obs")
-DT = 0.1
+DT = 1.0 / FRAME_RATE_HZ
+"""Seconds between two recorded steps."""
 WARMUP_STEPS = 20
+"""Steps simulated before the first recorded one, so traffic has settled (not a window size)."""
 F64 = np.ndarray
 
 
@@ -46,8 +50,8 @@ class SynthConfig:
     map_seed: int = 0
     """The city networks depend on this only, so datasets of different seeds share maps."""
     mia_fraction: float = 0.52
-    steps: int = 50
-    obs_steps: int = 20
+    steps: int = AV1_OBS_STEPS + AV1_FUTURE_STEPS
+    obs_steps: int = AV1_OBS_STEPS
     turn_scenarios: float = 0.65
     """Fraction of scenes whose AGENT starts on an intersection approach with a planned turn."""
     stationary_agent: float = 0.03
@@ -325,7 +329,7 @@ def write_map(city: CityMap, map_dir: Path) -> Path:
 @lru_cache(maxsize=4)
 def _contexts(map_seed: int) -> dict[str, _Context]:
     """Both cities' networks; cached because building them costs about a second."""
-    return {name: _Context(build_city(name, map_seed)) for name in ("MIA", "PIT")}
+    return {name: _Context(build_city(name, map_seed)) for name in AV1_CITIES}
 
 
 def city_maps(config: SynthConfig) -> dict[str, CityMap]:

@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ftgn.pipeline.config import AV1_CITY_MAP_IDS
+
 F64 = np.ndarray
 
 CONTROL_NONE, CONTROL_SIGNAL, CONTROL_STOP = 0, 1, 2
@@ -43,14 +45,14 @@ class CityStyle:
 
 # fmt: off
 CITY_STYLES: dict[str, CityStyle] = {
-    "MIA": CityStyle(name="MIA", map_id=10316, origin=(420.0, 380.0), rows=8, cols=8,
-                     spacing=(150.0, 260.0), rotation_deg=4.0, node_jitter_m=10.0, bend=0.03,
-                     drop_edges=0.08, lane_probs=(0.10, 0.55, 0.35), controlled=0.65,
+    "MIA": CityStyle(name="MIA", map_id=AV1_CITY_MAP_IDS["MIA"], origin=(420.0, 380.0),
+                     rows=8, cols=8, spacing=(150.0, 260.0), rotation_deg=4.0, node_jitter_m=10.0,
+                     bend=0.03, drop_edges=0.08, lane_probs=(0.10, 0.55, 0.35), controlled=0.65,
                      lane_id_base=9_600_000),
-    "PIT": CityStyle(name="PIT", map_id=10314, origin=(900.0, 1450.0), rows=7, cols=8,
-                     spacing=(140.0, 280.0), rotation_deg=-17.0, node_jitter_m=22.0, bend=0.07,
-                     drop_edges=0.15, lane_probs=(0.20, 0.55, 0.25), controlled=0.55,
-                     lane_id_base=2_100_000),
+    "PIT": CityStyle(name="PIT", map_id=AV1_CITY_MAP_IDS["PIT"], origin=(900.0, 1450.0),
+                     rows=7, cols=8, spacing=(140.0, 280.0), rotation_deg=-17.0,
+                     node_jitter_m=22.0, bend=0.07, drop_edges=0.15, lane_probs=(0.20, 0.55, 0.25),
+                     controlled=0.55, lane_id_base=2_100_000),
 }
 # fmt: on
 

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from ftgn.errors import MapError
+from ftgn.pipeline.config import MAX_LANE_POINTS
 from ftgn.pipeline.records import F64, I32, LaneTable, TurnDirection
 
 MAP_FILE = re.compile(r"^log_map_archive_(?P<id>.+)\.json$")
@@ -139,7 +140,7 @@ def _links(lists: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
     return off, np.array([i for v in lists for i in v], np.int64)
 
 
-def read_map(path: str | Path, city: str, centerline_points: int = 10) -> Av2Map:
+def read_map(path: str | Path, city: str, centerline_points: int = MAX_LANE_POINTS) -> Av2Map:
     """Parse one local map; lanes come out sorted by id, each centerline with
     ``centerline_points`` points."""
     p = Path(path)
@@ -233,6 +234,8 @@ def read_map(path: str | Path, city: str, centerline_points: int = 10) -> Av2Map
     )
 
 
-def read_lane_table(path: str | Path, city: str, centerline_points: int = 10) -> LaneTable:
+def read_lane_table(
+    path: str | Path, city: str, centerline_points: int = MAX_LANE_POINTS
+) -> LaneTable:
     """Just the lanes of a local map (what scene building needs)."""
     return read_map(path, city, centerline_points).lanes
