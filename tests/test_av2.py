@@ -1,14 +1,8 @@
-"""Argoverse 2 input on the real sample in ../shared/data/av2: reader, map, scene, cache, model.
-
-The sample (one scenario of 58 tracks x 110 steps in austin, and its 71-lane local map) is read
-in place or copied into tmp folders, never into the repository. Argoverse data: CC BY-NC-SA 4.0,
-Argo AI.
-"""
+"""Argoverse 2 scenario reader on the real sample (``av2_sample.py``): track order, scene
+invariants, test split, and a table of bad scenarios."""
 
 from __future__ import annotations
 
-import json
-import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -17,64 +11,29 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
-import shapely
-import torch
-from typer.testing import CliRunner
+from av2_sample import FOCAL, SCENARIO_ID, sample_dir
 
-from ftgn.cli.prep import app as prep_app
-from ftgn.cli.prep.build_cache import load_config
-from ftgn.errors import ConfigError, MapError, ScenarioFormatError, SequenceError
-from ftgn.modeling.evaluate import evaluate, predict
-from ftgn.modeling.metrics import batch_metrics
-from ftgn.modeling.model import ModelConfig
-from ftgn.modeling.train import TrainConfig, load_checkpoint, model_from_checkpoint, train
-from ftgn.pipeline.av2.map import map_file_for, read_map, resample_polylines
+from ftgn.errors import ScenarioFormatError, SequenceError
 from ftgn.pipeline.av2.scenario import read_scenario
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.shard import SHARD_SCHEMA
-from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import (
     AV2_CITIES,
     AV2_FUTURE_STEPS,
     AV2_OBS_STEPS,
     FRAME_RATE_HZ,
-    CacheConfig,
     SceneConfig,
     av2_scene_config,
 )
-from ftgn.pipeline.formats import detect_format, get_format
-from ftgn.pipeline.maps import resample_polyline
+from ftgn.pipeline.formats import get_format
 from ftgn.pipeline.records import AgentKind, ObjectType, TrackCategory, TurnDirection
-from ftgn.pipeline.render import render_scene
 from ftgn.schemas import load_schema
 
-SCENARIO_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
-FOCAL = "138951"
 CFG = av2_scene_config()
-MIN_PNG_BYTES = 20_000
-
-
-def copy_scenario(src: Path, split_dir: Path, scenario_id: str = SCENARIO_ID) -> Path:
-    """Copy the sample's two files (not their read-only modes) to ``split_dir/<id>/``; returns
-    the scenario parquet."""
-    dst = split_dir / scenario_id
-    dst.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(
-        src / f"scenario_{SCENARIO_ID}.parquet", dst / f"scenario_{scenario_id}.parquet"
-    )
-    shutil.copyfile(
-        src / f"log_map_archive_{SCENARIO_ID}.json", dst / f"log_map_archive_{scenario_id}.json"
-    )
-    return dst / f"scenario_{scenario_id}.parquet"
 
 
 @pytest.fixture(scope="session")
 def av2_dir(shared_data: Path) -> Path:
-    d = shared_data / "av2" / SCENARIO_ID
-    if not d.is_dir():
-        pytest.skip(f"the AV2 sample is not at {d} (see shared/data/README.md)")
-    return d
+    return sample_dir(shared_data)
 
 
 @pytest.fixture(scope="session")
@@ -82,15 +41,12 @@ def parquet(av2_dir: Path) -> Path:
     return av2_dir / f"scenario_{SCENARIO_ID}.parquet"
 
 
-@pytest.fixture(scope="session")
-def map_json(av2_dir: Path) -> Path:
-    return av2_dir / f"log_map_archive_{SCENARIO_ID}.json"
-
-
 @pytest.fixture(scope="module")
-def scene(parquet: Path):  # type: ignore[no-untyped-def]
+def scene(av2_dir: Path):  # type: ignore[no-untyped-def]
     fmt = get_format("av2")
-    return fmt.read_scene(parquet, "val", CFG, fmt.open_maps({}))
+    return fmt.read_scene(
+        av2_dir / f"scenario_{SCENARIO_ID}.parquet", "val", CFG, fmt.open_maps({})
+    )
 
 
 # ----------------------------------------------------------------------------- reader
@@ -274,192 +230,3 @@ def test_bad_scenarios_raise_typed_errors(
         read_scenario(path, "train", CFG)
     assert message in str(info.value) and str(path) in str(info.value)
     assert info.value.field == field  # type: ignore[attr-defined]
-
-
-# ----------------------------------------------------------------------------- map
-
-
-def test_map_reader(map_json: Path) -> None:
-    doc = json.loads(map_json.read_text())
-    m = read_map(map_json, "austin", 10)
-    t = m.lanes
-    segs = doc["lane_segments"]
-    assert len(t) == len(segs) == 71 and np.all(np.diff(t.lane_id) > 0)
-    assert np.array_equal(np.diff(t.centerline_offsets), np.full(71, 10))
-    assert (t.turn_direction == TurnDirection.NONE).all() and not t.has_traffic_control.any()
-    for k, lane_id in enumerate(t.lane_id.tolist()):
-        seg = segs[str(lane_id)]
-        assert t.is_intersection[k] == seg["is_intersection"]
-        assert m.lane_type[k] == seg["lane_type"]
-        assert t.l_neighbor[k] == (seg["left_neighbor_id"] or -1)
-        assert t.r_neighbor[k] == (seg["right_neighbor_id"] or -1)
-        preds = t.predecessors[t.predecessor_offsets[k] : t.predecessor_offsets[k + 1]]
-        succs = t.successors[t.successor_offsets[k] : t.successor_offsets[k + 1]]
-        assert preds.tolist() == seg["predecessors"] and succs.tolist() == seg["successors"]
-        # Our centerline (mean of the resampled boundaries) lies on the released one.
-        released = shapely.LineString([(p["x"], p["y"]) for p in seg["centerline"]])
-        ours = t.centerline_xy[t.centerline_offsets[k] : t.centerline_offsets[k + 1]]
-        assert shapely.distance(released, shapely.points(ours)).max() < 0.25, lane_id
-        left = np.array([(p["x"], p["y"]) for p in seg["left_lane_boundary"]])
-        right = np.array([(p["x"], p["y"]) for p in seg["right_lane_boundary"]])
-        assert np.allclose(ours[0], (left[0] + right[0]) / 2)
-        assert np.allclose(ours[-1], (left[-1] + right[-1]) / 2)
-    assert m.crossing_edges.shape == (6, 2, 2, 2)
-    assert m.area_offsets.shape == (3,) and m.area_xy.shape[0] == m.area_offsets[-1]
-    assert map_file_for(map_json.parent / f"scenario_{SCENARIO_ID}.parquet") == map_json
-
-
-@pytest.mark.parametrize(
-    "polylines",
-    [
-        [np.array([[0.0, 0.0], [10.0, 0.0]])],
-        [
-            np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 4.0], [3.0, 10.0]]),
-            np.array([[1e4, -1e4], [1e4, -1e4]]),
-        ],
-        [
-            np.cumsum(np.random.default_rng(k).normal(0, 3, (2 + k, 2)), 0) + 1e3 * k
-            for k in range(30)
-        ],
-    ],
-    ids=["segment", "repeated-and-zero-length", "random"],
-)
-def test_batched_resampling_equals_per_polyline(polylines: list[np.ndarray]) -> None:
-    got = resample_polylines(polylines, 10)
-    want = np.stack([resample_polyline(q, 10) for q in polylines])
-    assert got.shape == (len(polylines), 10, 2) and np.abs(got - want).max() < 1e-9
-
-
-@pytest.mark.parametrize(
-    ("edit", "message"),
-    [
-        (lambda text: text[: len(text) // 2], "malformed JSON at line"),
-        (lambda text: json.dumps({"drivable_areas": {}}), "lane_segments is NoneType"),
-        (lambda text: json.dumps({"lane_segments": {}}), "no lane_segments"),
-        (lambda text: _edit_lane(text, "left_lane_boundary", [{"x": 0.0, "y": 0.0, "z": 0.0}]),
-         "left_lane_boundary has 1 point(s)"),
-        (lambda text: _edit_lane(text, "is_intersection", "yes"), "is_intersection='yes'"),
-        (lambda text: _edit_lane(text, "left_neighbor_id", "x"), "left_neighbor_id='x'"),
-    ],
-    ids=["truncated", "no-lanes-key", "no-lanes", "short-boundary", "bool", "neighbour"],
-)  # fmt: skip
-def test_bad_maps_raise_map_errors(
-    map_json: Path, tmp_path: Path, edit: Callable[[str], str], message: str
-) -> None:
-    path = tmp_path / map_json.name
-    path.write_text(edit(map_json.read_text()))
-    with pytest.raises(MapError) as info:
-        read_map(path, "austin")
-    assert message in str(info.value) and str(path) in str(info.value)
-
-
-def _edit_lane(text: str, key: str, value: object) -> str:
-    doc = json.loads(text)
-    first = next(iter(doc["lane_segments"].values()))
-    first[key] = value
-    return json.dumps(doc)
-
-
-# ----------------------------------------------------------------------------- formats, config
-
-
-def test_detect_format(av2_dir: Path, tiny_root: Path, tmp_path: Path) -> None:
-    copy_scenario(av2_dir, tmp_path / "raw" / "val")
-    assert detect_format(tmp_path / "raw") == "av2"
-    assert detect_format(tiny_root) == "av1"
-    with pytest.raises(ConfigError, match="cannot detect"):
-        detect_format(tmp_path / "raw" / "val")
-
-
-def test_format_is_config_and_enters_the_version_id() -> None:
-    hashes = {"train/x": "0" * 64}
-    code = mf.code_version()
-    a = mf.version_id(hashes, CacheConfig(), 1, code)
-    b = mf.version_id(hashes, CacheConfig(format="av2", scene=CFG), 1, code)
-    c = mf.version_id(hashes, CacheConfig(format="av2"), 1, code)
-    assert len({a, b, c}) == 3
-    with pytest.raises(ConfigError, match="format 'av3'"):
-        CacheConfig(format="av3")
-
-
-def test_cli_config_defaults_to_av2_horizons_unless_the_file_says(tmp_path: Path) -> None:
-    cfg = load_config(None, None, None, "av2")
-    assert cfg.format == "av2" and cfg.scene == CFG
-    path = tmp_path / "c.json"
-    path.write_text(json.dumps({"scene": {"future_steps": 30}}))
-    cfg = load_config(path, None, None, "av2")
-    assert (cfg.scene.obs_steps, cfg.scene.future_steps, cfg.scene.cities) == (50, 30, AV2_CITIES)
-    assert load_config(None, None, None, "av1") == CacheConfig()
-    path.write_text(json.dumps({"format": "av2"}))
-    assert load_config(path, None, None, "auto").scene == CFG
-
-
-def test_cli_av1_needs_maps(tiny_root: Path, tmp_path: Path) -> None:
-    r = CliRunner().invoke(
-        prep_app, ["build-cache", str(tiny_root), "--out", str(tmp_path / "c"), "--format", "av1"]
-    )
-    assert r.exit_code == 2 and "--maps" in r.output, r.output
-
-
-# ----------------------------------------------------------------------------- cache, model
-
-
-@pytest.fixture(scope="module")
-def av2_cache(av2_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The sample as a train and a val scene, built with `ftgn-prep build-cache --format av2`."""
-    base = tmp_path_factory.mktemp("av2")
-    for split in ("train", "val"):
-        copy_scenario(av2_dir, base / "raw" / split)
-    out = base / "cache"
-    args = ["build-cache", str(base / "raw"), "--out", str(out), "--format", "av2"]
-    r = CliRunner().invoke(prep_app, [*args, "--workers", "1"])
-    assert r.exit_code == 0, r.output
-    return out
-
-
-def test_cache_builds_verifies_and_round_trips(av2_cache: Path, scene) -> None:  # type: ignore[no-untyped-def]
-    assert verify_cache(av2_cache) == []
-    r = CliRunner().invoke(prep_app, ["verify", str(av2_cache)])
-    assert r.exit_code == 0 and "2 scenes" in r.output, r.output
-    manifest = mf.read_manifest(mf.resolve_version(av2_cache))
-    assert manifest["format"] == "av2" and manifest["inputs"]["maps"] == {}
-    assert manifest["config"]["scene"]["obs_steps"] == 50
-    assert manifest["splits"]["val"]["cities"] == {"austin": 1}
-    cached = open_cache(av2_cache, "val").scene(0)
-    assert cached.equals(scene)
-    assert cached.agent_object_type.dtype == np.int8
-
-
-def test_render(av2_cache: Path, tmp_path: Path) -> None:
-    s = open_cache(av2_cache, "val").scene(0)
-    out = render_scene(s, tmp_path / "av2.png", title="AV2 sample")
-    assert out.stat().st_size > MIN_PNG_BYTES
-    r = CliRunner().invoke(
-        prep_app,
-        ["render", str(av2_cache), "--scene", SCENARIO_ID, "--out", str(tmp_path / "b.png")],
-    )
-    assert r.exit_code == 0 and (tmp_path / "b.png").stat().st_size > MIN_PNG_BYTES, r.output
-
-
-def test_model_with_av2_horizons_trains_and_predicts(av2_cache: Path, tmp_path: Path) -> None:
-    torch.manual_seed(0)
-    mc = ModelConfig(obs_steps=50, future_steps=60, hidden=32)
-    assert mc.max_vectors == 49 and mc.num_time_steps == 25
-    tc = TrainConfig(epochs=3, batch_size=1, max_steps=3, num_workers=0, log_every=1, val_every=1,
-                     threads=1, augment=False)  # fmt: skip
-    result = train(cache_root=av2_cache, split="train", val_split="val", run_dir=tmp_path / "run",
-                   model_config=mc, train_config=tc)  # fmt: skip
-    assert result.step == 3 and result.history
-    model = model_from_checkpoint(load_checkpoint(tmp_path / "run" / "last.pt"))
-    val = open_cache(av2_cache, "val")
-    (p,) = list(predict(model, val, batch_size=1))
-    assert p.trajectories.shape == (1, 6, 60, 2) and p.ground_truth is not None
-    assert np.isclose(p.probabilities.sum(), 1.0)
-    per_scene = batch_metrics(p.trajectories, p.ground_truth, p.probabilities, max_guesses=6,
-                              horizon=60, miss_threshold_m=2.0)  # fmt: skip
-    metrics = evaluate(model, val, batch_size=1)
-    assert metrics["minFDE"] == pytest.approx(float(per_scene["minFDE"][0]))
-    assert all(np.isfinite(v) for v in metrics.values())
-    # FDE is taken at the 60th step: the city-frame ground truth ends at the focal track's end.
-    s = val.scene(0)
-    assert np.allclose(p.ground_truth[0, -1], s.to_city(s.future_xy[-1]))

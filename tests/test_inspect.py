@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import typer
+from av2_sample import sample_dir
 from typer.testing import CliRunner
 
 from ftgn.cli.prep.inspect import detect_split, inspect
@@ -81,9 +82,7 @@ def test_missing_maps_is_a_config_error(synth_raw: Path, tmp_path: Path) -> None
 
 
 def test_av2_scenario(shared_data: Path, tmp_path: Path) -> None:
-    scenario = shared_data / "av2" / "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
-    if not scenario.is_dir():
-        pytest.skip(f"the AV2 sample is not at {scenario} (see shared/data/README.md)")
+    scenario = sample_dir(shared_data)
     parquet = next(scenario.glob("scenario_*.parquet"))
     png = tmp_path / "scene.png"
     r = runner.invoke(app(), ["inspect", str(parquet), "--split", "val", "--png", str(png)])
