@@ -19,11 +19,12 @@ import pytest
 from conformance_cases import Case, make_case
 from scene_checks import check_edges
 
-from ftgn.errors import InputError
+from ftgn.errors import ConfigError, FtgnError, InputError, MapError
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.formats import naming_file
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
 
 MAX_INPUTS = 8
@@ -189,6 +190,32 @@ def test_default_scene_config_is_the_format_constants(case: Case) -> None:
     got = (case.scene.obs_steps, case.scene.future_steps, case.scene.frame_rate_hz)
     assert got == (fmt.obs_steps, fmt.future_steps, fmt.frame_rate_hz)
     assert case.scene.cities == fmt.cities
+
+
+def test_naming_file_names_only_errors_without_a_path(tmp_path: Path) -> None:
+    path = tmp_path / "7.csv"
+    with pytest.raises(MapError) as info, naming_file(path):
+        raise MapError("no map for the city", field="CITY_NAME")
+    assert (info.value.path, info.value.field) == (str(path), "CITY_NAME")
+    assert str(info.value).startswith(f"{path}, field 'CITY_NAME': no map for the city")
+    own = tmp_path / "map.xml"
+    with pytest.raises(MapError) as info, naming_file(path):
+        raise MapError("broken map", path=own, row=3)
+    assert (info.value.path, info.value.row) == (str(own), 3)
+
+
+def test_inputs_are_read_before_their_maps_are_looked_for(case: Case, tmp_path: Path) -> None:
+    split, good = case.inputs()[0]
+    lone = tmp_path / "elsewhere" / good.name  # no map_files folder above, no local map beside
+    lone.parent.mkdir()
+    shutil.copyfile(good, lone)
+    maps = case.fmt.maps_for_input(lone, None)  # looks for nothing yet
+    raw = case.fmt.read_raw(lone, split, case.scene)
+    with pytest.raises(FtgnError) as info:
+        case.fmt.build_scene(raw, lone, split, case.scene, maps)
+    assert isinstance(info.value, (ConfigError, MapError)), type(info.value)
+    if isinstance(info.value, MapError):  # AV2: the scenario's own map is missing
+        assert info.value.path is not None and str(lone.parent) in str(info.value)
 
 
 @pytest.fixture(scope="module")

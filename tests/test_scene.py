@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -28,6 +30,19 @@ def tiny_scene(tiny_root, tiny_maps):
     av1 = get_format("av1")
     index = av1.open_maps(av1.map_files(tiny_maps))["MIA"]
     return raw, index, build_scene(raw, index, "train", CFG)
+
+
+def test_scene_stages_and_map_store_know_no_format() -> None:
+    """Scene building, the map store and the shared sequence checks import no format's reader:
+    a format hands them a validated sequence and a lane loader."""
+    code = (
+        "import sys, ftgn.pipeline.maps, ftgn.pipeline.scene, ftgn.pipeline.tracks; "
+        "print(sorted(m for m in sys.modules if m.startswith('ftgn.pipeline.')))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    loaded = out.stdout
+    assert "ftgn.pipeline.maps" in loaded
+    assert not any(f"ftgn.pipeline.{name}" in loaded for name in ("av1", "av2", "formats"))
 
 
 # ----------------------------------------------------------------------------- invariants
