@@ -13,6 +13,7 @@ a CSV's header is row 0, so a CSV's row N is its file line N + 1, which CSV mess
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +26,11 @@ from ftgn.pipeline.records import F64, I8, I32, I64, RawSequence
 def data_row(index: int) -> int:
     """The row number that messages report for table index ``index`` (0-based): 1-based."""
     return index + 1
+
+
+def first_true_row(mask: np.ndarray) -> int:
+    """The row number (:func:`data_row`) of the first True of a (R,) mask."""
+    return data_row(int(np.argmax(mask)))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,6 +52,27 @@ class TableWords:
     def line(self, row: int) -> str:
         """`` (line N)`` for a row (:func:`data_row`) of a text table, else ``""``."""
         return "" if self.first_line is None else f" (line {row - 1 + self.first_line})"
+
+
+def encode(
+    values: np.ndarray,
+    codes: Mapping[str, int],
+    what: str,
+    field: str,
+    words: TableWords,
+    path: Path,
+) -> I8:
+    """(R,) int8 code of each row's value; a SequenceError naming the first unknown value."""
+    out = np.full(values.shape[0], -1, np.int8)
+    for name, code in codes.items():
+        out[values == name] = code
+    if (out < 0).any():
+        row = first_true_row(out < 0)
+        raise SequenceError(
+            f"unknown {what} {values[row - 1]!r}{words.line(row)}; expected one of {list(codes)}",
+            path=path, row=row, field=field,
+        )  # fmt: skip
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,11 +109,10 @@ class TrackCodes:
         per_track = values[self.first_row]
         mixed = values != per_track[self.code]
         if mixed.any():
-            i = int(np.argmax(mixed))
-            row = data_row(i)
+            row = first_true_row(mixed)
+            track = self.ids[self.code[row - 1]]
             raise SequenceError(
-                f"track {self.ids[self.code[i]]!r} changes {field}{words.line(row)}; expected one "
-                "value per track",
+                f"track {track!r} changes {field}{words.line(row)}; expected one value per track",
                 path=path, row=row, field=field,
             )  # fmt: skip
         return per_track

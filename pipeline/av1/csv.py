@@ -20,7 +20,15 @@ import polars as pl
 from ftgn.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.records import AgentKind, RawSequence
-from ftgn.pipeline.tracks import SequenceRows, TableWords, TrackCodes, data_row, raw_sequence
+from ftgn.pipeline.tracks import (
+    SequenceRows,
+    TableWords,
+    TrackCodes,
+    data_row,
+    encode,
+    first_true_row,
+    raw_sequence,
+)
 from ftgn.schemas import load_schema
 
 _SCHEMA = load_schema("av1_csv")
@@ -137,11 +145,6 @@ def frame_indices(
     return inverse.astype(np.int16), rel
 
 
-def _first(mask: np.ndarray) -> int:
-    """The row number (:func:`data_row`) of the first True."""
-    return data_row(int(np.argmax(mask)))
-
-
 def parse_sequence(
     df: pl.DataFrame, path: str | Path, split: str, config: SceneConfig
 ) -> RawSequence:
@@ -154,7 +157,7 @@ def parse_sequence(
     for name, col in (("TIMESTAMP", ts), ("X", x), ("Y", y)):
         bad = ~np.isfinite(col)
         if bad.any():
-            row = _first(bad)
+            row = first_true_row(bad)
             raise CsvFormatError(
                 f"value {float(col[row - 1])!r} is not finite{_line(row)}; expected a finite float",
                 path=p, row=row, field=name,
@@ -165,13 +168,13 @@ def parse_sequence(
     for name, col in text.items():
         nulls = np.equal(col, None)
         if nulls.any():
-            row = _first(nulls)
+            row = first_true_row(nulls)
             raise CsvFormatError(
                 f"empty value{_line(row)}; expected a string", path=p, row=row, field=name
             )
     back = np.diff(ts) < 0
     if back.any():
-        row = _first(back) + 1  # the later of the two rows
+        row = first_true_row(back) + 1  # the later of the two rows
         raise SequenceError(
             f"rows are not sorted by TIMESTAMP ({float(ts[row - 1])!r} after "
             f"{float(ts[row - 2])!r}){_line(row)}; expected time-sorted rows",
@@ -185,18 +188,7 @@ def parse_sequence(
             path=p, field="CITY_NAME",
         )  # fmt: skip
 
-    obj = text["OBJECT_TYPE"]
-    kind = np.full(obj.shape[0], -1, np.int8)
-    for name, code_value in OBJECT_TYPES.items():
-        kind[obj == name] = code_value
-    if (kind < 0).any():
-        row = _first(kind < 0)
-        raise SequenceError(
-            f"unknown object type {obj[row - 1]!r}{_line(row)}; expected one of "
-            f"{list(OBJECT_TYPES)}",
-            path=p, row=row, field="OBJECT_TYPE",
-        )  # fmt: skip
-
+    kind = encode(text["OBJECT_TYPE"], OBJECT_TYPES, "object type", "OBJECT_TYPE", WORDS, p)
     frame, rel_time = frame_indices(ts, cfg.total_steps, cfg, p)
     tracks = TrackCodes.of(text["TRACK_ID"])
     track_kind = tracks.per_track(kind, "OBJECT_TYPE", WORDS, p)

@@ -28,7 +28,15 @@ import pyarrow.parquet as pq
 from ftgn.errors import ScenarioFormatError, SequenceError
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.records import AgentKind, ObjectType, RawSequence, TrackCategory
-from ftgn.pipeline.tracks import SequenceRows, TableWords, TrackCodes, data_row, raw_sequence
+from ftgn.pipeline.tracks import (
+    SequenceRows,
+    TableWords,
+    TrackCodes,
+    data_row,
+    encode,
+    first_true_row,
+    raw_sequence,
+)
 from ftgn.schemas import load_schema
 
 _SCHEMA = load_schema("av2_scenario")
@@ -111,17 +119,12 @@ def read_scenario_table(path: str | Path) -> dict[str, np.ndarray]:
     return {name: _column(table, name) for name in REQUIRED}
 
 
-def _first_bad(mask: np.ndarray) -> int:
-    """The row number (:func:`data_row`) of the first True."""
-    return data_row(int(np.argmax(mask)))
-
-
 def _constant(cols: dict[str, np.ndarray], name: str, path: Path) -> Any:
     """The one value a scenario-level column repeats on every row."""
     col = cols[name]
     differs = col != col[0]
     if differs.any():
-        row = _first_bad(differs)
+        row = first_true_row(differs)
         raise SequenceError(
             f"value {col[row - 1]!r} differs from row 1's {col[0]!r}; expected one value per "
             "scenario",
@@ -184,7 +187,7 @@ def parse_scenario(
     for name, col in (("position_x", x), ("position_y", y)):
         bad = ~np.isfinite(col)
         if bad.any():
-            row = _first_bad(bad)
+            row = first_true_row(bad)
             raise ScenarioFormatError(
                 f"value {float(col[row - 1])!r} is not finite; expected a finite float (m)",
                 path=p, row=row, field=name,
@@ -192,33 +195,25 @@ def parse_scenario(
     step = cols["timestep"]
     bad = (step < 0) | (step >= expected_steps)
     if bad.any():
-        row = _first_bad(bad)
+        row = first_true_row(bad)
         raise SequenceError(
             f"timestep {int(step[row - 1])}; expected 0..{expected_steps - 1} for this split",
             path=p, row=row, field="timestep",
         )  # fmt: skip
     bad = cols["observed"].astype(bool) != (step < obs)
     if bad.any():
-        row = _first_bad(bad)
+        row = first_true_row(bad)
         raise SequenceError(
             f"observed={bool(cols['observed'][row - 1])} at timestep {int(step[row - 1])}; "
             f"expected observed exactly at timesteps 0..{obs - 1} (obs_steps {obs})",
             path=p, row=row, field="observed",
         )  # fmt: skip
-    obj = cols["object_type"]
-    type_code = np.full(obj.shape[0], -1, np.int8)
-    for name, code in OBJECT_TYPES.items():
-        type_code[obj == name] = code
-    if (type_code < 0).any():
-        row = _first_bad(type_code < 0)
-        raise SequenceError(
-            f"unknown object_type {obj[row - 1]!r}; expected one of {list(OBJECT_TYPES)}",
-            path=p, row=row, field="object_type",
-        )  # fmt: skip
+    words = _words(focal)
+    type_code = encode(cols["object_type"], OBJECT_TYPES, "object_type", "object_type", words, p)
     category = cols["object_category"]
     bad = ~np.isin(category, [int(c) for c in TrackCategory])
     if bad.any():
-        row = _first_bad(bad)
+        row = first_true_row(bad)
         raise SequenceError(
             f"unknown object_category {int(category[row - 1])}; expected one of "
             f"{ {c.name: int(c) for c in TrackCategory} }",
@@ -226,7 +221,6 @@ def parse_scenario(
         )  # fmt: skip
 
     tracks = TrackCodes.of(cols["track_id"])
-    words = _words(focal)
     track_type = tracks.per_track(type_code, "object_type", words, p)
     track_category = tracks.per_track(category, "object_category", words, p).astype(np.int8)
     if focal not in tracks.index:
