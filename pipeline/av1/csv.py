@@ -39,11 +39,12 @@ OBJECT_TYPES: dict[str, int] = dict(_SCHEMA["object_type_codes"])
 MAX_CSV_BYTES = 50_000_000
 """Largest CSV read; an Argoverse 1 sequence is ~100-300 KB, so a bigger file is not one."""
 HEADER_ROW = 0
+"""The row number of the header (file line 1); data row N is file line N + 1."""
 WORDS = TableWords(
     agent="AGENT", agent_field="TRACK_ID", av="AV", av_field="TRACK_ID", track_field="TRACK_ID",
     time_field="TIMESTAMP", step="step", first_line=2,
 )  # fmt: skip
-_line = WORDS.line
+_line = WORDS.line  # ' (line N)' for a row number
 
 
 def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:

@@ -32,7 +32,6 @@ from ftgn.pipeline.tracks import (
     SequenceRows,
     TableWords,
     TrackCodes,
-    data_row,
     encode,
     first_true_row,
     raw_sequence,
@@ -112,7 +111,7 @@ def read_scenario_table(path: str | Path) -> dict[str, np.ndarray]:
     for name in REQUIRED:
         col = table.column(name)
         if col.null_count:
-            row = data_row(int(np.argmax(col.is_null().to_numpy(zero_copy_only=False))))
+            row = first_true_row(col.is_null().to_numpy(zero_copy_only=False))
             raise ScenarioFormatError(
                 f"null value; expected {_KIND_WORD[KINDS[name]]}", path=p, row=row, field=name
             )
