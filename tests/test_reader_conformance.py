@@ -5,127 +5,30 @@ data set, AV2 via the real sample in ../shared/data (skipped when absent). The s
 each: the reader's track order, the scene invariants (origin and heading, inverse transform,
 agent order, lanes, edges against the brute-force rule), raw → cache → scene equals the
 in-memory build, and bad inputs (empty, truncated, missing a column) fail with the format's
-typed error naming the file and are quarantined by build-cache.
+typed error naming the file and are quarantined by build-cache. Row numbers in messages follow
+one rule: data rows count from 1 in file order.
 """
 
 from __future__ import annotations
 
-import io
 import shutil
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import polars as pl
-import pyarrow.parquet as pq
 import pytest
-from test_scene import check_edges
+from conformance_cases import Case, make_case
+from scene_checks import check_edges
 
-from ftgn.errors import CsvFormatError, InputError, ScenarioFormatError
-from ftgn.pipeline.av1.csv import read_sequence
-from ftgn.pipeline.av2.scenario import read_scenario
+from ftgn.errors import ConfigError, FtgnError, InputError, MapError
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.verify import verify_cache
-from ftgn.pipeline.config import CacheConfig, SceneConfig, av2_scene_config
-from ftgn.pipeline.formats import InputFormat, get_format
-from ftgn.pipeline.maps import MapStore
+from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.formats import naming_file
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
 
-AV2_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
 MAX_INPUTS = 8
 """Inputs per case that the per-scene checks visit (the synthetic set has 40)."""
-
-
-@dataclass(frozen=True)
-class Case:
-    """One raw folder of one format, and what the suite needs to know about the format."""
-
-    name: str
-    format: str
-    raw: Path
-    maps: Path | None
-    scene: SceneConfig
-    read_raw: Callable[[Path, str, SceneConfig], RawSequence]
-    format_error: type[InputError]
-    """The format's error for a file that does not match its table schema."""
-    add_input: Callable[[Path, str, bytes], Path]
-    """(raw root, name, content) → path of a new train input with that content (layout kept)."""
-    drop_column: Callable[[bytes], bytes]
-    """A good input's bytes → the same table without a required column."""
-
-    @property
-    def fmt(self) -> InputFormat:
-        return get_format(self.format)
-
-    @property
-    def cache_config(self) -> CacheConfig:
-        return CacheConfig(format=self.format, scene=self.scene)
-
-    def city_maps(self) -> MapStore:
-        return MapStore.from_dir(self.maps) if self.maps else MapStore({})
-
-    def inputs(self) -> list[tuple[str, Path]]:
-        found = self.fmt.discover(self.raw, None)
-        return [(split, p) for split, files in sorted(found.items()) for p in files]
-
-
-# ----------------------------------------------------------------------------- the cases
-
-
-def _av1_add(raw: Path, name: str, data: bytes) -> Path:
-    path = raw / "train" / "data" / f"{name}.csv"
-    path.write_bytes(data)
-    return path
-
-
-def _av1_drop(data: bytes) -> bytes:
-    return pl.read_csv(io.BytesIO(data)).drop("X").write_csv().encode()
-
-
-def _av2_add(raw: Path, name: str, data: bytes) -> Path:
-    folder = raw / "train" / name
-    folder.mkdir(parents=True)
-    good = next((raw / "train").glob("*/log_map_archive_*.json"))
-    shutil.copyfile(good, folder / f"log_map_archive_{name}.json")
-    path = folder / f"scenario_{name}.parquet"
-    path.write_bytes(data)
-    return path
-
-
-def _av2_drop(data: bytes) -> bytes:
-    out = io.BytesIO()
-    pq.write_table(pq.read_table(io.BytesIO(data)).drop_columns(["position_x"]), out)
-    return out.getvalue()
-
-
-def _copy_av2_sample(src: Path, raw: Path) -> None:
-    for split in ("train", "val"):
-        dst = raw / split / AV2_ID
-        dst.mkdir(parents=True)
-        for f in src.iterdir():
-            shutil.copyfile(f, dst / f.name)  # plain copies: the shared files are read-only
-
-
-def make_case(name: str, request: pytest.FixtureRequest, root: Path) -> Case:
-    if name == "av1-tiny":
-        raw = root / "raw"
-        shutil.copytree(request.getfixturevalue("tiny_root"), raw)
-        return Case(name, "av1", raw, raw / "map_files", SceneConfig(), read_sequence,
-                    CsvFormatError, _av1_add, _av1_drop)  # fmt: skip
-    if name == "av1-synth":
-        raw = request.getfixturevalue("synth_raw")  # shared by the session: never modified
-        return Case(name, "av1", raw, raw / "map_files", SceneConfig(), read_sequence,
-                    CsvFormatError, _av1_add, _av1_drop)  # fmt: skip
-    shared = request.getfixturevalue("shared_data")
-    src = shared / "av2" / AV2_ID
-    if not src.is_dir():
-        pytest.skip(f"the AV2 sample is not at {src} (see shared/data/README.md)")
-    raw = root / "raw"
-    _copy_av2_sample(src, raw)
-    return Case(name, "av2", raw, None, av2_scene_config(), read_scenario, ScenarioFormatError,
-                _av2_add, _av2_drop)  # fmt: skip
 
 
 @pytest.fixture(scope="module", params=["av1-tiny", "av1-synth", "av2-real"])
@@ -267,6 +170,52 @@ def test_bad_input_gives_typed_error_naming_the_file(case: Case, kind: str, tmp_
     assert str(path) in str(info.value) and info.value.path == str(path)
     if kind != "truncated":  # a cut CSV may still parse, and then fail on its steps
         assert isinstance(info.value, case.format_error), type(info.value)
+
+
+@pytest.mark.parametrize("index", [0, 4])
+def test_rows_count_from_one_in_file_order(case: Case, index: int, tmp_path: Path) -> None:
+    path = tmp_path / case.inputs()[0][1].name  # its own name: AV2 checks the id in it
+    path.write_bytes(case.poison_x(_good_bytes(case), index))
+    with pytest.raises(case.format_error) as info:
+        case.read_raw(path, "train", case.scene)
+    assert info.value.row == index + 1 and info.value.path == str(path)
+    assert f"row {index + 1}," in str(info.value) and "not finite" in str(info.value)
+    if case.format == "av1":  # a CSV's row N is its file line N + 1 (the header is line 1)
+        assert f"(line {index + 2})" in str(info.value)
+
+
+def test_default_scene_config_is_the_format_constants(case: Case) -> None:
+    fmt = case.fmt
+    assert fmt.default_scene_config() == case.scene
+    got = (case.scene.obs_steps, case.scene.future_steps, case.scene.frame_rate_hz)
+    assert got == (fmt.obs_steps, fmt.future_steps, fmt.frame_rate_hz)
+    assert case.scene.cities == fmt.cities
+
+
+def test_naming_file_names_only_errors_without_a_path(tmp_path: Path) -> None:
+    path = tmp_path / "7.csv"
+    with pytest.raises(MapError) as info, naming_file(path):
+        raise MapError("no map for the city", field="CITY_NAME")
+    assert (info.value.path, info.value.field) == (str(path), "CITY_NAME")
+    assert str(info.value).startswith(f"{path}, field 'CITY_NAME': no map for the city")
+    own = tmp_path / "map.xml"
+    with pytest.raises(MapError) as info, naming_file(path):
+        raise MapError("broken map", path=own, row=3)
+    assert (info.value.path, info.value.row) == (str(own), 3)
+
+
+def test_inputs_are_read_before_their_maps_are_looked_for(case: Case, tmp_path: Path) -> None:
+    split, good = case.inputs()[0]
+    lone = tmp_path / "elsewhere" / good.name  # no map_files folder above, no local map beside
+    lone.parent.mkdir()
+    shutil.copyfile(good, lone)
+    maps = case.fmt.maps_for_input(lone, None)  # looks for nothing yet
+    raw = case.fmt.read_raw(lone, split, case.scene)
+    with pytest.raises(FtgnError) as info:
+        case.fmt.build_scene(raw, lone, split, case.scene, maps)
+    assert isinstance(info.value, (ConfigError, MapError)), type(info.value)
+    if isinstance(info.value, MapError):  # AV2: the scenario's own map is missing
+        assert info.value.path is not None and str(lone.parent) in str(info.value)
 
 
 @pytest.fixture(scope="module")

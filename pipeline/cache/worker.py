@@ -114,9 +114,7 @@ class ShardWorker:
         for path, rel in zip(task.files, task.rel_files, strict=True):
             try:
                 scenes.append(fmt.read_scene(Path(path), task.split, cfg, self.maps))
-            except InputError as exc:
-                if exc.path is None:  # name the file, as `ftgn-prep inspect` does
-                    exc = type(exc)(exc.reason, path=path, row=exc.row, field=exc.field)
+            except InputError as exc:  # read_scene names the file (formats.naming_file)
                 bad.append({"split": task.split, "file": rel, "kind": exc.kind, "reason": str(exc)})
         return scenes, bad
 
