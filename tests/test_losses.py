@@ -12,8 +12,8 @@ from scene_factory import make_sample
 
 from ftgn.errors import DataError
 from ftgn.modeling.collate import Batch, Sample, collate
-from ftgn.modeling.losses import best_mode, ftgn_loss, score_logits
 from ftgn.modeling.model import ModelConfig, ModelOutput
+from ftgn.modeling.model.losses import best_mode, ftgn_loss, score_logits
 
 K, T = 6, 30
 

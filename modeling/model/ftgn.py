@@ -7,48 +7,24 @@ on the rest of its batch, so a batch may run as a few size buckets (:mod:`.bucke
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ftgn.modeling.losses import ftgn_loss, score_logits
 from ftgn.modeling.model.buckets import inverse_order, size_buckets
 from ftgn.modeling.model.config import ModelConfig
 from ftgn.modeling.model.context import AgentContext
 from ftgn.modeling.model.goals import GoalHead
 from ftgn.modeling.model.heads import RegressionHead
+from ftgn.modeling.model.losses import ftgn_loss
 from ftgn.modeling.model.memory import SceneMemoryEncoder
+from ftgn.modeling.model.output import ModelOutput, mode_probabilities
 from ftgn.modeling.model.temporal import NodeIndex, TemporalGraph
 from ftgn.modeling.model.vectornet import VectorNet
 
 if TYPE_CHECKING:
     from ftgn.modeling.collate import Batch
-
-
-@dataclass(frozen=True, eq=False)
-class ModelOutput:
-    trajectories: Tensor
-    """(B, K, T, 2) float32 predicted AGENT futures (m, scene frame)."""
-    logits: Tensor
-    """(B, K) raw scores (goal scorer or regression logits)."""
-    probabilities: Tensor
-    """(B, K) softmax(logits / T) in eval mode; training: softmax of the loss's logits."""
-    goals: Tensor
-    """(B, K, 2) refined goals (goal head) or the trajectories' last points (regression head)."""
-    proposals: Tensor | None
-    """(B, K, 2) unrefined goal proposals; None for the regression head."""
-
-    def city_trajectories(self, batch: Batch) -> np.ndarray:
-        """(B, K, T, 2) float64 trajectories in the city frame (inverse of the normalization)."""
-        xy = self.trajectories.detach().cpu().numpy().astype(np.float64)
-        rot = batch.rotation_rad.cpu().numpy()
-        c, s = np.cos(rot), np.sin(rot)
-        r = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (B, 2, 2) R(alpha)
-        origin = batch.origin_city_xy.cpu().numpy()
-        return np.einsum("bktj,bji->bkti", xy, r) + origin[:, None, None, :]
 
 
 class FTGN(nn.Module):
@@ -125,11 +101,11 @@ class FTGN(nn.Module):
     def _output(
         self, trajectories: Tensor, logits: Tensor, goals: Tensor, proposals: Tensor | None
     ) -> ModelOutput:
-        probabilities = score_logits(logits, self.config, training=self.training).softmax(dim=-1)
+        probabilities = mode_probabilities(logits, self.config, training=self.training)
         return ModelOutput(trajectories, logits, probabilities, goals, proposals)
 
     def loss(self, batch: Batch, output: ModelOutput) -> dict[str, Tensor]:
-        """Loss terms and their sum ``total`` (FTGN_SPEC §3.1); see :mod:`ftgn.modeling.losses`."""
+        """Loss terms and their sum ``total`` (FTGN_SPEC §3.1); see :mod:`.losses`."""
         return ftgn_loss(output, batch, self.config)
 
 

@@ -6,6 +6,8 @@ trajectories' last points), first index on ties. All terms are means over the ba
 - ``goal``: SmoothL1 (beta 1) between goal k* and y_T (mean of 2), only with ``goal_loss``;
 - ``score``: cross entropy of the logits against k* (NLL of the log-softmax for regression);
 - ``total`` = traj + goal + score.
+
+The logits go through the model's own probability rule (:func:`.output.score_logits`).
 """
 
 from __future__ import annotations
@@ -18,24 +20,17 @@ from torch import Tensor
 
 from ftgn.errors import DataError
 from ftgn.modeling.model.config import ModelConfig
+from ftgn.modeling.model.output import ModelOutput, score_logits
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # types only: collate imports the model's config, the model never collates
     from ftgn.modeling.collate import Batch
-    from ftgn.modeling.model.ftgn import ModelOutput
-
-
-def score_logits(logits: Tensor, config: ModelConfig, *, training: bool) -> Tensor:
-    """The logits whose softmax is the model's distribution: logits / T, except raw logits in
-    training when ``temperature_validation`` is set (FTGN_SPEC §2.9)."""
-    if training and config.temperature_validation:
-        return logits
-    return logits / config.temperature
 
 
 def best_mode(goals: Tensor, future_xy: Tensor) -> Tensor:
     """goals: (B, K, 2), future_xy: (B, T, 2) -> (B,) int64 k* (first on ties)."""
     dist = torch.linalg.vector_norm(goals.detach() - future_xy[:, None, -1], dim=-1)
-    return dist.argmin(dim=1)
+    k_star: Tensor = dist.argmin(dim=1)
+    return k_star
 
 
 def ftgn_loss(output: ModelOutput, batch: Batch, config: ModelConfig) -> dict[str, Tensor]:

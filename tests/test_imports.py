@@ -1,0 +1,40 @@
+"""The modeling and ``ftgn`` CLI modules form an import DAG: each one imports cleanly first.
+
+A circle between two modules shows up as an ImportError ("partially initialized module") only
+when one particular module of the circle is imported first, so every module gets its turn, in one
+interpreter that forgets the ftgn modules (not torch) between turns.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+PROBE = """
+import importlib, pkgutil, sys
+import ftgn.cli.ftgn, ftgn.modeling
+
+names = sorted(
+    m.name
+    for pkg in (ftgn.modeling, ftgn.cli.ftgn)
+    for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + ".")
+    if not m.name.endswith("__main__")
+)
+failed = []
+for name in names:
+    for loaded in [k for k in sys.modules if k == "ftgn" or k.startswith("ftgn.")]:
+        del sys.modules[loaded]
+    try:
+        importlib.import_module(name)
+    except ImportError as exc:
+        failed.append(f"{name}: {exc}")
+print(len(names))
+print("\\n".join(failed))
+"""
+
+
+def test_every_module_imports_first() -> None:
+    res = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-3000:]
+    count, *failed = res.stdout.strip().split("\n")
+    assert int(count) > 20 and not [f for f in failed if f], failed
