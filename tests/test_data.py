@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import textwrap
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -14,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.utils.data import DataLoader, get_worker_info
 
+import ftgn.modeling.data
 from ftgn.errors import ConfigError
 from ftgn.modeling.collate import Batch, collate
 from ftgn.modeling.data import UNAUGMENTED, ShardStream, make_loader, plan_epoch
@@ -312,3 +314,17 @@ def test_rejects_bad_arguments(cache: CacheSplit) -> None:
     for kw in ({"rank": 2, "world_size": 2}, {"buffer_size": 0}, {"seed": -1}):
         with pytest.raises(ConfigError):
             stream(cache, **kw)
+
+
+def test_package_docstring_example_runs(root: Path) -> None:
+    """The loop in ``ftgn.modeling.data``'s docstring imports only names that exist, and runs."""
+    doc = ftgn.modeling.data.__doc__ or ""
+    example = textwrap.dedent(doc.split("::\n", 1)[1])
+    names = {"root": root, "seed": 7, "rank": 0, "world": 1, "batch_size": 4, "num_workers": 0,
+             "model_config": ModelConfig(), "checkpoint": None, "epochs": 1}  # fmt: skip
+    exec(compile(example, "ftgn.modeling.data docstring", "exec"), names)
+    assert names["checkpoint"]["data"]["epoch"] == 0 and names["loader"].epoch == 1
+    assert names["checkpoint"]["data"]["consumed"] == len(names["stream"])
+    resumed = {**names, "checkpoint": {"data": {**names["checkpoint"]["data"], "consumed": 4}}}
+    exec(compile(example, "ftgn.modeling.data docstring", "exec"), resumed)
+    assert resumed["loader"].epoch == 1

@@ -1,0 +1,86 @@
+"""``StreamLoader``: the ``DataLoader`` over a :class:`ShardStream` that counts what was consumed.
+
+Each ``iter()`` copies the stream's position into the chunks' shared start (so persistent workers
+begin where the consumer is, and never see the position it advances while they run), then yields
+the remaining batches of the epoch, advancing the stream by each batch it hands out; an exhausted
+epoch moves the stream to the next.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from torch.utils.data import DataLoader
+
+from ftgn.errors import ConfigError
+from ftgn.modeling.collate import Sample
+from ftgn.modeling.data.chunks import Chunks
+from ftgn.modeling.data.stream import ShardStream
+
+
+def _as_list(samples: list[Sample]) -> list[Sample]:
+    return samples
+
+
+class StreamLoader(DataLoader):  # type: ignore[type-arg]
+    """A ``DataLoader`` over a :class:`ShardStream` that tracks the stream's position.
+
+    Each ``iter()`` yields the remaining batches of the current epoch (``len(self)`` batches for a
+    whole one); a batch counts as consumed when it is handed out, and an exhausted epoch moves the
+    stream to the next. ``state_dict`` / ``load_state_dict`` / ``set_epoch`` are the stream's.
+    """
+
+    def __init__(
+        self, stream: ShardStream, *, batch_size: int, num_workers: int = 0,
+        collate_fn: Callable[[list[Sample]], Any] | None = None, prefetch_factor: int = 2,
+        multiprocessing_context: str = "fork",
+    ) -> None:  # fmt: skip
+        if batch_size < 1 or num_workers < 0:
+            raise ConfigError(f"need batch_size >= 1 and num_workers >= 0, got "
+                              f"{batch_size} and {num_workers}")  # fmt: skip
+        workers = num_workers > 0
+        chunks = Chunks(stream, batch_size)
+        super().__init__(
+            chunks, batch_size=None, collate_fn=collate_fn or _as_list, num_workers=num_workers,
+            persistent_workers=workers, prefetch_factor=prefetch_factor if workers else None,
+            multiprocessing_context=multiprocessing_context if workers else None,
+        )  # fmt: skip
+        self.stream = stream
+        self.chunk = batch_size
+        self._chunks = chunks
+
+    def __iter__(self) -> Iterator[Any]:
+        stream = self.stream
+        epoch = stream.epoch
+        self._chunks.start[0], self._chunks.start[1] = epoch, stream.consumed
+        for batch in super().__iter__():
+            stream.advance(min(self.chunk, len(stream) - stream.consumed))
+            yield batch
+        if stream.epoch == epoch:
+            stream.set_epoch(epoch + 1)
+
+    @property
+    def epoch(self) -> int:
+        return self.stream.epoch
+
+    def set_epoch(self, epoch: int) -> None:
+        self.stream.set_epoch(epoch)
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.stream.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.stream.load_state_dict(state)
+
+
+def make_loader(
+    stream: ShardStream, batch_size: int, num_workers: int = 0,
+    collate_fn: Callable[[list[Sample]], Any] | None = None, *, prefetch_factor: int = 2,
+    multiprocessing_context: str = "fork",
+) -> StreamLoader:  # fmt: skip
+    """A :class:`StreamLoader`: persistent workers, batches identical for any ``num_workers``."""
+    return StreamLoader(
+        stream, batch_size=batch_size, num_workers=num_workers, collate_fn=collate_fn,
+        prefetch_factor=prefetch_factor, multiprocessing_context=multiprocessing_context,
+    )  # fmt: skip
