@@ -1,93 +1,59 @@
-"""Training: stream the cache, optimize FTGN, evaluate, checkpoint, resume (FTGN_SPEC §3).
+"""Training: stream the cache, optimize FTGN, validate, checkpoint, resume (FTGN_SPEC §3).
 
-Read top to bottom: config → setup (DDP when launched by torchrun) → resume → the epoch loop →
-evaluation and checkpoints. A checkpoint records both configs, the epoch, the step, the loader's
-position and the dataset version; resuming from it continues the same run, and a cache of another
-version is refused unless ``allow_other_version`` is set.
+:func:`train` reads top to bottom like nanoGPT's loop: the ranks (DDP when launched by torchrun),
+the cache and, when resuming, the checkpoint's configs; :func:`setup` of the model, optimizer and
+loader; :func:`restore` of the checkpoint's state; then per epoch :func:`train_step` after
+:func:`train_step` (a :func:`log` line every ``log_every`` steps, :func:`should_stop` after each),
+then :func:`validate` when due and :func:`save` of ``last.pt``.
+
+A checkpoint records both configs, the epoch, the step, the loader's position and the dataset
+version (:mod:`.checkpoints`, whose helpers this module re-exports); resuming from it continues the
+same run. A cache of another version is refused unless ``allow_other_version`` is set; then the
+run goes on at the next epoch boundary, since the saved position is one of the other version.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import torch
-import torch.distributed as dist
+from torch import Tensor, nn
 
 import ftgn
-from ftgn.errors import CheckpointError, ConfigError, VersionMismatchError
-from ftgn.modeling.collate import collate
-from ftgn.modeling.data import ShardStream, make_loader
+from ftgn.errors import ConfigError
+from ftgn.modeling.checkpoints import (
+    CHECKPOINT_FORMAT,
+    check_dataset_version,
+    load_checkpoint,
+    model_from_checkpoint,
+    save_checkpoint,
+)
+from ftgn.modeling.collate import Batch, collate
+from ftgn.modeling.data import ShardStream, StreamLoader, make_loader
+from ftgn.modeling.distributed import (
+    DistInfo,
+    any_rank,
+    barrier,
+    device_for,
+    setup_distributed,
+    wrap_model,
+)
 from ftgn.modeling.evaluate import evaluate
 from ftgn.modeling.model import FTGN, ModelConfig, build_model
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.modeling.progress import LossWindow, Reporter, StepInfo
+from ftgn.modeling.train_config import TrainConfig, resumed_config
+from ftgn.pipeline.cache.reader import CacheSplit, open_cache
 from ftgn.pipeline.config import from_dict, to_dict
 
 
 @dataclass(frozen=True, kw_only=True)
-class TrainConfig:
-    """Optimization and loop settings (defaults: the paper's recipe)."""
-
-    epochs: int = 36
-    batch_size: int = 64
-    """Global batch (split evenly over DDP ranks)."""
-    lr: float = 1e-4
-    lr_milestones: tuple[int, ...] = (24, 30)
-    """Epochs at which the learning rate is multiplied by ``lr_gamma``."""
-    lr_gamma: float = 0.2
-    """The paper's "divide by 5"; the official code uses 0.15."""
-    seed: int = 0
-    augment: bool = True
-    """Use the cache's augmentation variants (one per epoch, cycling)."""
-    shuffle_buffer: int = 256
-    num_workers: int = 2
-    val_every: int = 2
-    """Evaluate every N epochs (and after the last)."""
-    val_max_scenes: int | None = None
-    log_every: int = 10
-    max_steps: int | None = None
-    """Stop (with a resumable checkpoint) after this many optimizer steps in total."""
-    max_minutes: float | None = None
-    """Stop (with a resumable checkpoint) after this much wall time in this invocation."""
-    threads: int | None = None
-    """torch intra-op threads (default: torch's choice)."""
-    precision: Literal["fp32", "bf16"] = "fp32"
-    """bf16: forward and loss under bf16 autocast (weights and optimizer stay fp32). Meant for
-    GPUs; on CPUs without fast bf16 kernels it can be slower than fp32."""
-
-    def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size", "val_every", "log_every"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"{name} must be >= 1", field=name)
-        if self.lr <= 0:
-            raise ConfigError("lr must be > 0", field="lr")
-        if self.precision not in ("fp32", "bf16"):
-            raise ConfigError(
-                f"precision must be fp32 or bf16, got {self.precision!r}", field="precision"
-            )
-
-    def lr_at(self, epoch: int) -> float:
-        return self.lr * self.lr_gamma ** sum(epoch >= m for m in self.lr_milestones)
-
-
-@dataclass
-class StepInfo:
-    epoch: int
-    step: int
-    losses: dict[str, float]
-    scenes_per_s: float
-    progress: float
-    """Fraction of this invocation's planned work that is done (for an ETA)."""
-
-
-@dataclass
 class TrainResult:
     run_dir: Path
     epoch: int
@@ -96,119 +62,90 @@ class TrainResult:
     history: list[dict[str, Any]] = field(default_factory=list)
 
 
-class Reporter:
-    """Hooks for progress output (the CLI draws rich bars); the defaults print nothing."""
+@dataclass(eq=False, kw_only=True)
+class Run:
+    """What one invocation trains with; ``step`` and ``history`` advance as it goes."""
 
-    def on_start(self, total_steps: int, done_steps: int) -> None: ...
-    def on_step(self, info: StepInfo) -> None: ...
-    def on_eval(self, epoch: int, metrics: dict[str, float]) -> None: ...
-    def on_checkpoint(self, path: Path) -> None: ...
-
-
-# ----------------------------------------------------------------------------- distributed
-
-
-@dataclass(frozen=True)
-class DistInfo:
-    rank: int = 0
-    world_size: int = 1
-    local_rank: int = 0
-
-    @property
-    def is_main(self) -> bool:
-        return self.rank == 0
-
-
-def setup_distributed() -> DistInfo:
-    """DDP from torchrun's environment (gloo on CPU, nccl on GPU); single process otherwise."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
-        return DistInfo()
-    if not dist.is_initialized():
-        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
-    info = DistInfo(dist.get_rank(), dist.get_world_size(), int(os.environ.get("LOCAL_RANK", 0)))
-    if torch.cuda.is_available():
-        torch.cuda.set_device(info.local_rank)
-    return info
-
-
-def any_rank(flag: bool, info: DistInfo) -> bool:
-    """True on every rank when ``flag`` is true on any (one small all-reduce when distributed)."""
-    if info.world_size <= 1:
-        return flag
-    t = torch.tensor([int(flag)], device=device_for(info))
-    dist.all_reduce(t, op=dist.ReduceOp.MAX)
-    return bool(t.item())
-
-
-def mean_over_ranks(
-    sums: dict[str, float], steps: int, info: DistInfo, device: torch.device
-) -> dict[str, float]:
-    """Per-step loss means over the last ``steps`` steps and every rank (the global batch), so
-    rank 0 logs what the whole job optimizes, not its own shard. Every rank must call it."""
-    names = list(sums)  # the same order on every rank: the loss dict's
-    t = torch.tensor([sums[k] for k in names], dtype=torch.float64, device=device)
-    if info.world_size > 1:
-        dist.all_reduce(t)
-    return {k: float(v) for k, v in zip(names, t / (steps * info.world_size), strict=True)}
-
-
-def device_for(info: DistInfo) -> torch.device:
-    return (
-        torch.device(f"cuda:{info.local_rank}")
-        if torch.cuda.is_available()
-        else torch.device("cpu")
-    )
-
-
-# ----------------------------------------------------------------------------- checkpoints
-
-
-def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    """Write atomically: a crash never leaves a half checkpoint under the final name."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Tensors and plain data only (``weights_only``): loading never executes code."""
-    try:
-        return torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise ConfigError("checkpoint not found", path=path) from None
-    except Exception as exc:
-        raise CheckpointError(
-            f"not an ftgn checkpoint ({type(exc).__name__}: {exc})", path=path
-        ) from None
-
-
-def model_from_checkpoint(ckpt: dict[str, Any]) -> FTGN:
-    model = build_model(from_dict(ModelConfig, ckpt["model_config"]))
-    model.load_state_dict(ckpt["model"])
-    return model
-
-
-# ----------------------------------------------------------------------------- the loop
+    tc: TrainConfig
+    model_config: ModelConfig
+    dist: DistInfo
+    device: torch.device
+    core: FTGN
+    """The model itself (checkpoints, validation, the loss)."""
+    model: nn.Module
+    """``core``, under DDP when distributed (the forward pass)."""
+    optimizer: torch.optim.Optimizer
+    stream: ShardStream
+    loader: StreamLoader
+    cache: CacheSplit
+    val_cache: CacheSplit | None
+    run_dir: Path
+    reporter: Reporter
+    step: int = 0
+    history: list[dict[str, Any]] = field(default_factory=list)
 
 
 def train(
-    *,
-    cache_root: str | Path,
-    split: str,
-    val_split: str | None,
-    run_dir: Path,
-    model_config: ModelConfig,
-    train_config: TrainConfig,
-    resume: Path | None = None,
-    allow_other_version: bool = False,
-    reporter: Reporter | None = None,
+    *, cache_root: str | Path, split: str, val_split: str | None, run_dir: Path,
+    model_config: ModelConfig, train_config: TrainConfig, resume: Path | None = None,
+    allow_other_version: bool = False, reporter: Reporter | None = None,
     on_step_hook: Callable[[FTGN, int], None] | None = None,
-) -> TrainResult:
-    tc = train_config
+) -> TrainResult:  # fmt: skip
     info = setup_distributed()
-    rep = (reporter or Reporter()) if info.is_main else Reporter()  # rank 0 alone reports
-    device = device_for(info)
+    cache = open_cache(cache_root, split)
+    ckpt = load_checkpoint(resume) if resume is not None else None
+    same_version = ckpt is None or check_dataset_version(
+        ckpt, cache, allow_other_version=allow_other_version
+    )
+    if ckpt is not None:  # the checkpoint's model and recipe; only the stopping rules may change
+        model_config = from_dict(ModelConfig, ckpt["model_config"])
+        train_config = resumed_config(ckpt["train_config"], train_config)
+    run = setup(info, cache, model_config, train_config, run_dir=run_dir,
+                val_cache=open_cache(cache_root, val_split) if val_split else None,
+                reporter=(reporter or Reporter()) if info.is_main else Reporter())  # fmt: skip
+    if ckpt is not None:
+        restore(run, ckpt, same_version=same_version)
+    run.model = wrap_model(run.core, info, run.device)  # after restore: DDP broadcasts rank 0's
+    write_run_config(run)
+
+    tc = run.tc
+    total = planned_steps(run)
+    run.reporter.on_start(total, run.step)
+    deadline = None if tc.max_minutes is None else time.perf_counter() + tc.max_minutes * 60
+    window, stopped = LossWindow(), False
+    run.core.train()
+    while run.stream.epoch < tc.epochs and not stopped:
+        epoch = run.stream.epoch
+        for group in run.optimizer.param_groups:
+            group["lr"] = tc.lr_at(epoch)
+        window.restart_clock()
+        for batch in run.loader:
+            window.add(train_step(run, batch), batch.batch_size)
+            if on_step_hook:
+                on_step_hook(run.core, run.step)
+            if run.step % tc.log_every == 0 or run.step == total:
+                log(run, window, epoch, total)
+            stopped = should_stop(run, deadline)
+            if stopped:
+                break
+        epoch_done = run.stream.epoch > epoch
+        if stopped or (epoch_done and ((epoch + 1) % tc.val_every == 0 or epoch + 1 == tc.epochs)):
+            validate(run, epoch)
+        save(run, "last.pt")
+        if epoch_done and epoch + 1 == tc.epochs:
+            save(run, f"epoch-{epoch:03d}.pt")
+    if info.is_main:
+        (run_dir / "history.json").write_text(json.dumps(run.history, indent=1))
+    barrier(info)
+    return TrainResult(run_dir=run_dir, epoch=run.stream.epoch, step=run.step,
+                       finished=run.stream.epoch >= tc.epochs, history=run.history)  # fmt: skip
+
+
+def setup(
+    info: DistInfo, cache: CacheSplit, model_config: ModelConfig, tc: TrainConfig, *,
+    run_dir: Path, val_cache: CacheSplit | None, reporter: Reporter,
+) -> Run:  # fmt: skip
+    """Threads and seed, then the model, its optimizer and this rank's stream and loader."""
     if tc.threads:
         torch.set_num_threads(tc.threads)
     torch.manual_seed(tc.seed)
@@ -217,158 +154,106 @@ def train(
             f"batch size {tc.batch_size} does not split over {info.world_size} ranks",
             field="batch_size",
         )
-    cache = open_cache(cache_root, split)
-    val_cache = open_cache(cache_root, val_split) if val_split else None
-
-    ckpt: dict[str, Any] | None = load_checkpoint(resume) if resume else None
-    if ckpt is not None:
-        model_config = from_dict(ModelConfig, ckpt["model_config"])
-        tc = from_dict(TrainConfig, {**ckpt["train_config"], **_overrides(tc, ckpt)})
-        if ckpt["dataset_version"] != cache.version_id and not allow_other_version:
-            raise VersionMismatchError(
-                f"checkpoint was trained on dataset version {ckpt['dataset_version'][:16]}, "
-                f"the cache is {cache.version_id[:16]}; pass --allow-other-version to continue",
-                path=cache.root,
-            )
-    model = build_model(model_config).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=tc.lr_at(0))
+    device = device_for(info)
+    core = build_model(model_config).to(device)
     stream = ShardStream(
         cache, seed=tc.seed, rank=info.rank, world_size=info.world_size, shuffle=True,
         buffer_size=tc.shuffle_buffer, augment=tc.augment and cache.num_variants > 0,
     )  # fmt: skip
-    step, history = 0, []
-    if ckpt is not None:
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        step, history = int(ckpt["step"]), list(ckpt["history"])
-        state = dict(ckpt["data_state"])
-        if state["world_size"] != info.world_size:
-            # Per-rank orders depend on the world size: continue at the next epoch boundary.
-            stream.set_epoch(int(state["epoch"]) + (1 if state["consumed"] else 0))
-        else:
-            state["rank"] = info.rank
-            stream.load_state_dict(state)
-    core = model
-    if info.world_size > 1:
-        model = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=[info.local_rank] if device.type == "cuda" else None,
-            find_unused_parameters=True,
-        )  # fmt: skip
-    per_rank = tc.batch_size // info.world_size
-    loader = make_loader(
-        stream, per_rank, tc.num_workers, collate_fn=partial(collate, config=model_config)
-    )
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if info.is_main:
-        (run_dir / "config.json").write_text(
-            json.dumps(
-                {
-                    "model": to_dict(model_config),
-                    "train": to_dict(tc),
-                    "dataset_version": cache.version_id,
-                },
-                indent=1,
-            )
-        )
-
-    steps_per_epoch = math.ceil(len(stream) / per_rank)
-    total = tc.epochs * steps_per_epoch
-    if tc.max_steps is not None:
-        total = min(total, tc.max_steps)
-    rep.on_start(total, step)
-    t_start = time.perf_counter()
-    budget_s = None if tc.max_minutes is None else tc.max_minutes * 60
-    stopped = False
-
-    def checkpoint(name: str) -> None:
-        if not info.is_main:
-            return
-        payload = {
-            "format": "ftgn-checkpoint", "ftgn_version": ftgn.__version__,
-            "model_config": to_dict(model_config), "train_config": to_dict(tc),
-            "epoch": stream.epoch, "step": step, "data_state": stream.state_dict(),
-            "dataset_version": cache.version_id, "history": history,
-            "model": core.state_dict(), "optimizer": optimizer.state_dict(),
-        }  # fmt: skip
-        path = run_dir / name
-        save_checkpoint(path, payload)
-        rep.on_checkpoint(path)
-
-    bf16 = tc.precision == "bf16"
-    model.train()
-    while stream.epoch < tc.epochs and not stopped:
-        epoch = stream.epoch
-        for group in optimizer.param_groups:
-            group["lr"] = tc.lr_at(epoch)
-        t0, seen, sums = time.perf_counter(), 0, {}
-        for batch in loader:
-            batch = batch.to(device)
-            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16):
-                out = model(batch)
-                losses = core.loss(batch, out)
-            optimizer.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            optimizer.step()
-            step += 1
-            seen += batch.batch_size
-            for k, v in losses.items():
-                sums[k] = sums.get(k, 0.0) + float(v.detach())
-            if on_step_hook:
-                on_step_hook(core, step)
-            if step % tc.log_every == 0 or step == total:
-                n_logged = step % tc.log_every or tc.log_every
-                rep.on_step(StepInfo(
-                    epoch=epoch, step=step, losses=mean_over_ranks(sums, n_logged, info, device),
-                    scenes_per_s=seen * info.world_size / (time.perf_counter() - t0),
-                    progress=step / max(total, 1),
-                ))  # fmt: skip
-                sums = {}
-            out_of_time = budget_s is not None and any_rank(
-                time.perf_counter() - t_start > budget_s, info
-            )  # every rank stops at the same step, or the others wait in all-reduce forever
-            if (tc.max_steps is not None and step >= tc.max_steps) or out_of_time:
-                stopped = True
-                break
-        epoch_done = stream.epoch > epoch
-        if (
-            epoch_done
-            and val_cache is not None
-            and info.is_main
-            and ((epoch + 1) % tc.val_every == 0 or epoch + 1 == tc.epochs or stopped)
-        ):
-            metrics = evaluate(core, val_cache, batch_size=tc.batch_size, device=str(device),
-                               max_scenes=tc.val_max_scenes)  # fmt: skip
-            history.append({"epoch": epoch, "step": step, **metrics})
-            rep.on_eval(epoch, metrics)
-        checkpoint("last.pt")
-        if epoch_done and epoch + 1 == tc.epochs:
-            checkpoint(f"epoch-{epoch:03d}.pt")
-    if (
-        stopped
-        and val_cache is not None
-        and info.is_main
-        and (not history or history[-1]["step"] != step)
-    ):
-        metrics = evaluate(core, val_cache, batch_size=tc.batch_size, device=str(device),
-                           max_scenes=tc.val_max_scenes)  # fmt: skip
-        history.append({"epoch": stream.epoch, "step": step, **metrics})
-        rep.on_eval(stream.epoch, metrics)
-        checkpoint("last.pt")
-    if info.is_main:
-        (run_dir / "history.json").write_text(json.dumps(history, indent=1))
-    if info.world_size > 1:
-        dist.barrier()
-    return TrainResult(run_dir=run_dir, epoch=stream.epoch, step=step,
-                       finished=stream.epoch >= tc.epochs, history=history)  # fmt: skip
+    loader = make_loader(stream, tc.batch_size // info.world_size, tc.num_workers,
+                         collate_fn=partial(collate, config=model_config))  # fmt: skip
+    return Run(
+        tc=tc, model_config=model_config, dist=info, device=device, core=core, model=core,
+        optimizer=torch.optim.Adam(core.parameters(), lr=tc.lr_at(0)), stream=stream,
+        loader=loader, cache=cache, val_cache=val_cache, run_dir=run_dir, reporter=reporter,
+    )  # fmt: skip
 
 
-def _overrides(tc: TrainConfig, ckpt: dict[str, Any]) -> dict[str, Any]:
-    """On resume only the stopping rules and worker count may change; the recipe may not."""
-    keep = ("max_steps", "max_minutes", "num_workers", "threads", "log_every", "epochs")
-    return {k: getattr(tc, k) for k in keep}
+def restore(run: Run, ckpt: dict[str, Any], *, same_version: bool) -> None:
+    """Weights, optimizer, step, history and the loader's position of ``ckpt``. A position saved
+    with another world size or on another dataset version cannot be resumed exactly: the run
+    goes on at the next epoch boundary instead."""
+    run.core.load_state_dict(ckpt["model"])
+    run.optimizer.load_state_dict(ckpt["optimizer"])
+    run.step, run.history = int(ckpt["step"]), list(ckpt["history"])
+    state = dict(ckpt["data_state"])
+    if state["world_size"] != run.dist.world_size or not same_version:
+        run.stream.resume_at_next_epoch(state)
+    else:
+        run.stream.load_state_dict({**state, "rank": run.dist.rank})
+
+
+def write_run_config(run: Run) -> None:
+    """``config.json``: both configs and the dataset version, readable without torch."""
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    if run.dist.is_main:
+        config = {"model": to_dict(run.model_config), "train": to_dict(run.tc),
+                  "dataset_version": run.cache.version_id}  # fmt: skip
+        (run.run_dir / "config.json").write_text(json.dumps(config, indent=1))
+
+
+def planned_steps(run: Run) -> int:
+    """Optimizer steps of the whole run (all epochs, or ``max_steps``), for progress and ETA."""
+    total = run.tc.epochs * math.ceil(len(run.stream) / run.loader.chunk)
+    return total if run.tc.max_steps is None else min(total, run.tc.max_steps)
+
+
+def train_step(run: Run, batch: Batch) -> dict[str, Tensor]:
+    """One optimizer step on this rank's part of the global batch; the loss terms."""
+    batch = batch.to(run.device)
+    with torch.autocast(run.device.type, dtype=torch.bfloat16, enabled=run.tc.precision == "bf16"):
+        losses = run.core.loss(batch, run.model(batch))
+    run.optimizer.zero_grad(set_to_none=True)
+    losses["total"].backward()  # type: ignore[no-untyped-call]
+    run.optimizer.step()
+    run.step += 1
+    return losses
+
+
+def log(run: Run, window: LossWindow, epoch: int, total: int) -> None:
+    """One log line of the window's losses, all-reduced: every rank calls it at the same step."""
+    losses, rate = window.flush(run.dist, run.device)
+    run.reporter.on_step(StepInfo(epoch=epoch, step=run.step, losses=losses, scenes_per_s=rate,
+                                  progress=run.step / max(total, 1)))  # fmt: skip
+
+
+def should_stop(run: Run, deadline: float | None) -> bool:
+    """``max_steps`` reached or the time budget spent, decided alike on every rank (or the others
+    would wait in an all-reduce forever)."""
+    out_of_time = deadline is not None and any_rank(time.perf_counter() > deadline, run.dist)
+    return out_of_time or (run.tc.max_steps is not None and run.step >= run.tc.max_steps)
+
+
+def validate(run: Run, epoch: int) -> None:
+    """Metrics of the validation split after ``epoch`` (rank 0), added to the history once per
+    step."""
+    if run.val_cache is None or not run.dist.is_main:
+        return
+    if run.history and run.history[-1]["step"] == run.step:
+        return
+    metrics = evaluate(run.core, run.val_cache, batch_size=run.tc.batch_size,
+                       device=str(run.device), max_scenes=run.tc.val_max_scenes)  # fmt: skip
+    run.history.append({"epoch": epoch, "step": run.step, **metrics})
+    run.reporter.on_eval(epoch, metrics)
+
+
+def save(run: Run, name: str) -> None:
+    """``run_dir/name``: a checkpoint that describes itself (rank 0 writes it)."""
+    if not run.dist.is_main:
+        return
+    payload = {
+        "format": CHECKPOINT_FORMAT, "ftgn_version": ftgn.__version__,
+        "model_config": to_dict(run.model_config), "train_config": to_dict(run.tc),
+        "epoch": run.stream.epoch, "step": run.step, "data_state": run.stream.state_dict(),
+        "dataset_version": run.cache.version_id, "history": run.history,
+        "model": run.core.state_dict(), "optimizer": run.optimizer.state_dict(),
+    }  # fmt: skip
+    path = run.run_dir / name
+    save_checkpoint(path, payload)
+    run.reporter.on_checkpoint(path)
 
 
 __all__ = [
-    "DistInfo", "Reporter", "StepInfo", "TrainConfig", "TrainResult", "load_checkpoint",
-    "model_from_checkpoint", "save_checkpoint", "setup_distributed", "train",
+    "Reporter", "Run", "StepInfo", "TrainConfig", "TrainResult", "load_checkpoint",
+    "model_from_checkpoint", "save_checkpoint", "train",
 ]  # fmt: skip

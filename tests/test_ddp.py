@@ -46,6 +46,7 @@ lr-sized steps of either sign (about 13% of the weights of this tiny model)."""
 DRIVER = """
 import json, os, sys
 from pathlib import Path
+import torch.distributed as dist
 import ftgn.modeling.train as tr
 
 cache, run, tc, model = Path(sys.argv[1]), Path(sys.argv[2]), json.loads(sys.argv[3]), json.loads(sys.argv[4])
@@ -67,7 +68,7 @@ result = tr.train(cache_root=cache, split="train", val_split=None, run_dir=run,
                   train_config=tr.from_dict(tr.TrainConfig, tc), reporter=LossLog())
 (run / f"batches-{os.environ['RANK']}.json").write_text(json.dumps(batches))
 (run / f"losses-{os.environ['RANK']}.json").write_text(json.dumps(LossLog.logged))
-tr.dist.destroy_process_group()
+dist.destroy_process_group()
 """
 
 

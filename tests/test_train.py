@@ -15,8 +15,10 @@ from typer.testing import CliRunner
 from ftgn.cli.ftgn import app
 from ftgn.errors import ConfigError, VersionMismatchError
 from ftgn.modeling.model import ModelConfig
+from ftgn.modeling.progress import Reporter, StepInfo
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
 from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 SMALL = ModelConfig(hidden=32)
@@ -67,6 +69,41 @@ def test_refuses_other_dataset_version(cache_root, tmp_path, tiny_root) -> None:
     with pytest.raises(VersionMismatchError, match="allow-other-version"):
         train(cache_root=other, split="train", val_split=None, run_dir=tmp_path / "run",
               model_config=SMALL, train_config=TC, resume=tmp_path / "run" / "last.pt")  # fmt: skip
+    # Allowed: the weights go on, the data at the next epoch boundary (the saved position is one
+    # of the other version's epoch order).
+    result = train(cache_root=other, split="train", val_split=None, run_dir=tmp_path / "run",
+                   model_config=SMALL, train_config=TC, resume=tmp_path / "run" / "last.pt",
+                   allow_other_version=True)  # fmt: skip
+    other_steps = -(-len(open_cache(other, "train")) // TC.batch_size)
+    assert result.finished and result.epoch == 2 and result.step == 1 + other_steps
+    ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
+    assert ckpt["dataset_version"] == open_cache(other, "train").version_id
+
+
+def test_log_lines_are_means_of_their_steps(cache_root, tmp_path) -> None:
+    """Each log line is the mean of the steps since the previous one, also across epoch ends."""
+
+    class Logged(Reporter):
+        def __init__(self) -> None:
+            self.lines: list[StepInfo] = []
+
+        def on_step(self, info: StepInfo) -> None:
+            self.lines.append(info)
+
+    every, each = Logged(), Logged()
+    _train(cache_root, tmp_path / "a", tc=TrainConfig(**{**TC.__dict__, "val_every": 9}),
+           reporter=each)  # fmt: skip
+    _train(cache_root, tmp_path / "b", reporter=every,
+           tc=TrainConfig(**{**TC.__dict__, "val_every": 9, "log_every": 3}))  # fmt: skip
+    steps = [line.losses["total"] for line in each.lines]
+    assert [line.step for line in each.lines] == list(range(1, len(steps) + 1))
+    assert len(steps) % 3 and len(steps) // 2 % 3  # the last line and an epoch end are partial
+    ends = [line.step for line in every.lines]
+    assert ends == [*range(3, len(steps) + 1, 3), len(steps)]
+    for start, line in zip([0, *ends], every.lines, strict=False):
+        want = sum(steps[start : line.step]) / (line.step - start)
+        assert line.losses["total"] == pytest.approx(want, rel=1e-6)
+        assert line.scenes_per_s > 0
 
 
 def test_bf16_autocast_trains_fp32_weights(cache_root, tmp_path) -> None:

@@ -50,7 +50,7 @@ class StreamLoader(DataLoader):  # type: ignore[type-arg]
         self.chunk = batch_size
         self._chunks = chunks
 
-    def __iter__(self) -> Iterator[Any]:
+    def __iter__(self) -> Iterator[Any]:  # type: ignore[override]
         stream = self.stream
         epoch = stream.epoch
         self._chunks.start[0], self._chunks.start[1] = epoch, stream.consumed

@@ -52,5 +52,6 @@ class ModelOutput:
         c, s = np.cos(rot), np.sin(rot)
         r = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (B, 2, 2) R(alpha)
         origin = batch.origin_city_xy.cpu().numpy()
-        city: npt.NDArray[np.float64] = np.einsum("bktj,bji->bkti", xy, r)
-        return city + origin[:, None, None, :]
+        rotated = np.einsum("bktj,bji->bkti", xy, r)
+        city: npt.NDArray[np.float64] = rotated + origin[:, None, None, :]
+        return city

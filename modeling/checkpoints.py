@@ -1,0 +1,80 @@
+"""Checkpoints that describe themselves, and the one rule for using one with a cache.
+
+A checkpoint (written by :mod:`.train`) is a dict of tensors and plain data: ``format``,
+``ftgn_version``, ``model_config`` and ``train_config`` (as dicts), ``epoch``, ``step``,
+``data_state`` (the loader's position), ``dataset_version`` (the cache's version id), ``history``
+(validation metrics), ``model`` and ``optimizer`` (state dicts).
+
+Dataset versions: a checkpoint is used with a cache of the version it was trained on. Every
+command that pairs the two (train's resume, eval, predict, render) asks
+:func:`check_dataset_version`, which refuses another version unless ``allow_other_version``
+(``--allow-other-version``) is set.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from ftgn.errors import CheckpointError, ConfigError, VersionMismatchError
+from ftgn.modeling.model import FTGN, ModelConfig, build_model
+from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.config import from_dict
+
+CHECKPOINT_FORMAT = "ftgn-checkpoint"
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """Write atomically: a crash never leaves a half checkpoint under the final name."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """Tensors and plain data only (``weights_only``): loading never executes code."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise ConfigError("checkpoint not found", path=path) from None
+    except Exception as exc:
+        raise CheckpointError(
+            f"not an ftgn checkpoint ({type(exc).__name__}: {exc})", path=path
+        ) from None
+    if not isinstance(ckpt, dict):
+        raise CheckpointError(f"not an ftgn checkpoint (a {type(ckpt).__name__})", path=path)
+    return ckpt
+
+
+def checkpoint_field(ckpt: dict[str, Any], key: str) -> Any:
+    """``ckpt[key]``, or a :class:`CheckpointError` that names what is missing."""
+    if key not in ckpt:
+        raise CheckpointError(f"not an ftgn checkpoint: it has no {key!r}")
+    return ckpt[key]
+
+
+def model_from_checkpoint(ckpt: dict[str, Any]) -> FTGN:
+    """The model of ``ckpt``: built from its config, holding its weights (CPU, training mode)."""
+    model = build_model(from_dict(ModelConfig, checkpoint_field(ckpt, "model_config")))
+    model.load_state_dict(checkpoint_field(ckpt, "model"))
+    return model
+
+
+def check_dataset_version(
+    ckpt: dict[str, Any], cache: CacheSplit, *, allow_other_version: bool
+) -> bool:
+    """True when ``cache`` is the version ``ckpt`` was trained on; False when it is another and
+    ``allow_other_version`` is set; otherwise a :class:`VersionMismatchError`."""
+    trained_on = str(checkpoint_field(ckpt, "dataset_version"))
+    if trained_on == cache.version_id:
+        return True
+    if allow_other_version:
+        return False
+    raise VersionMismatchError(
+        f"checkpoint was trained on dataset version {trained_on[:16]}, the cache is "
+        f"{cache.version_id[:16]}; pass --allow-other-version to use it anyway",
+        path=cache.root,
+    )

@@ -1,0 +1,65 @@
+"""The training recipe: one frozen record, built once in the CLI, saved in every checkpoint."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from ftgn.errors import ConfigError
+from ftgn.pipeline.config import from_dict
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainConfig:
+    """Optimization and loop settings (defaults: the paper's recipe)."""
+
+    epochs: int = 36
+    batch_size: int = 64
+    """Global batch (split evenly over DDP ranks)."""
+    lr: float = 1e-4
+    lr_milestones: tuple[int, ...] = (24, 30)
+    """Epochs at which the learning rate is multiplied by ``lr_gamma``."""
+    lr_gamma: float = 0.2
+    """The paper's "divide by 5"; the official code uses 0.15."""
+    seed: int = 0
+    augment: bool = True
+    """Use the cache's augmentation variants (one per epoch, cycling)."""
+    shuffle_buffer: int = 256
+    num_workers: int = 2
+    val_every: int = 2
+    """Evaluate every N epochs (and after the last)."""
+    val_max_scenes: int | None = None
+    log_every: int = 10
+    max_steps: int | None = None
+    """Stop (with a resumable checkpoint) after this many optimizer steps in total."""
+    max_minutes: float | None = None
+    """Stop (with a resumable checkpoint) after this much wall time in this invocation."""
+    threads: int | None = None
+    """torch intra-op threads (default: torch's choice)."""
+    precision: Literal["fp32", "bf16"] = "fp32"
+    """bf16: forward and loss under bf16 autocast (weights and optimizer stay fp32). Meant for
+    GPUs; on CPUs without fast bf16 kernels it can be slower than fp32."""
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "val_every", "log_every"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"{name} must be >= 1", field=name)
+        if self.lr <= 0:
+            raise ConfigError("lr must be > 0", field="lr")
+        if self.precision not in ("fp32", "bf16"):
+            raise ConfigError(
+                f"precision must be fp32 or bf16, got {self.precision!r}", field="precision"
+            )
+
+    def lr_at(self, epoch: int) -> float:
+        return self.lr * self.lr_gamma ** sum(epoch >= m for m in self.lr_milestones)
+
+
+RESUME_MAY_CHANGE = ("max_steps", "max_minutes", "num_workers", "threads", "log_every", "epochs")
+"""On resume only the stopping rules, the epoch count and the worker count may change; the recipe
+is the checkpoint's."""
+
+
+def resumed_config(saved: dict[str, Any], given: TrainConfig) -> TrainConfig:
+    """The checkpoint's recipe ``saved`` with ``given``'s :data:`RESUME_MAY_CHANGE` fields."""
+    return from_dict(TrainConfig, {**saved, **{k: getattr(given, k) for k in RESUME_MAY_CHANGE}})
