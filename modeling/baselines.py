@@ -15,10 +15,13 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from ftgn.modeling.metrics import ARGOVERSE_K
+from ftgn.pipeline.config import AV1_FUTURE_STEPS, FRAME_RATE_HZ
+
 F64 = npt.NDArray[np.float64]
 
-DEFAULT_DT_S = 0.1
-"""Argoverse sampling period (10 Hz)."""
+DEFAULT_DT_S = 1.0 / FRAME_RATE_HZ
+"""Argoverse sampling period (10 Hz): 0.1 s."""
 DEFAULT_WINDOW = 10
 """Steps averaged for the velocity: the last 1 s at 10 Hz."""
 
@@ -42,7 +45,7 @@ def _check(future_steps: int, dt_s: float, window: int) -> None:
 
 def constant_velocity(
     agent_xy_obs: npt.ArrayLike,
-    future_steps: int = 30,
+    future_steps: int = AV1_FUTURE_STEPS,
     dt_s: float = DEFAULT_DT_S,
     window: int = DEFAULT_WINDOW,
     obs_time_s: npt.ArrayLike | None = None,
@@ -57,12 +60,13 @@ def constant_velocity(
         raise ValueError(f"agent_xy_obs must be (T_obs >= 1, 2), got {xy.shape}")
     if obs_time_s is not None and np.shape(obs_time_s) != (xy.shape[0],):
         raise ValueError(f"obs_time_s must be ({xy.shape[0]},), got {np.shape(obs_time_s)}")
-    return constant_velocity_batch(xy[None], future_steps, dt_s, window, obs_time_s)[0]
+    one: F64 = constant_velocity_batch(xy[None], future_steps, dt_s, window, obs_time_s)[0]
+    return one
 
 
 def constant_velocity_batch(
     agent_xy_obs: npt.ArrayLike,
-    future_steps: int = 30,
+    future_steps: int = AV1_FUTURE_STEPS,
     dt_s: float = DEFAULT_DT_S,
     window: int = DEFAULT_WINDOW,
     obs_time_s: npt.ArrayLike | None = None,
@@ -92,7 +96,7 @@ def constant_velocity_batch(
     return xy[:, -1, None, :] + steps[None, :, None] * vel[:, None, :]
 
 
-def replicate_k(traj: npt.ArrayLike, k: int = 6) -> tuple[F64, F64]:
+def replicate_k(traj: npt.ArrayLike, k: int = ARGOVERSE_K) -> tuple[F64, F64]:
     """K-copy form for K-mode evaluation/export: ((K, T, 2) identical copies, (K,) all 1/K).
 
     The metrics then pick copy 0 (first minimum on an exact tie) with p~ = 1/K, so minADE/minFDE/MR
@@ -106,7 +110,7 @@ def replicate_k(traj: npt.ArrayLike, k: int = 6) -> tuple[F64, F64]:
 
 def constant_velocity_for_scene(
     record: AgentTrackSource,
-    future_steps: int = 30,
+    future_steps: int = AV1_FUTURE_STEPS,
     dt_s: float = DEFAULT_DT_S,
     window: int = DEFAULT_WINDOW,
     k: int = 1,

@@ -13,11 +13,13 @@ from functools import partial
 import numpy as np
 import torch
 
+from ftgn.errors import ConfigError
 from ftgn.modeling.baselines import constant_velocity_batch
 from ftgn.modeling.collate import Batch, collate
-from ftgn.modeling.data import ShardStream, make_loader
+from ftgn.modeling.data import ShardStream, StreamLoader, make_loader
 from ftgn.modeling.metrics import MetricAccumulator, batch_metrics
 from ftgn.modeling.model import FTGN, ModelConfig
+from ftgn.modeling.steps import scene_steps
 from ftgn.pipeline.cache.reader import CacheSplit
 from ftgn.pipeline.records import scene_to_city
 
@@ -43,8 +45,10 @@ def city_ground_truth(batch: Batch) -> np.ndarray:
     return np.stack([scene_to_city(fut[b], origin[b], float(rot[b])) for b in range(fut.shape[0])])
 
 
-def eval_loader(cache: CacheSplit, config: ModelConfig, *, batch_size: int, num_workers: int = 0):  # type: ignore[no-untyped-def]
-    """Every scene once, in cache order, unaugmented."""
+def eval_loader(
+    cache: CacheSplit, config: ModelConfig, *, batch_size: int, num_workers: int = 0
+) -> StreamLoader:
+    """Every scene once, in cache order, unaugmented, as collated batches."""
     stream = ShardStream(cache, seed=0, shuffle=False, augment=False)
     return make_loader(stream, batch_size, num_workers, collate_fn=partial(collate, config=config))
 
@@ -88,7 +92,9 @@ def evaluate(
     for p in predict(model, cache, batch_size=batch_size, num_workers=num_workers,
                      max_scenes=max_scenes, device=device):  # fmt: skip
         if p.ground_truth is None:
-            raise ValueError(f"split {cache.split!r} has no ground truth to evaluate against")
+            raise ConfigError(
+                f"split {cache.split!r} has no ground truth to evaluate against", field="split"
+            )
         acc.update(
             batch_metrics(p.trajectories, p.ground_truth, p.probabilities,
                           max_guesses=cfg.num_modes, horizon=cfg.future_steps)
@@ -99,18 +105,20 @@ def evaluate(
 
 
 def constant_velocity_metrics(
-    cache: CacheSplit, *, future_steps: int = 30, max_scenes: int | None = None
+    cache: CacheSplit, *, max_scenes: int | None = None
 ) -> dict[str, float]:
-    """The constant-velocity baseline (K = 1) on the same scenes, in the city frame."""
+    """The constant-velocity baseline (K = 1) on the same scenes, in the city frame, at the
+    split's own horizon and frame rate (:func:`~ftgn.modeling.steps.scene_steps`)."""
+    steps = scene_steps(cache)
     acc = MetricAccumulator()
     n = len(cache) if max_scenes is None else min(max_scenes, len(cache))
     for lo in range(0, n, 256):
         scenes = [cache.scene(i) for i in range(lo, min(lo + 256, n))]
         obs = np.stack([s.agent_points(0).astype(np.float64) for s in scenes])
         times = np.stack([s.obs_time_s.astype(np.float64) for s in scenes])
-        pred = constant_velocity_batch(obs, future_steps, obs_time_s=times)
+        pred = constant_velocity_batch(obs, steps.future_steps, steps.dt_s, obs_time_s=times)
         city_pred = np.stack([s.to_city(p) for s, p in zip(scenes, pred, strict=True)])
         city_gt = np.stack([s.to_city(s.future_xy) for s in scenes])
         acc.update(batch_metrics(city_pred[:, None], city_gt, None, max_guesses=1,
-                                 horizon=future_steps))  # fmt: skip
+                                 horizon=steps.future_steps))  # fmt: skip
     return acc.compute()

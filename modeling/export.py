@@ -31,10 +31,13 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
+from ftgn.pipeline.config import AV1_FUTURE_STEPS
+
 F64 = npt.NDArray[np.float64]
 
 DATASET_NAME = "argoverse_forecasting"
-FUTURE_FRAMES = 30
+FUTURE_FRAMES = AV1_FUTURE_STEPS
+"""Rows per trajectory: the competition is Argoverse 1's (3 s at 10 Hz)."""
 _MAX_EXACT_ID = 2**53
 
 

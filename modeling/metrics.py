@@ -31,8 +31,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ftgn.pipeline.config import AV1_FUTURE_STEPS
+
 F64 = npt.NDArray[np.float64]
 
+ARGOVERSE_K = 6
+"""Trajectories the Argoverse leaderboard scores per scene (``max_guesses``)."""
+MISS_THRESHOLD_M = 2.0
+"""A forecast misses when its final point is farther than this from the ground truth's."""
 LOW_PROB_THRESHOLD = 0.05
 """Probabilities below this are clipped in the p-metrics (argoverse-api's constant)."""
 
@@ -50,9 +56,12 @@ def _to_f64(x: Any) -> F64:
 
 def _left_sum(x: F64, axis: int) -> F64:
     """Strict left-to-right sum along ``axis`` (np.sum is pairwise, argoverse-api's is not)."""
-    if x.shape[axis] == 0:
-        return np.sum(x, axis=axis)
-    return np.take(np.cumsum(x, axis=axis), -1, axis=axis)
+    total: F64 = (
+        np.sum(x, axis=axis)
+        if x.shape[axis] == 0
+        else np.take(np.cumsum(x, axis=axis), -1, axis=axis)
+    )
+    return total
 
 
 def batch_metrics(
@@ -60,9 +69,9 @@ def batch_metrics(
     gt: Any,
     probs: Any | None = None,
     *,
-    max_guesses: int = 6,
-    horizon: int = 30,
-    miss_threshold_m: float = 2.0,
+    max_guesses: int = ARGOVERSE_K,
+    horizon: int = AV1_FUTURE_STEPS,
+    miss_threshold_m: float = MISS_THRESHOLD_M,
 ) -> dict[str, F64]:
     """Per-scene metrics for a batch, vectorized; the same numbers as :func:`forecasting_metrics`.
 
@@ -140,9 +149,9 @@ def forecasting_metrics(
     ground_truth: Mapping[Any, Any],
     probabilities: Mapping[Any, Any] | None = None,
     *,
-    max_guesses: int = 6,
-    horizon: int = 30,
-    miss_threshold_m: float = 2.0,
+    max_guesses: int = ARGOVERSE_K,
+    horizon: int = AV1_FUTURE_STEPS,
+    miss_threshold_m: float = MISS_THRESHOLD_M,
 ) -> dict[str, float]:
     """Mean metrics over the scenes of ``ground_truth``, like argoverse-api's
     ``get_displacement_errors_and_miss_rate``.

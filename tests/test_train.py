@@ -13,9 +13,11 @@ import torch
 from typer.testing import CliRunner
 
 from ftgn.cli.ftgn import app
+from ftgn.cli.ftgn.configs import build_configs, replace
 from ftgn.errors import ConfigError, VersionMismatchError
-from ftgn.modeling.model import ModelConfig
+from ftgn.modeling.model import TABLE1_ROWS, ModelConfig
 from ftgn.modeling.progress import Reporter, StepInfo
+from ftgn.modeling.steps import SceneSteps
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import open_cache
@@ -30,6 +32,14 @@ def cache_root(synth_raw, tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("cache")
     build_cache(synth_raw, synth_raw / "map_files", root,
                 config=CacheConfig(scenes_per_shard=8, augment=AugmentConfig(variants=2)))  # fmt: skip
+    return root
+
+
+@pytest.fixture(scope="module")
+def other_version(tiny_root, tmp_path_factory) -> Path:
+    """A cache of another dataset version (the tiny fixture's scenes)."""
+    root = tmp_path_factory.mktemp("other")
+    build_cache(tiny_root, tiny_root / "map_files", root, config=CacheConfig())
     return root
 
 
@@ -62,10 +72,9 @@ def test_resume_continues_the_same_run(cache_root, tmp_path) -> None:
         assert torch.allclose(a[k], b[k], atol=1e-6), k
 
 
-def test_refuses_other_dataset_version(cache_root, tmp_path, tiny_root) -> None:
+def test_refuses_other_dataset_version(cache_root, tmp_path, other_version) -> None:
     _train(cache_root, tmp_path / "run", tc=TrainConfig(**{**TC.__dict__, "max_steps": 1}))
-    other = tmp_path / "other"
-    build_cache(tiny_root, tiny_root / "map_files", other, config=CacheConfig())
+    other = other_version
     with pytest.raises(VersionMismatchError, match="allow-other-version"):
         train(cache_root=other, split="train", val_split=None, run_dir=tmp_path / "run",
               model_config=SMALL, train_config=TC, resume=tmp_path / "run" / "last.pt")  # fmt: skip
@@ -78,6 +87,46 @@ def test_refuses_other_dataset_version(cache_root, tmp_path, tiny_root) -> None:
     assert result.finished and result.epoch == 2 and result.step == 1 + other_steps
     ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
     assert ckpt["dataset_version"] == open_cache(other, "train").version_id
+
+
+@pytest.fixture(scope="module")
+def one_step(cache_root, tmp_path_factory) -> Path:
+    """The checkpoint of a one-step run (read only)."""
+    run = tmp_path_factory.mktemp("one_step")
+    _train(cache_root, run, tc=TrainConfig(**{**TC.__dict__, "max_steps": 1, "val_every": 9}))
+    return run / "last.pt"
+
+
+@pytest.mark.parametrize(
+    "command",
+    [["eval", "--split", "train"], ["predict", "--split", "test", "--out", "{tmp}/p.h5"],
+     ["render", "--split", "train", "--scene", "0", "--out", "{tmp}/p.png"],
+     ["info", "--split", "train", "--scenes", "2"]],
+    ids=["eval", "predict", "render", "info"],
+)  # fmt: skip
+def test_commands_refuse_another_version_alike(
+    one_step: Path, other_version: Path, tmp_path: Path, command: list[str]
+) -> None:
+    """One check, one flag: every command that pairs a checkpoint with a cache."""
+    args = [command[0], "--checkpoint", str(one_step), "--cache", str(other_version),
+            *(a.format(tmp=tmp_path) for a in command[1:])]  # fmt: skip
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 1 and "pass --allow-other-version to use it anyway" in res.output
+    res = CliRunner().invoke(app, [*args, "--allow-other-version"])
+    assert res.exit_code == 0, res.output
+
+
+def test_model_steps_come_from_the_cache_unless_the_file_sets_them(tmp_path: Path) -> None:
+    av2 = SceneSteps(obs_steps=50, future_steps=60)
+    model, _ = build_configs(None, row=7, steps=av2)
+    assert (model.obs_steps, model.future_steps) == (50, 60) and model == replace(
+        TABLE1_ROWS[7], obs_steps=50, future_steps=60
+    )
+    path = tmp_path / "c.json"
+    path.write_text(json.dumps({"model": {"future_steps": 30}}))
+    model, _ = build_configs(path, steps=av2)
+    assert (model.obs_steps, model.future_steps) == (50, 30)
+    assert build_configs(None)[0] == ModelConfig()
 
 
 def test_log_lines_are_means_of_their_steps(cache_root, tmp_path) -> None:
@@ -138,6 +187,9 @@ def test_cli_train_eval_predict_render(cache_root, tmp_path) -> None:
     )
     assert res.exit_code == 0, res.output
     scores = json.loads(res.stdout)
+    res = runner.invoke(app, ["eval", "--checkpoint", str(run / "last.pt"), "--cache", str(cache_root),
+                              "--split", "test"])  # fmt: skip
+    assert res.exit_code == 2 and "split 'test' has no ground truth" in res.output
     assert set(scores) == {"FTGN", "constant velocity (K=1)"}
     assert {"minADE", "minFDE", "MR", "brier-minFDE"} <= set(scores["FTGN"])
     out = tmp_path / "preds.h5"
@@ -152,6 +204,9 @@ def test_cli_train_eval_predict_render(cache_root, tmp_path) -> None:
                               "--scene", "0", "--out", str(png)])  # fmt: skip
     assert res.exit_code == 0, res.output
     assert png.stat().st_size > 10_000
+    res = runner.invoke(app, ["render", "--checkpoint", str(run / "last.pt"), "--cache", str(cache_root),
+                              "--scene", "no-such-scene", "--out", str(png)])  # fmt: skip
+    assert res.exit_code == 2 and "no scene with id 'no-such-scene'" in res.output
     res = runner.invoke(app, ["info", "--checkpoint", str(run / "last.pt"), "--cache", str(cache_root),
                               "--scenes", "4"])  # fmt: skip
     assert res.exit_code == 0, res.output

@@ -11,9 +11,10 @@ from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.configs import build_configs, replace
-from ftgn.cli.ftgn.train import RichReporter
+from ftgn.cli.ftgn.shared import SHOWN, RichReporter, metric_cells, open_trained
 from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
-from ftgn.modeling.train import load_checkpoint, model_from_checkpoint, train
+from ftgn.modeling.steps import scene_steps
+from ftgn.modeling.train import train
 from ftgn.pipeline.cache.reader import open_cache
 
 PAPER_TABLE1 = {
@@ -23,8 +24,7 @@ PAPER_TABLE1 = {
     7: ("+Goal Loss (full)", 0.73, 1.08, 0.10, 1.68),
 }  # fmt: skip
 """Table 1 of the paper (Argoverse 1 validation, K = 6): row → (components, minADE, minFDE,
-MR, brier-minFDE)."""
-KEYS = ("minADE", "minFDE", "MR", "brier-minFDE")
+MR, brier-minFDE), the columns of :data:`~ftgn.cli.ftgn.shared.SHOWN`."""
 
 
 @cli_errors
@@ -49,14 +49,11 @@ def ablate(
     wanted = [int(r) for r in rows.split(",") if r.strip()]
     val = open_cache(cache, "val")
     results: dict[str, dict[str, float]] = {
-        "constant velocity": constant_velocity_metrics(  # at the cache's horizon (AV2: 60)
-            val,
-            future_steps=int(val.manifest["config"]["scene"]["future_steps"]),
-            max_scenes=val_max_scenes,
-        )
+        "constant velocity": constant_velocity_metrics(val, max_scenes=val_max_scenes)
     }
+    steps = scene_steps(open_cache(cache, "train"))
     for row in wanted:
-        model_cfg, train_cfg = build_configs(config, row=row, model={"hidden": hidden})
+        model_cfg, train_cfg = build_configs(config, row=row, steps=steps, model={"hidden": hidden})
         train_cfg = replace(train_cfg, epochs=epochs, max_minutes=max_minutes, max_steps=max_steps,
                             batch_size=batch_size, num_workers=workers, val_every=10**6)  # fmt: skip
         run = out / f"row-{row}"
@@ -67,37 +64,23 @@ def ablate(
                   model_config=model_cfg, train_config=train_cfg, reporter=reporter)  # fmt: skip
         finally:
             reporter.stop()
-        model = model_from_checkpoint(load_checkpoint(run / "last.pt"))
-        results[f"row {row}"] = evaluate(model, val, max_scenes=val_max_scenes)
+        trained = open_trained(run / "last.pt", cache, "val", allow_other_version=False)
+        results[f"row {row}"] = evaluate(trained.model, trained.data, max_scenes=val_max_scenes)
         (out / "ablation.json").write_text(json.dumps(results, indent=1))
     table = Table(
         title=f"Table 1 on {cache} (val, {min(len(val), val_max_scenes or len(val))} scenes) | paper (Argoverse 1 val)"
     )
-    table.add_column("row")
-    table.add_column("components")
-    for k in KEYS:
+    for name in ("row", "components"):
+        table.add_column(name)
+    for k in SHOWN:
         table.add_column(k, justify="right")
-    for k in KEYS:
+    for k in SHOWN:
         table.add_column(f"paper {k}", justify="right", style="dim")
-    table.add_row(
-        "CV",
-        "constant velocity",
-        *(
-            f"{results['constant velocity'][k]:.3f}"
-            for k in KEYS
-            if k in results["constant velocity"]
-        ),
-        "—",
-        "—",
-        "",
-        "",
-        "",
-    )
+    table.add_row("CV", "constant velocity", *metric_cells(results["constant velocity"]),
+                  *["—", "", "", ""])  # fmt: skip
     for row in wanted:
-        m = results[f"row {row}"]
-        paper = PAPER_TABLE1[row]
-        table.add_row(
-            str(row), paper[0], *(f"{m[k]:.3f}" for k in KEYS), *(f"{v:.2f}" for v in paper[1:])
-        )
+        components, *paper = PAPER_TABLE1[row]
+        table.add_row(str(row), components, *metric_cells(results[f"row {row}"]),
+                      *(f"{v:.2f}" for v in paper))  # fmt: skip
     console.print(table)
     console.print(f"saved to {out / 'ablation.json'}")

@@ -9,11 +9,8 @@ from typing import Annotated
 import typer
 
 from ftgn.cli.common import cli_errors, console
-from ftgn.cli.ftgn.train import metrics_table
-from ftgn.errors import VersionMismatchError
+from ftgn.cli.ftgn.shared import AllowOtherVersion, metrics_table, open_trained
 from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
-from ftgn.modeling.train import load_checkpoint, model_from_checkpoint
-from ftgn.pipeline.cache.reader import open_cache
 
 
 @cli_errors
@@ -27,28 +24,15 @@ def eval_command(
     json_out: Annotated[
         bool, typer.Option("--json", help="Print JSON instead of a table.")
     ] = False,
-    allow_other_version: Annotated[
-        bool, typer.Option(help="Evaluate on a cache of another version.")
-    ] = False,
+    allow_other_version: AllowOtherVersion = False,
 ) -> None:
     """Score a checkpoint with minADE/minFDE/MR/brier-minFDE (K = 6, 2 m)."""
-    ckpt = load_checkpoint(checkpoint)
-    data = open_cache(cache, split)
-    if ckpt["dataset_version"] != data.version_id and not allow_other_version:
-        raise VersionMismatchError(
-            f"checkpoint was trained on version {ckpt['dataset_version'][:16]}, cache is "
-            f"{data.version_id[:16]}; pass --allow-other-version to evaluate anyway",
-            path=data.root,
-        )
-    model = model_from_checkpoint(ckpt)
-    rows = {"FTGN": evaluate(model, data, batch_size=batch_size, max_scenes=max_scenes)}
+    run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
+    rows = {"FTGN": evaluate(run.model, run.data, batch_size=batch_size, max_scenes=max_scenes)}
     if baseline:
-        rows["constant velocity (K=1)"] = constant_velocity_metrics(
-            data, future_steps=model.config.future_steps, max_scenes=max_scenes
-        )
+        rows["constant velocity (K=1)"] = constant_velocity_metrics(run.data, max_scenes=max_scenes)
     if json_out:
         typer.echo(json.dumps(rows, indent=1))
     else:
-        console.print(
-            metrics_table(f"{split}: {min(len(data), max_scenes or len(data))} scenes", rows)
-        )
+        scenes = min(len(run.data), max_scenes or len(run.data))
+        console.print(metrics_table(f"{split}: {scenes} scenes", rows))

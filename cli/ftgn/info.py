@@ -10,12 +10,13 @@ from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.configs import build_configs
+from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
 from ftgn.errors import ConfigError
+from ftgn.modeling.checkpoints import load_checkpoint, model_from_checkpoint
 from ftgn.modeling.diagnostics import node_spread
 from ftgn.modeling.evaluate import eval_loader
 from ftgn.modeling.model import FTGN, TABLE1_ROWS, build_model, count_parameters
-from ftgn.modeling.train import load_checkpoint, model_from_checkpoint
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.reader import CacheSplit
 
 SPEC_TOTAL = 1_859_587
 """FTGN_SPEC §6.1: the official full model (endpoint_source = both, H = 128)."""
@@ -34,17 +35,20 @@ def info(
     ] = None,
     split: Annotated[str, typer.Option(help="Split for --cache.")] = "val",
     scenes: Annotated[int, typer.Option(help="Scenes (one batch) for the node spread.")] = 64,
+    allow_other_version: AllowOtherVersion = False,
 ) -> None:
     """Print the parameter count per module and per Table 1 row; with a checkpoint and a cache,
     how distinct the temporal graph keeps a scene's nodes at every step."""
     if cache is not None and checkpoint is None:
         raise ConfigError("--cache needs --checkpoint", field="cache")
-    if checkpoint is not None:
+    data: CacheSplit | None = None
+    if checkpoint is not None and cache is not None:
+        run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
+        model, data = run.model, run.data
+    elif checkpoint is not None:
         model = model_from_checkpoint(load_checkpoint(checkpoint))
-        model_cfg = model.config
     else:
-        model_cfg, _ = build_configs(config, row=row)
-        model = build_model(model_cfg)
+        model = build_model(build_configs(config, row=row)[0])
     table = Table(title="FTGN parameters")
     table.add_column("module")
     table.add_column("parameters", justify="right")
@@ -66,13 +70,13 @@ def info(
         ]
         rows.add_row(str(r), *flags, f"{count_parameters(build_model(cfg)):,}")
     console.print(rows)
-    if cache is not None:
-        console.print(spread_table(model, cache, split, scenes))
+    if data is not None:
+        console.print(spread_table(model, data, scenes))
 
 
-def spread_table(model: FTGN, cache: str, split: str, scenes: int) -> Table:
+def spread_table(model: FTGN, data: CacheSplit, scenes: int) -> Table:
     """``node_spread`` (ftgn.modeling.diagnostics) of the first ``scenes`` scenes of a split."""
-    data = open_cache(cache, split)
+    split = data.split
     batch = next(iter(eval_loader(data, model.config, batch_size=scenes)))
     table = Table(
         title=f"temporal graph: node spread, {batch.batch_size} {split} scenes "

@@ -2,7 +2,7 @@
 
 The relaunched command is ``python -m torch.distributed.run --standalone --nproc-per-node N
 -m ftgn.cli.ftgn <the same arguments without --nproc>``; torchrun starts N ranks on this machine
-and sets the environment that :func:`ftgn.modeling.train.setup_distributed` reads. For several
+and sets the environment that :func:`ftgn.modeling.distributed.setup_distributed` reads. For several
 machines, call torchrun yourself (README, "Scaling out").
 """
 

@@ -5,14 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
+import numpy.typing as npt
 import typer
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
 from ftgn.errors import ConfigError
 from ftgn.modeling.evaluate import predict
 from ftgn.modeling.export import write_forecasting_h5
-from ftgn.modeling.train import load_checkpoint, model_from_checkpoint
-from ftgn.pipeline.cache.reader import open_cache
 
 
 @cli_errors
@@ -22,18 +23,19 @@ def predict_command(
     out: Annotated[Path, typer.Option(help="Output .h5 file.")],
     split: Annotated[str, typer.Option(help="Split to predict (test included).")] = "test",
     batch_size: Annotated[int, typer.Option()] = 64,
+    allow_other_version: AllowOtherVersion = False,
 ) -> None:
     """Write the Argoverse 1 forecasting-competition h5 file for a split."""
     if out.suffix != ".h5":
         raise ConfigError("output must end in .h5", path=out)
-    model = model_from_checkpoint(load_checkpoint(checkpoint))
-    data = open_cache(cache, split)
-    trajectories, probabilities = {}, {}
-    for p in predict(model, data, batch_size=batch_size):
+    run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
+    trajectories: dict[int | str, npt.NDArray[np.float64]] = {}
+    probabilities: dict[int | str, npt.NDArray[np.float64]] = {}
+    for p in predict(run.model, run.data, batch_size=batch_size):
         for i, sid in enumerate(p.scene_ids):
             trajectories[sid] = p.trajectories[i]
             probabilities[sid] = p.probabilities[i]
     path = write_forecasting_h5(out.parent, trajectories, probabilities, filename=out.stem)
     console.print(
-        f"[green]wrote[/] {len(trajectories)} sequences × {model.config.num_modes} trajectories to {path}"
+        f"[green]wrote[/] {len(trajectories)} sequences × {run.model.config.num_modes} trajectories to {path}"
     )

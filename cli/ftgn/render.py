@@ -10,11 +10,25 @@ import torch
 import typer
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
+from ftgn.errors import ConfigError
 from ftgn.modeling.collate import Sample, collate
-from ftgn.modeling.train import load_checkpoint, model_from_checkpoint
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.reader import CacheSplit
 from ftgn.pipeline.render import render_scene
 from ftgn.pipeline.vectors import vectorize
+
+
+def scene_index(data: CacheSplit, scene: str) -> int:
+    """The index of scene id ``scene`` in ``data``; failing that, ``scene`` read as an index."""
+    try:
+        return data.index_of(scene)
+    except KeyError:
+        if scene.isdigit() and int(scene) < len(data):
+            return int(scene)
+    raise ConfigError(
+        f"no scene with id {scene!r} (nor index, if a number) in split {data.split!r}",
+        field="scene",
+    )
 
 
 @cli_errors
@@ -24,17 +38,12 @@ def render_command(
     scene: Annotated[str, typer.Option(help="Scene id, or an index into the split.")],
     out: Annotated[Path, typer.Option(help="Output PNG.")],
     split: Annotated[str, typer.Option()] = "val",
+    allow_other_version: AllowOtherVersion = False,
 ) -> None:
     """Draw one scene with the K predicted trajectories."""
-    model = model_from_checkpoint(load_checkpoint(checkpoint)).eval()
-    data = open_cache(cache, split)
-    try:
-        index = data.index_of(scene)
-    except KeyError:
-        if not scene.isdigit():
-            raise
-        index = int(scene)
-    record = data.scene(index)
+    run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
+    model, data = run.model, run.data
+    record = data.scene(scene_index(data, scene))
     batch = collate([Sample(record, vectorize(record), record.future_xy)], model.config)
     with torch.no_grad():
         output = model(batch)

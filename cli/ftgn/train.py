@@ -7,69 +7,14 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
-from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn import launch
 from ftgn.cli.ftgn.configs import build_configs
-from ftgn.modeling.train import Reporter, StepInfo
+from ftgn.cli.ftgn.shared import AllowOtherVersion, RichReporter
+from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import train as run_train
-
-SHOWN = ("minADE", "minFDE", "MR", "brier-minFDE")
-
-
-def metrics_table(title: str, rows: dict[str, dict[str, float]]) -> Table:
-    table = Table(title=title)
-    table.add_column("model")
-    for k in SHOWN:
-        table.add_column(f"{k}₆" if k != "MR" else "MR₆", justify="right")
-    for name, m in rows.items():
-        table.add_row(name, *(f"{m[k]:.3f}" if k in m else "—" for k in SHOWN))
-    return table
-
-
-class RichReporter(Reporter):
-    def __init__(self) -> None:
-        self.progress = Progress(
-            TextColumn("[progress.description]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[info]}"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            console=console,
-        )
-        self.task = None
-
-    def on_start(self, total_steps: int, done_steps: int) -> None:
-        self.task = self.progress.add_task(
-            "steps", total=total_steps, completed=done_steps, info=""
-        )
-        self.progress.start()
-
-    def on_step(self, info: StepInfo) -> None:
-        loss = " ".join(f"{k} {v:.3f}" for k, v in info.losses.items())
-        self.progress.update(
-            self.task,
-            completed=info.step,
-            info=f"epoch {info.epoch} | {loss} | {info.scenes_per_s:.0f} scenes/s",
-        )
-
-    def on_eval(self, epoch: int, metrics: dict[str, float]) -> None:
-        self.progress.console.print(
-            metrics_table(f"validation after epoch {epoch}", {"FTGN": metrics})
-        )
-
-    def stop(self) -> None:
-        self.progress.stop()
+from ftgn.pipeline.cache.reader import open_cache
 
 
 @cli_errors
@@ -105,17 +50,17 @@ def train(
         str | None, typer.Option(help="fp32 or bf16 (autocast; for GPUs).")
     ] = None,
     resume: Annotated[Path | None, typer.Option(help="Checkpoint to continue from.")] = None,
-    allow_other_version: Annotated[
-        bool, typer.Option(help="Resume on a cache of another version.")
-    ] = False,
+    allow_other_version: AllowOtherVersion = False,
     nproc: Annotated[
         int, typer.Option(help="DDP processes on this machine (re-runs itself under torchrun).")
     ] = 1,
 ) -> None:
-    """Train FTGN (or a Table 1 variant) on a cache split."""
+    """Train FTGN (or a Table 1 variant) on a cache split; the model's observed and future steps
+    are the cache's unless the config file sets them."""
     model_cfg, train_cfg = build_configs(
         config,
         row=row,
+        steps=scene_steps(open_cache(cache, split)),
         model={"hidden": hidden},
         train={
             "epochs": epochs,

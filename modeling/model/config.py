@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from ftgn.errors import ConfigError
+from ftgn.pipeline.config import AV1_FUTURE_STEPS, AV1_OBS_STEPS
 
 EndpointSource = Literal["both", "agent", "context"]
 
@@ -20,9 +21,10 @@ class ModelConfig:
 
     hidden: int = 128
     """H: node feature width; subgraph and head widths scale with it (H/2, 2H, 3H, ...)."""
-    obs_steps: int = 20
+    obs_steps: int = AV1_OBS_STEPS
     """Observed frames per scene; a track has at most obs_steps - 1 vectors."""
-    future_steps: int = 30
+    future_steps: int = AV1_FUTURE_STEPS
+    """Predicted frames; both must match the cache's scenes (``ftgn train`` takes them from it)."""
     num_modes: int = 6
     """K: predicted trajectories per scene."""
     time_split_size: int = 2
