@@ -7,8 +7,12 @@ interpreter that forgets the ftgn modules (not torch) between turns.
 
 from __future__ import annotations
 
+import ast
 import subprocess
 import sys
+from pathlib import Path
+
+import ftgn.cli.ftgn as commands
 
 PROBE = """
 import importlib, pkgutil, sys
@@ -38,3 +42,21 @@ def test_every_module_imports_first() -> None:
     assert res.returncode == 0, res.stderr[-3000:]
     count, *failed = res.stdout.strip().split("\n")
     assert int(count) > 20 and not [f for f in failed if f], failed
+
+
+def test_ftgn_commands_do_not_import_each_other() -> None:
+    """A command module imports the shared helpers (configs, launch, shared), never a command."""
+    folder = Path(commands.__file__).parent
+    helpers = {"configs", "launch", "shared"}
+    names = {p.stem for p in folder.glob("*.py")} - helpers - {"__init__", "__main__"}
+    assert names >= {"ablate", "evaluate", "info", "predict", "render", "train"}
+    for name in sorted(names):
+        tree = ast.parse((folder / f"{name}.py").read_text())
+        imported = {
+            f"{node.module}.{alias.name}" if node.module == "ftgn.cli.ftgn" else str(node.module)
+            for node in ast.walk(tree)
+            if isinstance(node, ast.ImportFrom)
+            for alias in node.names
+        }
+        used = {m.split(".")[3] for m in imported if m.startswith("ftgn.cli.ftgn.")}
+        assert used <= helpers, (name, used - helpers)
