@@ -11,7 +11,7 @@ DEMO_SCENES ?= 10000
 DEMO_WORKERS ?= 2
 DEMO_TRAIN_MINUTES ?= 6
 
-.PHONY: help setup demo ablate table1 table1-residual test check lint format bench clean
+.PHONY: help setup demo ablate table1 table1-residual test test-fast check lint format bench clean
 
 help: ## Show this help.
 	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -49,8 +49,11 @@ table1: $(STAMP) ## Rows 1 (no TG) and 7 (full FTGN) of Table 1 for 12 epochs ea
 table1-residual: $(STAMP) ## Table 1 rows 7 and 1 again, the temporal loop with tg_residual (same 12-epoch recipe).
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1-residual --rows 7,1 --config configs/table1-residual.json --workers 0
 
-test: $(STAMP) ## Run the test suite.
+test: $(STAMP) ## Run the whole test suite (what CI runs).
 	$(BIN)/pytest -q
+
+test-fast: $(STAMP) ## Unit tests only, about a minute: the suite without the tests marked slow.
+	$(BIN)/pytest -q -m "not slow"
 
 lint: $(STAMP) ## ruff lint and format check.
 	$(BIN)/ruff check .

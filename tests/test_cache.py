@@ -93,6 +93,7 @@ def test_augmentation_variants_are_deterministic(built) -> None:
     assert np.all(a.offsets[short] == 0) and np.any(a.offsets[~short] != 0)
 
 
+@pytest.mark.slow  # SIGKILL
 def test_resume_after_kill_matches_clean_build(built, synth_raw, tmp_path) -> None:
     _, report = built
     cmd = [

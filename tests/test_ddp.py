@@ -30,6 +30,8 @@ from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
+pytestmark = pytest.mark.slow  # DDP: torchrun subprocesses: `make test`, not `make test-fast`
+
 WORLD = 2
 MODEL = ModelConfig(hidden=32)
 TC = TrainConfig(epochs=1, batch_size=8, num_workers=0, log_every=1, threads=1, seed=5)

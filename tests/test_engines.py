@@ -22,6 +22,8 @@ from ftgn.pipeline.cache import engines
 from ftgn.pipeline.cache.build import BuildReport, ShardResult, build_cache, plan_build, run_local
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
+pytestmark = pytest.mark.slow  # Ray and local engine builds: `make test`, not `make test-fast`
+
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
 BAD_FILE = "train/data/bad.csv"
 

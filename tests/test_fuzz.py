@@ -29,6 +29,8 @@ from ftgn.pipeline.av1.csv import read_sequence
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.maps import MapStore
 
+pytestmark = pytest.mark.slow  # fuzzing: `make test`, not `make test-fast`
+
 TINY = Path(__file__).parent / "data" / "av1_tiny"
 GOOD_CSV = (TINY / "train" / "data" / "101.csv").read_bytes()
 GOOD_TEST_CSV = (TINY / "test_obs" / "data" / "201.csv").read_bytes()

@@ -2,7 +2,7 @@
 
 A circle between two modules shows up as an ImportError ("partially initialized module") only
 when one particular module of the circle is imported first, so every module gets its turn, in one
-interpreter that forgets the ftgn modules (not torch) between turns.
+interpreter that forgets the modeling and CLI modules (not torch, nor the pipeline) between turns.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ names = sorted(
 )
 failed = []
 for name in names:
-    for loaded in [k for k in sys.modules if k == "ftgn" or k.startswith("ftgn.")]:
-        del sys.modules[loaded]
+    for loaded in [k for k in sys.modules if k.startswith(("ftgn.modeling", "ftgn.cli"))]:
+        del sys.modules[loaded]  # the pipeline imports neither, so it may stay
     try:
         importlib.import_module(name)
     except ImportError as exc:

@@ -80,6 +80,7 @@ def checksum_line(name: str) -> str:
     return f"{SHARD}: array {name!r} checksum mismatch (content changed or truncated)"
 
 
+@pytest.mark.slow  # the corruption matrix
 @pytest.mark.parametrize("damage", [flip, truncate], ids=["flipped-byte", "truncated"])
 @pytest.mark.parametrize("name", TARGETS)
 def test_damage_is_named_and_refused_by_the_loader(

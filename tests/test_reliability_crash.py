@@ -40,6 +40,8 @@ from ftgn.pipeline.cache.shard import ARRAYS
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
+pytestmark = pytest.mark.slow  # crash and SIGKILL tests: `make test`, not `make test-fast`
+
 TINY = Path(__file__).parent / "data" / "av1_tiny"
 SCENES_PER_SHARD = 3
 CFG = CacheConfig(scenes_per_shard=SCENES_PER_SHARD, augment=AugmentConfig(variants=1))

@@ -59,6 +59,7 @@ def test_checkpoint_describes_itself(cache_root, tmp_path) -> None:
     assert ckpt["history"] and "minFDE" in ckpt["history"][-1]
 
 
+@pytest.mark.slow  # trains 2 epochs, twice
 def test_resume_continues_the_same_run(cache_root, tmp_path) -> None:
     straight = _train(cache_root, tmp_path / "a")
     assert straight.finished and straight.epoch == 2
@@ -129,6 +130,7 @@ def test_model_steps_come_from_the_cache_unless_the_file_sets_them(tmp_path: Pat
     assert build_configs(None)[0] == ModelConfig()
 
 
+@pytest.mark.slow  # trains 2 epochs, twice
 def test_log_lines_are_means_of_their_steps(cache_root, tmp_path) -> None:
     """Each log line is the mean of the steps since the previous one, also across epoch ends."""
 
