@@ -33,6 +33,7 @@ def built(synth_raw, tmp_path_factory):  # type: ignore[no-untyped-def]
     return root, report
 
 
+@pytest.mark.slow  # builds the synthetic cache end to end
 def test_round_trip_equals_in_memory_scene_and_city_coordinates(built, synth_raw) -> None:
     root, report = built
     maps = MapStore.from_dir(synth_raw / "map_files")
@@ -54,6 +55,7 @@ def test_round_trip_equals_in_memory_scene_and_city_coordinates(built, synth_raw
                 assert s.future_xy.shape == (0, 2)
 
 
+@pytest.mark.slow  # builds the synthetic cache end to end
 def test_bytes_per_scene_and_manifest(built) -> None:
     root, report = built
     _, manifest = mf.resolve_version(root), mf.read_manifest(report.version_root)
@@ -68,6 +70,7 @@ def test_bytes_per_scene_and_manifest(built) -> None:
     )
 
 
+@pytest.mark.slow  # builds the synthetic cache end to end
 def test_same_bytes_for_any_worker_count(built, synth_raw, tmp_path) -> None:
     root, report = built
     other = build_cache(synth_raw, synth_raw / "map_files", tmp_path, workers=2, config=CFG)
@@ -75,12 +78,14 @@ def test_same_bytes_for_any_worker_count(built, synth_raw, tmp_path) -> None:
     assert cache_files(other.version_root) == cache_files(report.version_root)
 
 
+@pytest.mark.slow  # builds the synthetic cache end to end
 def test_rerun_reuses_everything(built, synth_raw) -> None:
     root, report = built
     again = build_cache(synth_raw, synth_raw / "map_files", root, workers=1, config=CFG)
     assert again.up_to_date and all(r.reused for r in again.results)
 
 
+@pytest.mark.slow  # builds the synthetic cache end to end
 def test_augmentation_variants_are_deterministic(built) -> None:
     root, _ = built
     cache = open_cache(root, "train")
@@ -212,6 +217,7 @@ def test_quarantine_keeps_good_scenes(shared_data, tiny_root, tmp_path) -> None:
         assert all(a.scene(i).equals(b.scene(i)) for i in range(len(a)))
 
 
+@pytest.mark.slow  # builds the synthetic cache end to end
 def test_reader_refuses_corrupt_shard(built, tmp_path) -> None:
     _, report = built
     copy = tmp_path / "v"

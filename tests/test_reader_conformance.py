@@ -224,6 +224,7 @@ def test_edges_match_brute_force(case: Case, scenes) -> None:  # type: ignore[no
 # ----------------------------------------------------------------------------- round trip
 
 
+@pytest.mark.slow  # builds a cache per reader
 def test_raw_to_cache_to_scene_equals_in_memory(case: Case, tmp_path: Path) -> None:
     report = build_cache(case.raw, case.maps, tmp_path / "c", workers=1, config=case.cache_config)
     assert verify_cache(report.version_root) == [] and not report.quarantined
@@ -282,6 +283,7 @@ def quarantined(case: Case, tmp_path_factory: pytest.TempPathFactory):  # type: 
     return raw, bad, report
 
 
+@pytest.mark.slow  # builds a cache per reader
 def test_build_cache_quarantines_bad_inputs_and_keeps_the_rest(case: Case, quarantined) -> None:  # type: ignore[no-untyped-def]
     raw, bad, report = quarantined
     got = {q["file"]: q for q in report.quarantined}

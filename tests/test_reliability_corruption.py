@@ -104,6 +104,7 @@ def test_loader_workers_refuse_with_the_same_message(version: Path) -> None:
     assert f"{version}: {checksum_line('lane_xy')}" in str(info.value)
 
 
+@pytest.mark.slow  # trains on a damaged copy of the cache
 def test_training_refuses_a_corrupt_cache(version: Path, tmp_path: Path) -> None:
     flip(target_file(version, "agent_xy"))
     with pytest.raises(CorruptShardError) as info:

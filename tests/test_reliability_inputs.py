@@ -321,6 +321,7 @@ def shard_arrays(root: Path, split: str) -> dict[str, str]:
     return {k: v for k, v in shard["arrays"].items() if k != "zarr.json"}
 
 
+@pytest.mark.slow  # the bad-input matrix: one build per row
 @pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
 def test_bad_input(case: Case, clean: Callable[[frozenset[str]], Path], tmp_path: Path) -> None:
     base = tmp_path.resolve()

@@ -78,6 +78,7 @@ def test_file_url_reads_like_the_path(built: Path) -> None:
     assert all(url.scene(i).equals(local.scene(i)) for i in range(len(local)))
 
 
+@pytest.mark.slow  # builds a cache through the CLI
 def test_cli_builds_at_a_file_url_and_refuses_s3(synth_raw: Path, built: Path, tmp_path) -> None:
     runner = CliRunner()
     args = ["build-cache", str(synth_raw), "--maps", str(synth_raw / "map_files"),
@@ -139,6 +140,7 @@ def test_remote_corruption_and_missing_versions_are_refused(uploaded) -> None:  
         open_cache(f"memory://{base}", "train")
 
 
+@pytest.mark.slow  # trains, then evaluates and predicts through the CLI
 def test_ftgn_eval_and_predict_read_a_url(uploaded, built: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     """``ftgn eval`` / ``predict`` on a memory:// root give what they give on the local root."""
     import json

@@ -225,6 +225,7 @@ def test_cli_errors_are_one_line(tmp_path) -> None:
     assert "checkpoint not found" in res.output
 
 
+@pytest.mark.slow  # starts the installed entry points as subprocesses
 def test_installed_entry_points_run() -> None:
     bin_dir = Path(sys.executable).parent
     for exe, text in (("ftgn", "1,859,587"), ("ftgn-prep", "build-cache")):
