@@ -63,4 +63,5 @@ class AgentContext(nn.Module):
         """x_t: (B, N, H), m: (B, H), lane_mask: (B, N) -> f_map (B, H)."""
         pooled = x_t.masked_fill(~lane_mask.unsqueeze(-1), float("-inf")).amax(dim=1)
         pooled = torch.where(lane_mask.any(dim=1, keepdim=True), pooled, 0.0)
-        return self.map_decoder(torch.cat([m, pooled], dim=-1))
+        f_map: Tensor = self.map_decoder(torch.cat([m, pooled], dim=-1))
+        return f_map

@@ -36,7 +36,7 @@ class PointFeature(nn.Module):
     def __init__(self, hidden: int) -> None:
         super().__init__()
         h, half = hidden, hidden // 2
-        self.half = half
+        self.half_width = half
         self.agent_decoder = ResCatDecoder(3 * h, 3 * h, h)
         self.point_layers = nn.ModuleList([MLPBlock(2, half), MLPBlock(h, half), MLPBlock(h, h)])
         self.goal_attn = CrossAttn(h)
@@ -44,7 +44,8 @@ class PointFeature(nn.Module):
 
     def agent_context(self, a: Tensor) -> Tensor:
         """a: (B, 3H) -> u (B, H/2): the first half of the agent decoder's output."""
-        return self.agent_decoder(a)[:, : self.half]
+        u: Tensor = self.agent_decoder(a)[:, : self.half_width]
+        return u
 
     def forward(
         self, points: Tensor, a: Tensor, u: Tensor, x_t: Tensor, node_mask: Tensor

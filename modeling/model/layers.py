@@ -8,6 +8,8 @@ no row is ever fully masked and nothing becomes NaN. A boolean mask is the addit
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -34,7 +36,8 @@ class ResCatDecoder(nn.Module):
         self.out = nn.Linear(in_features + hidden, out_features)
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.out(torch.cat([x, self.mlp(x)], dim=-1))
+        y: Tensor = self.out(torch.cat([x, self.mlp(x)], dim=-1))
+        return y
 
 
 def attend(q: Tensor, k: Tensor, v: Tensor, mask: Tensor | None) -> Tensor:
@@ -101,7 +104,7 @@ class DualAttn(nn.Module):
 
     def forward(self, x: Tensor, mask: Tensor | None) -> Tensor:
         """x: (B, N, hidden), mask: bool (B, 1, N | 1, N) -> (B, N, hidden)."""
-        a, b = self.heads
+        a, b = (cast(SelfAttn, head) for head in self.heads)
 
         def both(t: Tensor, u: Tensor) -> Tensor:
             return torch.cat([t, u])

@@ -22,7 +22,8 @@ class MemoryLayer(nn.Module):
         self.norm = nn.LayerNorm(hidden)
 
     def forward(self, y: Tensor, key_mask: Tensor) -> Tensor:
-        return self.norm(y + F.relu(self.attn(y, key_mask)))
+        out: Tensor = self.norm(y + F.relu(self.attn(y, key_mask)))
+        return out
 
 
 class SceneMemoryEncoder(nn.Module):
@@ -38,4 +39,5 @@ class SceneMemoryEncoder(nn.Module):
         y = self.g0(x)
         for layer in self.layers:
             y = layer(y, key_mask)
-        return y.masked_fill_(~node_mask.unsqueeze(-1), float("-inf")).amax(dim=1)
+        pooled: Tensor = y.masked_fill_(~node_mask.unsqueeze(-1), float("-inf")).amax(dim=1)
+        return pooled

@@ -65,7 +65,8 @@ class TemporalGraph(nn.Module):
         g1_zero = self.time_fuser(x.new_zeros(1, h))
         agents = flat[index.agent_rows]
         fused = agents + self.time_fuser(agents + self.time_encode(t)[index.agent_scene])
-        return (flat + g1_zero).index_copy_(0, index.agent_rows, fused).view(b, n, h)
+        out: Tensor = (flat + g1_zero).index_copy_(0, index.agent_rows, fused).view(b, n, h)
+        return out
 
     def forward(
         self,

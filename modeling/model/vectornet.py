@@ -10,7 +10,7 @@ about half the work.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import torch
 import torch.nn.functional as F
@@ -51,6 +51,9 @@ class _NeighbourMax(torch.autograd.Function):
 class SubGraph(nn.Module):
     """3 x [MLPBlock(-> H/2) per slot, concat with the neighbours' max] then max over slots."""
 
+    columns: Tensor
+    """(C,) int64 columns of the 128-wide vector row that the compact layout keeps (a buffer)."""
+
     def __init__(self, hidden: int, *, layers: int = 3) -> None:
         super().__init__()
         half = hidden // 2
@@ -62,12 +65,12 @@ class SubGraph(nn.Module):
     def _encode(self, vectors: Tensor, valid: Tensor) -> Tensor:
         """vectors: (P, W, C) compact, valid: (P, W) bool -> (P, H)."""
         valid = valid.unsqueeze(-1).to(vectors.dtype)
-        first = self.layers[0]
+        first = cast(MLPBlock, self.layers[0])
         # The 128-wide input is zero outside VECTOR_COLUMNS: multiply by those weight columns only.
         x = F.linear(vectors, first.linear.weight[:, self.columns], first.linear.bias)
         e = torch.relu_(first.norm(x))
         for layer in self.layers[1:]:
-            e = layer(torch.cat([e, _NeighbourMax.apply(e, valid)], dim=-1))
+            e = layer(torch.cat([e, _NeighbourMax.apply(e, valid)], dim=-1))  # type: ignore[no-untyped-call]
         # Last layer: max over slots of [e_j, n_j] = [max_j e_j (padded slots included), m1], since
         # n_j = m1 at every slot but one and m2 <= m1.
         return torch.cat([e.amax(dim=1), (e * valid).amax(dim=1)], dim=-1)
@@ -104,4 +107,5 @@ class VectorNet(nn.Module):
         feats = self.subgraph(vectors, valid)
         nodes = feats.new_zeros(num_slots, feats.shape[1]).index_copy_(0, slot, feats)
         nodes = F.normalize(nodes.view(key_mask.shape[0], -1, feats.shape[1]), dim=-1)
-        return self.global_graph(nodes, key_mask)
+        x_vn: Tensor = self.global_graph(nodes, key_mask)
+        return x_vn
