@@ -67,7 +67,8 @@ def open_trained(
     checkpoint: Path, cache: str | Path, split: str, *, allow_other_version: bool
 ) -> Trained:
     """Load ``checkpoint`` and open ``split`` of ``cache``, refusing a cache of another dataset
-    version unless ``allow_other_version`` (:func:`~ftgn.modeling.checkpoints.check_dataset_version`)."""
+    version unless ``allow_other_version``
+    (:func:`~ftgn.modeling.checkpoints.check_dataset_version`)."""
     ckpt = load_checkpoint(checkpoint)
     data = open_cache(cache, split)
     check_dataset_version(ckpt, data, allow_other_version=allow_other_version)
