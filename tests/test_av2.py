@@ -422,6 +422,7 @@ def test_render(av2_cache: Path, tmp_path: Path) -> None:
     assert r.exit_code == 0 and (tmp_path / "b.png").stat().st_size > MIN_PNG_BYTES, r.output
 
 
+@pytest.mark.slow  # trains, then predicts and evaluates
 def test_model_with_av2_horizons_trains_and_predicts(av2_cache: Path, tmp_path: Path) -> None:
     torch.manual_seed(0)
     mc = ModelConfig(obs_steps=50, future_steps=60, hidden=32)

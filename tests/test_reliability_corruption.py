@@ -29,6 +29,8 @@ from ftgn.pipeline.cache.shard import ARRAYS, array_checksums, combined_checksum
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
+pytestmark = pytest.mark.slow  # the corruption suite, on a cache of its own: `make test`
+
 CFG = CacheConfig(scenes_per_shard=2, augment=AugmentConfig(variants=2))
 SHARD = "train/shard-00000.zarr"
 TARGETS = [*ARRAYS, "zarr.json"]
@@ -80,7 +82,6 @@ def checksum_line(name: str) -> str:
     return f"{SHARD}: array {name!r} checksum mismatch (content changed or truncated)"
 
 
-@pytest.mark.slow  # the corruption matrix
 @pytest.mark.parametrize("damage", [flip, truncate], ids=["flipped-byte", "truncated"])
 @pytest.mark.parametrize("name", TARGETS)
 def test_damage_is_named_and_refused_by_the_loader(
@@ -104,7 +105,6 @@ def test_loader_workers_refuse_with_the_same_message(version: Path) -> None:
     assert f"{version}: {checksum_line('lane_xy')}" in str(info.value)
 
 
-@pytest.mark.slow  # trains on a damaged copy of the cache
 def test_training_refuses_a_corrupt_cache(version: Path, tmp_path: Path) -> None:
     flip(target_file(version, "agent_xy"))
     with pytest.raises(CorruptShardError) as info:
