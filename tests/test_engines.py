@@ -27,6 +27,8 @@ from ftgn.pipeline.cache.pool import run_local
 from ftgn.pipeline.cache.worker import ShardResult, worker_for
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
+pytestmark = pytest.mark.slow  # Ray and local engine builds: `make test`, not `make test-fast`
+
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
 BAD_FILE = "train/data/bad.csv"
 

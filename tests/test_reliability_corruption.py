@@ -31,6 +31,8 @@ from ftgn.pipeline.cache.store import LocalStore
 from ftgn.pipeline.cache.verify import verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
+pytestmark = pytest.mark.slow  # the corruption suite, on a cache of its own: `make test`
+
 CFG = CacheConfig(scenes_per_shard=2, augment=AugmentConfig(variants=2))
 SHARD = "train/shard-00000.zarr"
 TARGETS = [*ARRAYS, "zarr.json"]
