@@ -11,7 +11,7 @@ DEMO_SCENES ?= 10000
 DEMO_WORKERS ?= 2
 DEMO_TRAIN_MINUTES ?= 6
 
-.PHONY: help setup demo ablate table1 table1-residual test test-fast check lint format bench clean
+.PHONY: help setup demo ablate table1 table1-residual test test-fast check lint typecheck format bench clean
 
 help: ## Show this help.
 	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -55,9 +55,18 @@ test: $(STAMP) ## Run the whole test suite (what CI runs).
 test-fast: $(STAMP) ## Unit tests only, about a minute: the suite without the tests marked slow.
 	$(BIN)/pytest -q -m "not slow"
 
-lint: $(STAMP) ## ruff lint and format check.
+lint: $(STAMP) typecheck ## ruff lint and format check, then mypy --strict.
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+
+# mypy cannot follow setuptools' package-dir mapping (pipeline/ -> ftgn.pipeline, ...), so it
+# checks a tree of links laid out as the installed namespace.
+TYPECHECK := .typecheck/ftgn
+typecheck: $(STAMP) ## mypy --strict on every package (pipeline, modeling, cli, schemas).
+	@mkdir -p $(TYPECHECK)
+	@for d in pipeline modeling cli schemas; do ln -sfn ../../$$d $(TYPECHECK)/$$d; done
+	@for f in ftgn/*.py; do ln -sfn ../../$$f $(TYPECHECK)/$$(basename $$f); done
+	$(BIN)/mypy --config-file pyproject.toml $(TYPECHECK)
 
 format: $(STAMP) ## Apply ruff formatting and safe fixes.
 	$(BIN)/ruff check --fix .

@@ -204,7 +204,7 @@ def train_step(run: Run, batch: Batch) -> dict[str, Tensor]:
     with torch.autocast(run.device.type, dtype=torch.bfloat16, enabled=run.tc.precision == "bf16"):
         losses = run.core.loss(batch, run.model(batch))
     run.optimizer.zero_grad(set_to_none=True)
-    losses["total"].backward()  # type: ignore[no-untyped-call]
+    losses["total"].backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     run.optimizer.step()
     run.step += 1
     return losses

@@ -54,8 +54,8 @@ def derive_params(
     return scales, offsets
 
 
-_AGENT_XY = [AGENT_COL[c] for c in ("start_x", "start_y", "end_x", "end_y")]
-_LANE_XY = [LANE_COL[c] for c in ("start_x", "start_y", "end_x", "end_y")]
+_AGENT_XY = np.array([AGENT_COL[c] for c in ("start_x", "start_y", "end_x", "end_y")])
+_LANE_XY = np.array([LANE_COL[c] for c in ("start_x", "start_y", "end_x", "end_y")])
 
 
 def apply_augmentation(

@@ -143,7 +143,8 @@ class CacheConfig:
 
 def to_dict(config: Any) -> dict[str, Any]:
     """Plain JSON-able dict of a (nested) config dataclass."""
-    return json.loads(json.dumps(dataclasses.asdict(config)))
+    plain: dict[str, Any] = json.loads(json.dumps(dataclasses.asdict(config)))
+    return plain
 
 
 def canonical_json(config: Any) -> str:

@@ -29,7 +29,9 @@ SPLITS: tuple[str, ...] = ("train", "val", "test")
 
 
 class InputFormat(Protocol):
-    name: str
+    @property
+    def name(self) -> str: ...
+
     obs_steps: ClassVar[int]
     future_steps: ClassVar[int]
     frame_rate_hz: ClassVar[float]

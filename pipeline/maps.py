@@ -96,9 +96,9 @@ class LaneIndex:
             return np.zeros(0, np.int64)
         lo, hi = city_xy.min(0) - radius_m, city_xy.max(0) + radius_m
         # One coarse query over the points' envelope, then the exact per-point box test.
-        cand = self.tree.query(shapely.box(lo[0], lo[1], hi[0], hi[1]))
+        cand: I64 = self.tree.query(shapely.box(lo[0], lo[1], hi[0], hi[1])).astype(np.int64)
         if cand.size == 0:
-            return cand.astype(np.int64)
+            return cand
         b = self.bboxes[cand]
         x, y = city_xy[:, 0:1], city_xy[:, 1:2]
         hit = (
@@ -107,7 +107,7 @@ class LaneIndex:
             & (b[:, 1] <= y + radius_m)
             & (b[:, 3] >= y - radius_m)
         ).any(axis=0)
-        return np.sort(cand[hit]).astype(np.int64)
+        return np.sort(cand[hit])
 
 
 class LaneLoader(Protocol):

@@ -195,19 +195,11 @@ class SceneRecord:
     """(E,) node index; each undirected edge is stored once with edge_src <= edge_dst."""
     edge_dst: I16
     """(E,) node index; pairs are sorted and unique within a frame."""
-    agent_object_type: I8 = None  # type: ignore[assignment]
-    """(A,) ObjectType code per agent node; omitted: the AV1 default (UNKNOWN)."""
-    agent_category: I8 = None  # type: ignore[assignment]
-    """(A,) TrackCategory code per agent node; omitted: the AV1 default (AGENT → FOCAL_TRACK,
-    others UNSCORED_TRACK)."""
-
-    def __post_init__(self) -> None:
-        if self.agent_object_type is None or self.agent_category is None:
-            types, cats = default_track_labels(self.agent_kind)
-            if self.agent_object_type is None:
-                object.__setattr__(self, "agent_object_type", types)
-            if self.agent_category is None:
-                object.__setattr__(self, "agent_category", cats)
+    agent_object_type: I8
+    """(A,) ObjectType code per agent node (Argoverse 1: UNKNOWN, see default_track_labels)."""
+    agent_category: I8
+    """(A,) TrackCategory code per agent node (Argoverse 1: AGENT → FOCAL_TRACK, others
+    UNSCORED_TRACK)."""
 
     @property
     def num_agents(self) -> int:

@@ -161,7 +161,9 @@ def render_scene(
     ax = fig.add_subplot()
     _draw_lanes(ax, scene, lane_xy)
     segs = edge_segments(scene, agent_xy, lane_xy, t)
-    ax.add_collection(LineCollection(segs, colors=EDGE_COLOUR, linewidths=0.6, alpha=0.8, zorder=2))
+    ax.add_collection(
+        LineCollection(list(segs), colors=EDGE_COLOUR, linewidths=0.6, alpha=0.8, zorder=2)
+    )
     _draw_agents(ax, scene, agent_xy, t)
     handles = [
         Line2D([], [], color=AGENT_RED, lw=2, label="AGENT history"),

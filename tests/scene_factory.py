@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ftgn.modeling.collate import Sample
-from ftgn.pipeline.records import AgentKind, SceneRecord
+from ftgn.pipeline.records import AgentKind, SceneRecord, default_track_labels
 from ftgn.pipeline.vectors import vectorize
 
 EDGE_DISTANCE_M = 2.0
@@ -110,6 +110,8 @@ def make_scene(
         start_timestamp_s=float(rng.uniform(0, 1e9)),
         obs_time_s=obs_time.astype(np.float32),
         agent_kind=np.array(kinds[:num_agents], np.int8),
+        agent_object_type=default_track_labels(np.array(kinds[:num_agents]))[0],
+        agent_category=default_track_labels(np.array(kinds[:num_agents]))[1],
         agent_track_id=tuple(
             ["AGENT", "AV"][:num_agents] + [f"t{k}" for k in range(2, num_agents)]
         ),

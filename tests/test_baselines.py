@@ -12,7 +12,7 @@ from ftgn.modeling.baselines import (
     replicate_k,
 )
 from ftgn.modeling.metrics import forecasting_metrics
-from ftgn.pipeline.records import SceneRecord
+from ftgn.pipeline.records import SceneRecord, default_track_labels
 
 
 def _line(t_s: np.ndarray, p0: tuple[float, float], v: tuple[float, float]) -> np.ndarray:
@@ -96,6 +96,8 @@ def test_for_scene_uses_agent_track_and_times() -> None:
         start_timestamp_s=0.0,
         obs_time_s=t_obs,
         agent_kind=np.array([0, 1], np.int8),
+        agent_object_type=default_track_labels(np.array([0, 1]))[0],
+        agent_category=default_track_labels(np.array([0, 1]))[1],
         agent_track_id=("a", "b"),
         agent_offsets=np.array([0, 20, 23], np.int32),
         agent_xy=np.concatenate([agent, other]),

@@ -23,7 +23,7 @@ def _as_list(samples: list[Sample]) -> list[Sample]:
     return samples
 
 
-class StreamLoader(DataLoader):  # type: ignore[type-arg]
+class StreamLoader(DataLoader[Any]):
     """A ``DataLoader`` over a :class:`ShardStream` that tracks the stream's position.
 
     Each ``iter()`` yields the remaining batches of the current epoch (``len(self)`` batches for a
@@ -50,7 +50,7 @@ class StreamLoader(DataLoader):  # type: ignore[type-arg]
         self.chunk = batch_size
         self._chunks = chunks
 
-    def __iter__(self) -> Iterator[Any]:  # type: ignore[override]
+    def __iter__(self) -> Iterator[Any]:  # type: ignore[override]  # a generator, not DataLoader's iterator class
         stream = self.stream
         epoch = stream.epoch
         self._chunks.start[0], self._chunks.start[1] = epoch, stream.consumed

@@ -44,7 +44,7 @@ _ORDER_KEYS = ("seed", "shuffle", "buffer_size", "drop_last", "augment", "num_sa
 def shared_position() -> torch.Tensor:
     """A (2,) int64 [epoch, consumed] in shared memory, so forked workers see the parent's."""
     position = torch.zeros(2, dtype=torch.int64)
-    position.share_memory_()  # type: ignore[no-untyped-call]
+    position.share_memory_()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     return position
 
 

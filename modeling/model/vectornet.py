@@ -70,7 +70,7 @@ class SubGraph(nn.Module):
         x = F.linear(vectors, first.linear.weight[:, self.columns], first.linear.bias)
         e = torch.relu_(first.norm(x))
         for layer in self.layers[1:]:
-            neighbours = _NeighbourMax.apply(e, valid)  # type: ignore[no-untyped-call]
+            neighbours = _NeighbourMax.apply(e, valid)  # type: ignore[no-untyped-call]  # torch's Function.apply is untyped
             e = layer(torch.cat([e, neighbours], dim=-1))
         # Last layer: max over slots of [e_j, n_j] = [max_j e_j (padded slots included), m1], since
         # n_j = m1 at every slot but one and m2 <= m1.

@@ -105,7 +105,7 @@ def _locate_parse_error(data: bytes, path: str | Path, exc: Exception) -> None:
         parsed = col.str.strip_chars().cast(pl.Float64, strict=False)
         bad = (parsed.is_null() & col.is_not_null()) | col.is_null()
         if bad.any():
-            row = data_row(int(bad.arg_max()))  # type: ignore[arg-type]
+            row = data_row(int(bad.arg_max() or 0))
             raise CsvFormatError(
                 f"value {col[row - 1]!r} is not a number{_line(row)}; expected a float",
                 path=path,
@@ -167,7 +167,7 @@ def parse_sequence(
     # tables of a few hundred rows.
     text = {name: df[name].to_numpy() for name in ("TRACK_ID", "OBJECT_TYPE", "CITY_NAME")}
     for name, col in text.items():
-        nulls = np.equal(col, None)
+        nulls = np.equal(col, None)  # type: ignore[call-overload]  # no stub for object arrays
         if nulls.any():
             row = first_true_row(nulls)
             raise CsvFormatError(

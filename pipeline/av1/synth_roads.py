@@ -137,7 +137,8 @@ class CityMap:
 
 
 def _unit(v: F64) -> F64:
-    return v / np.maximum(np.hypot(v[..., 0], v[..., 1])[..., None], 1e-9)
+    unit: F64 = v / np.maximum(np.hypot(v[..., 0], v[..., 1])[..., None], 1e-9)
+    return unit
 
 
 def _dense_curve(p0: F64, p1: F64, bulge: float, n: int = 160) -> tuple[F64, F64, F64]:
@@ -188,7 +189,8 @@ def _bezier_connector(p0: F64, h0: F64, p1: F64, h1: F64) -> F64:
     approx = chord * 1.1
     n = int(np.clip(round(approx / 2.4) + 1, 3, 10))
     t = np.linspace(0.0, 1.0, n)[:, None]
-    return (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * c0 + 3 * (1 - t) * t**2 * c1 + t**3 * p1
+    curve: F64 = (1 - t) ** 3 * p0 + 3 * (1 - t) ** 2 * t * c0 + 3 * (1 - t) * t**2 * c1 + t**3 * p1
+    return curve
 
 
 def _road(
@@ -266,8 +268,8 @@ def _connect(city: CityMap, node: int, arms: list[_Arm]) -> list[tuple[int, int]
     for a, arm in enumerate(arms):
         n_in = len(arm.incoming)
         kinds: dict[str, list[_Arm]] = {"NONE": [], "LEFT": [], "RIGHT": []}
-        for b, other in enumerate(arms):
-            if b == a:
+        for j, other in enumerate(arms):
+            if j == a:
                 continue
             turn = _wrap(other.heading_out - arm.heading_in)
             if abs(turn) < math.radians(40):
@@ -292,10 +294,10 @@ def _connect(city: CityMap, node: int, arms: list[_Arm]) -> list[tuple[int, int]
                 n_out = len(b.outgoing)
                 ks = range(min(n_left, n_in - 1), n_in)
                 groups.append((b, "RIGHT", [(k, max(0, n_out - n_in + k)) for k in ks]))
-        for b, turn, pairs in groups:
+        for b, turn_kind, pairs in groups:
             row: list[tuple[int, int]] = []
             for k, kb in pairs:
-                row.append((kb, connector(a, k, b, kb, turn)))
+                row.append((kb, connector(a, k, b, kb, turn_kind)))
             for (kb0, c0), (kb1, c1) in itertools.pairwise(row):
                 if kb1 == kb0 + 1:
                     city.neighbours(c0, c1)

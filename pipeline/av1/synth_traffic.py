@@ -81,7 +81,8 @@ class Signals:
 def _blend(a: F64, b: F64) -> F64:
     w = np.linspace(0.0, 1.0, len(a))[:, None]
     w = w * w * (3 - 2 * w)
-    return (1 - w) * a + w * b
+    blended: F64 = (1 - w) * a + w * b
+    return blended
 
 
 def build_route(
@@ -234,9 +235,9 @@ def simulate(
     end_obs = np.minimum(end_obs, lengths - 1.0)
     k_stops = max(1, max(len(v.route.stops) for v in vehicles)) + 1
     stops = np.full((n, k_stops, 5), [_INF, 0, -_INF, -_INF, 0.0])
-    for i, v in enumerate(vehicles):
-        if v.route.stops:
-            stops[i, : len(v.route.stops)] = v.route.stops
+    for i, veh in enumerate(vehicles):
+        if veh.route.stops:
+            stops[i, : len(veh.route.stops)] = veh.route.stops
     off, lo, hi = _pairs(city, vehicles)
     conf = _conflicts(city, vehicles)
     n_conf = len(conf)
@@ -251,7 +252,7 @@ def simulate(
         np.outer(t_all, rng.uniform(0.5, 1.6, n)) + rng.uniform(0.0, 2 * math.pi, n)
     )
     v_want = par["v_des"] * mood
-    s = np.array([v.s0 for v in vehicles])
+    s = np.array([veh.s0 for veh in vehicles])
     v = np.where(still, 0.0, [veh.v_init for veh in vehicles])
     ptr = np.zeros(n, np.int64)
     held = np.zeros(n, bool)

@@ -24,7 +24,8 @@ from ftgn.pipeline.records import LaneTable, TurnDirection
 
 MAP_FILE_PATTERN = re.compile(r"pruned_argoverse_(?P<city>[A-Z]+)_(?P<map_id>\d+)_vector_map\.xml$")
 _TURN = {"NONE": TurnDirection.NONE, "LEFT": TurnDirection.LEFT, "RIGHT": TurnDirection.RIGHT}
-_BOOL = {"True": True, "False": False, "true": True, "false": False}
+_BOOL = {"True": 1, "False": 0, "true": 1, "false": 0}
+"""Map tag value → 0/1 (stored as bool)."""
 
 
 def find_map_files(maps_dir: str | Path) -> dict[str, Path]:
@@ -81,6 +82,18 @@ def _int64(value: str) -> int:
     if not -(2**63) <= out < 2**63:
         raise ValueError(value)
     return out
+
+
+def _text(attrs: Mapping[str, object], key: str) -> str | None:
+    """A lane's tag value as read from the XML (None when the tag is absent)."""
+    value = attrs.get(key)
+    return value if isinstance(value, str) else None
+
+
+def _id_list(value: object) -> list[int]:
+    """A lane's predecessor / successor ids (collected as a list while parsing)."""
+    assert isinstance(value, list)  # set up as a list for every lane
+    return value
 
 
 def _optional_id(value: str | None, path: Path, lane: str, key: str) -> int:
@@ -151,7 +164,7 @@ def read_vector_map(path: str | Path, city: str) -> LaneTable:
             elif child.tag == "tag":
                 k, v = child.attrib.get("k"), child.attrib.get("v")
                 if k in ("predecessor", "successor"):
-                    attrs[k].append(_optional_id(v, p, lane, k))  # type: ignore[union-attr]
+                    _id_list(attrs[k]).append(_optional_id(v, p, lane, k))
                 elif k is not None:
                     attrs[k] = v
         if len(points) < 2:
@@ -172,7 +185,7 @@ def read_vector_map(path: str | Path, city: str) -> LaneTable:
     offsets = np.zeros(len(lanes) + 1, np.int32)
     np.cumsum(counts, out=offsets[1:])
 
-    def tag(lane_id: int, attrs: dict[str, object], key: str, table: dict[str, object]) -> object:
+    def tag(lane_id: int, attrs: dict[str, object], key: str, table: Mapping[str, int]) -> int:
         value = attrs.get(key, "NONE" if key == "turn_direction" else "False")
         if value not in table:
             raise MapError(
@@ -180,10 +193,10 @@ def read_vector_map(path: str | Path, city: str) -> LaneTable:
                 path=p,
                 field=key,
             )
-        return table[value]  # type: ignore[index]
+        return table[str(value)]
 
     def links(key: str) -> tuple[np.ndarray, np.ndarray]:
-        lists = [[i for i in lane[2][key] if i >= 0] for lane in lanes]  # type: ignore[attr-defined]
+        lists = [[i for i in _id_list(lane[2][key]) if i >= 0] for lane in lanes]
         off = np.zeros(len(lists) + 1, np.int32)
         np.cumsum([len(v) for v in lists], out=off[1:])
         flat = np.array([i for v in lists for i in v], np.int64)
@@ -197,16 +210,24 @@ def read_vector_map(path: str | Path, city: str) -> LaneTable:
         centerline_offsets=offsets,
         centerline_xy=np.array([pt for lane in lanes for pt in lane[1]], np.float64),
         turn_direction=np.array([tag(i, a, "turn_direction", _TURN) for i, _, a in lanes], np.int8),
-        is_intersection=np.array([tag(i, a, "is_intersection", _BOOL) for i, _, a in lanes], bool),
+        is_intersection=np.array(
+            [tag(i, a, "is_intersection", _BOOL) for i, _, a in lanes], np.bool_
+        ),
         has_traffic_control=np.array(
-            [tag(i, a, "has_traffic_control", _BOOL) for i, _, a in lanes], bool
+            [tag(i, a, "has_traffic_control", _BOOL) for i, _, a in lanes], np.bool_
         ),
         l_neighbor=np.array(
-            [_optional_id(a.get("l_neighbor_id"), p, str(i), "l_neighbor_id") for i, _, a in lanes],  # type: ignore[arg-type]
+            [
+                _optional_id(_text(a, "l_neighbor_id"), p, str(i), "l_neighbor_id")
+                for i, _, a in lanes
+            ],
             np.int64,
         ),
         r_neighbor=np.array(
-            [_optional_id(a.get("r_neighbor_id"), p, str(i), "r_neighbor_id") for i, _, a in lanes],  # type: ignore[arg-type]
+            [
+                _optional_id(_text(a, "r_neighbor_id"), p, str(i), "r_neighbor_id")
+                for i, _, a in lanes
+            ],
             np.int64,
         ),
         predecessor_offsets=pred_off,

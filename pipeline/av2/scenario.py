@@ -65,7 +65,7 @@ def _column(table: pa.Table, name: str) -> np.ndarray:
     col = table.column(name)
     if pa.types.is_dictionary(col.type):
         col = pc.cast(col, col.type.value_type)
-    out = col.to_numpy()
+    out: np.ndarray = col.to_numpy()
     kind = KINDS[name]
     if kind == "int":
         return out.astype(np.int64)

@@ -156,7 +156,7 @@ class FsspecStore(Store):
         self.url = url.rstrip("/")
         if fs is None or path is None:
             try:
-                from fsspec.core import url_to_fs  # type: ignore[import-untyped]
+                from fsspec.core import url_to_fs
 
                 fs, path = url_to_fs(self.url)
             except (ImportError, ValueError) as exc:
