@@ -6,6 +6,7 @@ predictions are mapped back with each scene's stored transform, the ground truth
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import partial
@@ -53,19 +54,51 @@ def eval_loader(
     return make_loader(stream, batch_size, num_workers, collate_fn=partial(collate, config=config))
 
 
+def scene_count(cache: CacheSplit, max_scenes: int | None) -> int:
+    """How many scenes a ``max_scenes`` limit scores: exactly the first ``max_scenes`` of the
+    split (all of them for None, or when the split is shorter)."""
+    if max_scenes is None:
+        return len(cache)
+    if max_scenes < 0:
+        raise ConfigError(f"max_scenes must be >= 0, got {max_scenes}", field="max_scenes")
+    return min(max_scenes, len(cache))
+
+
+def eval_batches(
+    cache: CacheSplit, config: ModelConfig, *, batch_size: int, num_workers: int = 0,
+    max_scenes: int | None = None,
+) -> Iterator[Batch]:  # fmt: skip
+    """Exactly the first ``max_scenes`` scenes (default: all), in cache order, as the batches
+    that a cache holding only those scenes would give: full batches of ``batch_size``, then one
+    batch of the rest. The full batches come from the loader (collated in its workers); the rest
+    is read from the stream where the loader stopped and collated here, so no scene past the
+    limit is scored and the rows of a report (model, baseline, header) count the same scenes."""
+    n = scene_count(cache, max_scenes)
+    loader = eval_loader(cache, config, batch_size=batch_size, num_workers=num_workers)
+    if n == len(cache):
+        yield from loader
+        return
+    full = n // batch_size
+    yield from itertools.islice(loader, full)
+    rest = itertools.islice(loader.stream.iter_chunks(1, start=full * batch_size), n % batch_size)
+    samples = list(rest)
+    if samples:
+        yield collate(samples, config)
+
+
 @torch.no_grad()
 def predict(
     model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
     max_scenes: int | None = None, device: str = "cpu",
 ) -> Iterator[Predictions]:  # fmt: skip
-    """Predictions for every scene of ``cache`` (or the first ``max_scenes``)."""
+    """Predictions for every scene of ``cache`` (or exactly the first ``max_scenes``)."""
     was_training = model.training
     model.eval()
-    seen = 0
     try:
-        for batch in eval_loader(
-            cache, model.config, batch_size=batch_size, num_workers=num_workers
-        ):
+        for batch in eval_batches(
+            cache, model.config, batch_size=batch_size, num_workers=num_workers,
+            max_scenes=max_scenes,
+        ):  # fmt: skip
             out = model(batch.to(device))
             gt = city_ground_truth(batch) if bool(batch.has_future.all()) else None
             yield Predictions(
@@ -74,9 +107,6 @@ def predict(
                 probabilities=out.probabilities.double().cpu().numpy(),
                 ground_truth=gt,
             )
-            seen += batch.batch_size
-            if max_scenes is not None and seen >= max_scenes:
-                break
     finally:
         model.train(was_training)
 
@@ -86,7 +116,8 @@ def evaluate(
     max_scenes: int | None = None, device: str = "cpu",
     on_batch: Callable[[int], None] | None = None,
 ) -> dict[str, float]:  # fmt: skip
-    """minADE/minFDE/MR/brier-minFDE (K = the model's modes) over a split with a future."""
+    """minADE/minFDE/MR/brier-minFDE (K = the model's modes) over a split with a future: every
+    scene, or exactly the first ``max_scenes``."""
     acc = MetricAccumulator()
     cfg = model.config
     for p in predict(model, cache, batch_size=batch_size, num_workers=num_workers,
@@ -107,11 +138,12 @@ def evaluate(
 def constant_velocity_metrics(
     cache: CacheSplit, *, max_scenes: int | None = None
 ) -> dict[str, float]:
-    """The constant-velocity baseline (K = 1) on the same scenes, in the city frame, at the
-    split's own horizon and frame rate (:func:`~ftgn.modeling.steps.scene_steps`)."""
+    """The constant-velocity baseline (K = 1) on the same scenes as :func:`evaluate` (exactly the
+    first ``max_scenes``), in the city frame, at the split's own horizon and frame rate
+    (:func:`~ftgn.modeling.steps.scene_steps`)."""
     steps = scene_steps(cache)
     acc = MetricAccumulator()
-    n = len(cache) if max_scenes is None else min(max_scenes, len(cache))
+    n = scene_count(cache, max_scenes)
     for lo in range(0, n, 256):
         scenes = [cache.scene(i) for i in range(lo, min(lo + 256, n))]
         obs = np.stack([s.agent_points(0).astype(np.float64) for s in scenes])
