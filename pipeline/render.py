@@ -24,8 +24,18 @@ LANE_GREY = "#9a9a9a"
 LANE_INTERSECTION = "#d9a441"
 AGENT_RED = "#d62728"
 AV_BLUE = "#1f77b4"
-OTHER_COLOURS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
+OTHERS_GREEN = "#2ca02c"
+"""Every OTHERS track: one colour per kind, so that the legend's one entry is true of them all."""
 EDGE_COLOUR = "#7b3294"
+OBSERVED_RING = "black"
+"""The ring around each agent observed at the frame whose edges are drawn."""
+KIND_STYLE: dict[int, tuple[str, str, float, int]] = {
+    AgentKind.AGENT: ("AGENT", AGENT_RED, 2.0, 5),
+    AgentKind.AV: ("AV", AV_BLUE, 1.6, 4),
+    AgentKind.OTHERS: ("OTHERS", OTHERS_GREEN, 1.0, 3),
+}
+"""Agent kind → (legend label, colour, line width, z order). Each agent line's ``gid`` is
+``agent:<label>``, so a test can read back which kind an artist draws."""
 PAD_M = 15.0
 
 
@@ -100,23 +110,16 @@ def _draw_lanes(ax: Axes, scene: SceneRecord, lane_xy: F32) -> None:
 
 
 def _draw_agents(ax: Axes, scene: SceneRecord, agent_xy: F32, t: int) -> None:
-    other = 0
     for k in range(scene.num_agents):
         pts = agent_xy[scene.agent_offsets[k] : scene.agent_offsets[k + 1]]
-        kind = int(scene.agent_kind[k])
-        if kind == AgentKind.AGENT:
-            colour, width, z = AGENT_RED, 2.0, 5
-        elif kind == AgentKind.AV:
-            colour, width, z = AV_BLUE, 1.6, 4
-        else:
-            colour, width, z = OTHER_COLOURS[other % len(OTHER_COLOURS)], 1.0, 3
-            other += 1
-        ax.plot(pts[:, 0], pts[:, 1], color=colour, linewidth=width, zorder=z)
-        ax.plot(pts[-1, 0], pts[-1, 1], "o", color=colour, markersize=3 + width, zorder=z)
+        label, colour, width, z = KIND_STYLE[int(scene.agent_kind[k])]
+        ax.plot(pts[:, 0], pts[:, 1], color=colour, linewidth=width, zorder=z, gid=f"agent:{label}")
+        ax.plot(pts[-1, 0], pts[-1, 1], "o", color=colour, markersize=3 + width, zorder=z,
+                gid=f"agent:{label}")  # fmt: skip
     pos = agent_positions_at(scene, agent_xy, t)
     seen = ~np.isnan(pos[:, 0])
-    ax.scatter(pos[seen, 0], pos[seen, 1], s=40, facecolors="none", edgecolors="black",
-               linewidths=0.8, zorder=6)  # fmt: skip
+    ax.scatter(pos[seen, 0], pos[seen, 1], s=40, facecolors="none", edgecolors=OBSERVED_RING,
+               linewidths=0.8, zorder=6, gid="observed")  # fmt: skip
 
 
 def _check_predictions(predictions: Any, probabilities: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -132,9 +135,8 @@ def _check_predictions(predictions: Any, probabilities: Any) -> tuple[np.ndarray
     return pred, prob
 
 
-def render_scene(
+def draw_scene(
     scene: SceneRecord,
-    out_png: str | Path,
     *,
     t: int | None = None,
     predictions: np.ndarray | None = None,
@@ -142,13 +144,9 @@ def render_scene(
     augment: AugmentParams | None = None,
     augment_min_vectors: int = 3,
     title: str | None = None,
-) -> Path:
-    """Draw one scene to a PNG.
-
-    ``predictions``: (K, T, 2) scene-frame trajectories and ``probabilities`` (K,) for the legend;
-    ``augment``: a cached variant, drawn as the augmented geometry; ``t``: the observed frame
-    whose temporal edges are drawn (default: the last observed frame).
-    """
+) -> Figure:
+    """One scene as a :class:`~matplotlib.figure.Figure` (see :func:`render_scene`); every colour
+    drawn has its legend entry."""
     t_obs = int(scene.obs_time_s.shape[0])
     t = t_obs - 1 if t is None else t
     if not 0 <= t < t_obs:
@@ -165,16 +163,22 @@ def render_scene(
         LineCollection(list(segs), colors=EDGE_COLOUR, linewidths=0.6, alpha=0.8, zorder=2)
     )
     _draw_agents(ax, scene, agent_xy, t)
+    kinds = {int(k) for k in scene.agent_kind.tolist()}
     handles = [
-        Line2D([], [], color=AGENT_RED, lw=2, label="AGENT history"),
-        Line2D([], [], color=AV_BLUE, lw=1.6, label="AV"),
-        Line2D([], [], color=OTHER_COLOURS[0], lw=1, label="OTHERS"),
+        Line2D([], [], color=colour, lw=width, marker="o", markersize=3 + width,
+               label="AGENT history" if kind == AgentKind.AGENT else label)
+        for kind, (label, colour, width, _) in KIND_STYLE.items()
+        if kind in kinds
+    ]  # fmt: skip
+    handles += [
         Line2D([], [], color=LANE_GREY, lw=0.8, label="lane"),
         Line2D([], [], color=LANE_INTERSECTION, lw=0.8, label="intersection lane"),
         Line2D(
             [], [], color=EDGE_COLOUR, lw=0.6, label=f"edges at t={t} ({scene.edges_at(t)[0].size})"
         ),
-    ]
+        Line2D([], [], ls="", marker="o", markersize=6, markerfacecolor="none",
+               markeredgecolor=OBSERVED_RING, label=f"observed at t={t}"),
+    ]  # fmt: skip
     extent = [agent_xy]
     if future_xy.shape[0]:
         ax.plot(future_xy[:, 0], future_xy[:, 1], "--", color=AGENT_RED, lw=1.6, zorder=5)
@@ -200,39 +204,74 @@ def render_scene(
     variant = "" if augment is None else f", variant s={augment.scale:.2f}"
     ax.set_title(title or f"{scene.scene_id} ({scene.city}, {scene.split}{variant})")
     ax.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.8)
+    return fig
+
+
+def render_scene(
+    scene: SceneRecord,
+    out_png: str | Path,
+    *,
+    t: int | None = None,
+    predictions: np.ndarray | None = None,
+    probabilities: np.ndarray | None = None,
+    augment: AugmentParams | None = None,
+    augment_min_vectors: int = 3,
+    title: str | None = None,
+) -> Path:
+    """Draw one scene to a PNG.
+
+    ``predictions``: (K, T, 2) scene-frame trajectories and ``probabilities`` (K,) for the legend;
+    ``augment``: a cached variant, drawn as the augmented geometry; ``t``: the observed frame
+    whose temporal edges are drawn (default: the last observed frame).
+    """
+    fig = draw_scene(
+        scene, t=t, predictions=predictions, probabilities=probabilities, augment=augment,
+        augment_min_vectors=augment_min_vectors, title=title,
+    )  # fmt: skip
+    return _save(fig, out_png)
+
+
+def _save(fig: Figure, out_png: str | Path) -> Path:
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
     return out
 
 
-HIST_PANELS = (
-    ("per_scene", "agents", "agents per scene"),
-    ("per_scene", "lanes", "lanes per scene"),
-    ("per_scene", "vectors", "vectors per scene"),
-    ("per_scene", "edges", "edges per scene"),
-    (None, "agent_speed_mps", "AGENT speed at t_obs (m/s)"),
-    (None, "future_displacement_m", "AGENT future displacement (m)"),
+HIST_PANELS: tuple[tuple[str | None, str, str, str], ...] = (
+    ("per_scene", "agents", "Agents per scene", "agents (tracks with >= 2 observed points)"),
+    ("per_scene", "lanes", "Lanes per scene", "lanes (centerlines within the query square)"),
+    ("per_scene", "vectors", "Vectors per scene", "vectors (agent and lane segments)"),
+    ("per_scene", "edges", "Temporal edges per scene", "edges (summed over the observed frames)"),
+    (None, "agent_speed_mps", "AGENT speed at the last observed frame", "speed (m/s)"),
+    (None, "future_displacement_m", "AGENT displacement over the future", "displacement (m)"),
 )
+"""(group in the stats, key, panel title: the quantity, x label: what is counted or its unit)."""
 
 
-def render_histograms(stats: dict[str, Any], out_png: str | Path) -> Path:
-    """One panel per distribution of :func:`ftgn.pipeline.cache.stats.cache_stats`, a line per
-    split."""
+def draw_histograms(stats: dict[str, Any]) -> Figure:
+    """One panel per distribution of :func:`ftgn.pipeline.cache.stats.cache_stats`, titled with
+    its quantity and labelled with its unit, a line per split named in the legend."""
     fig = Figure(figsize=(13, 7), dpi=100, layout="constrained")
     axes = fig.subplots(2, 3).reshape(-1)
-    for ax, (group, key, label) in zip(axes, HIST_PANELS, strict=True):
+    for ax, (group, key, title, xlabel) in zip(axes, HIST_PANELS, strict=True):
         for j, (split, s) in enumerate(stats["splits"].items()):
             d = (s[group] if group else s).get(key, {})
             if d.get("count"):
-                label = f"{split} (median {d['median']:.1f})"
-                ax.stairs(d["hist"]["counts"], d["hist"]["edges"], color=f"C{j}", label=label)
-        ax.set_title(label, fontsize=10)
+                line = f"{split}: {d['count']} scenes, median {d['median']:.1f}"
+                ax.stairs(d["hist"]["counts"], d["hist"]["edges"], color=f"C{j}", label=line)
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel(xlabel, fontsize=9)
         ax.set_ylabel("scenes")
         if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=7, title="split", title_fontsize=7)
+        else:
+            ax.text(0.5, 0.5, "no scene has this quantity", ha="center", va="center",
+                    transform=ax.transAxes, fontsize=8, color="grey")  # fmt: skip
     fig.suptitle(f"cache {stats.get('version', '')}")
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    return out
+    return fig
+
+
+def render_histograms(stats: dict[str, Any], out_png: str | Path) -> Path:
+    """:func:`draw_histograms` to a PNG."""
+    return _save(draw_histograms(stats), out_png)
