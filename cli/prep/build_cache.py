@@ -25,6 +25,7 @@ from ftgn.errors import ConfigError
 from ftgn.pipeline.cache.build import build_cache as run_build
 from ftgn.pipeline.cache.engines import get_runner
 from ftgn.pipeline.cache.plan import BuildPlan
+from ftgn.pipeline.cache.stats import bytes_per_scene, split_bytes
 from ftgn.pipeline.cache.store import local_path
 from ftgn.pipeline.cache.worker import ShardResult
 from ftgn.pipeline.config import CacheConfig, from_dict, to_dict
@@ -109,7 +110,10 @@ def build_cache(
         ),
     ] = None,
 ) -> None:
-    """Build (or resume) the cache version defined by the inputs and config."""
+    """Build (or resume) the cache version defined by the inputs and config.
+
+    bytes/scene: every byte of a split's shard folders on disk (array chunks, Zarr metadata and each shard's shard.json sidecar) divided by its scenes.
+    """
     cfg = load_config(config, scenes_per_shard, augment_variants, input_format, raw)
     n_workers = workers or os.cpu_count() or 1
     runner = get_runner(engine, address=address, actors=workers)
@@ -157,11 +161,12 @@ def build_cache(
     for s in sorted({r.split for r in report.results}):
         rs = [r for r in report.results if r.split == s]
         scenes = sum(r.num_scenes for r in rs)
-        size = sum(r.bytes for r in rs)
+        size = split_bytes(report.version_root, [r.path for r in rs])
+        per = bytes_per_scene(size, scenes)
         table.add_row(
             s, str(scenes), str(len(rs)), str(sum(r.reused for r in rs)),
             str(sum(len(r.quarantine) for r in rs)), f"{size / 1e6:.1f}",
-            f"{size / max(scenes, 1):,.0f}",
+            f"{per:,.0f}" if per else "-",
         )  # fmt: skip
     console.print(table)
     if report.quarantined:

@@ -64,7 +64,10 @@ def stats(
     ] = False,
     plot: Annotated[Path | None, typer.Option(help="Also draw the histograms to this PNG.")] = None,
 ) -> None:
-    """Scenes per split and city, per-scene sizes, AGENT speed and displacement, quarantine."""
+    """Scenes per split and city, per-scene sizes, AGENT speed and displacement, quarantine.
+
+    bytes/scene: every byte of a split's shard folders on disk (array chunks, Zarr metadata and each shard's shard.json sidecar) divided by its scenes.
+    """
     result = cache_stats(root)
     if json_out:
         typer.echo(json.dumps(result, indent=1, sort_keys=True))

@@ -12,11 +12,16 @@ from pathlib import Path
 from typing import Any
 
 
+def json_bytes(payload: Any) -> bytes:
+    """The bytes :func:`write_json_atomic` writes for ``payload`` (sorted keys, indent 1)."""
+    return json.dumps(payload, indent=1, sort_keys=True).encode()
+
+
 def write_json_atomic(path: Path, payload: Any) -> None:
-    """Write JSON (sorted keys, indent 1) to a temporary sibling, fsync, then rename over
+    """Write JSON (:func:`json_bytes`) to a temporary sibling, fsync, then rename over
     ``path``."""
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    data = json.dumps(payload, indent=1, sort_keys=True).encode()
+    data = json_bytes(payload)
     with open(tmp, "wb") as fh:
         fh.write(data)
         fh.flush()

@@ -34,6 +34,13 @@ SHARD_KIND = "ftgn-shard"
 """The ``schema`` attribute of every shard group."""
 
 
+def shard_bytes(where: StoreLike, rel: str = "") -> int:
+    """A shard's size: every byte of its folder on disk (array chunks, Zarr metadata and the
+    :data:`SHARD_INFO` sidecar). The one definition behind the manifest's per-shard ``bytes``
+    and every bytes-per-scene figure (``ftgn.pipeline.cache.stats.bytes_per_scene``)."""
+    return sum(as_store(where).files(rel).values())
+
+
 def _offsets(counts: np.ndarray) -> np.ndarray:
     out = np.zeros(counts.shape[0] + 1, np.int64)
     np.cumsum(counts, out=out[1:])

@@ -9,12 +9,13 @@ shard decoder), from any store: a local root or a URL.
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.shard import CITY_NAMES, read_columns
+from ftgn.pipeline.cache.shard import CITY_NAMES, read_columns, shard_bytes
 from ftgn.pipeline.cache.store import Store, StoreLike
 
 HIST_BINS = 20
@@ -23,6 +24,22 @@ NEEDED = (
     "lane_num_points", "agent_xy", "agent_frame", "obs_time_s", "future_xy",
 )  # fmt: skip
 PER_SCENE = ("agents", "lanes", "vectors", "edges")
+BYTES_PER_SCENE = (
+    "bytes/scene: every byte of a split's shard folders on disk (array chunks, Zarr metadata and "
+    "each shard's shard.json sidecar) divided by its scenes."
+)
+"""The definition that ``build-cache`` and ``stats`` state in their help; both compute it as
+``bytes_per_scene(split_bytes(version, shard_paths), scenes)``."""
+
+
+def split_bytes(version: StoreLike, shard_paths: Iterable[str]) -> int:
+    """Bytes of a split on disk: its shard folders, sidecars included (:func:`shard_bytes`)."""
+    return sum(shard_bytes(version, path) for path in shard_paths)
+
+
+def bytes_per_scene(split_size: int, scenes: int) -> float | None:
+    """:data:`BYTES_PER_SCENE` from a split's :func:`split_bytes` (None for no scenes)."""
+    return split_size / scenes if scenes else None
 
 
 def shard_scene_values(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -73,7 +90,6 @@ def distribution(values: np.ndarray, bins: int = HIST_BINS) -> dict[str, Any]:
 def split_stats(version: Store, info: dict[str, Any]) -> dict[str, Any]:
     parts: dict[str, list[np.ndarray]] = {}
     cities: Counter[str] = Counter()
-    size = 0
     for shard in info["shards"]:
         cols, _ = read_columns(version, shard["path"], NEEDED)
         for k, v in shard_scene_values(cols).items():
@@ -82,12 +98,12 @@ def split_stats(version: Store, info: dict[str, Any]) -> dict[str, Any]:
         cities.update(
             {CITY_NAMES.get(int(a), str(a)): int(b) for a, b in zip(codes, n, strict=True)}
         )
-        size += sum(version.files(shard["path"]).values())
     values = {k: np.concatenate(v) for k, v in parts.items()}
     scenes = int(values["agents"].shape[0]) if values else 0
+    size = split_bytes(version, [shard["path"] for shard in info["shards"]])
     out: dict[str, Any] = {
         "scenes": scenes, "shards": len(info["shards"]), "cities": dict(sorted(cities.items())),
-        "bytes": size, "bytes_per_scene": size / scenes if scenes else None,
+        "bytes": size, "bytes_per_scene": bytes_per_scene(size, scenes),
         "per_scene": {k: distribution(values[k]) if values else {"count": 0} for k in PER_SCENE},
     }  # fmt: skip
     for k in ("agent_speed_mps", "future_displacement_m"):

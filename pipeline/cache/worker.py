@@ -13,6 +13,7 @@ checksummed, given its sidecar and renamed; the sidecar lets a rerun keep it (``
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -31,7 +32,13 @@ from ftgn.pipeline.cache import atomic
 from ftgn.pipeline.cache.checksum import combined_checksum, shard_checksums
 from ftgn.pipeline.cache.fingerprint import code_version
 from ftgn.pipeline.cache.plan import ShardTask, WorkerSpec
-from ftgn.pipeline.cache.shard import SHARD_INFO, scene_columns, shard_attrs, write_shard
+from ftgn.pipeline.cache.shard import (
+    SHARD_INFO,
+    scene_columns,
+    shard_attrs,
+    shard_bytes,
+    write_shard,
+)
 from ftgn.pipeline.cache.store import LocalStore
 from ftgn.pipeline.formats import get_format
 from ftgn.pipeline.maps import MapStore
@@ -157,15 +164,32 @@ class ShardWorker:
             checksums=checksums,
             checksum=combined_checksum(checksums),
             quarantine=tuple(bad),
-            bytes=sum(f.stat().st_size for f in tmp.rglob("*") if f.is_file()),
+            bytes=0,  # set with the sidecar: the shard's size includes it
             seconds=time.perf_counter() - t0,
         )
         sidecar = {"version_id": task.version_id, "files": list(task.rel_files)}
-        atomic.write_json_atomic(tmp / SHARD_INFO, {**sidecar, **result.to_sidecar()})
+        result = _write_sidecar(tmp, sidecar, result)
         if final.exists():
             shutil.rmtree(final)
         os.rename(tmp, final)
         return result
+
+
+def _write_sidecar(folder: Path, extra: dict[str, Any], result: ShardResult) -> ShardResult:
+    """Write the sidecar, once, recording its shard's size as :func:`shard_bytes` measures it:
+    the whole folder, the sidecar itself included. The sidecar's length depends on that number
+    only through its digits, so the size is found in memory in two or three encodings."""
+    data = shard_bytes(folder)  # everything but the sidecar, not written yet
+    size = data
+    while True:
+        result = dataclasses.replace(result, bytes=size)
+        payload = {**extra, **result.to_sidecar()}
+        settled = data + len(atomic.json_bytes(payload))
+        if settled == size:
+            break
+        size = settled
+    atomic.write_json_atomic(folder / SHARD_INFO, payload)
+    return result
 
 
 def _tmp_name(task: ShardTask) -> str:
