@@ -28,9 +28,8 @@ class SceneSteps:
 
 def scene_steps(cache: CacheSplit) -> SceneSteps:
     """The steps of ``cache``'s scenes, from the scene config its manifest records."""
-    scene = cache.manifest["config"]["scene"]
+    scene = cache.config.scene
     return SceneSteps(
-        obs_steps=int(scene["obs_steps"]),
-        future_steps=int(scene["future_steps"]),
-        frame_rate_hz=float(scene.get("frame_rate_hz", FRAME_RATE_HZ)),
-    )
+        obs_steps=scene.obs_steps, future_steps=scene.future_steps,
+        frame_rate_hz=scene.frame_rate_hz,
+    )  # fmt: skip

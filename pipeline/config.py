@@ -118,14 +118,32 @@ class AugmentConfig:
             raise ConfigError("offset_std_m must be >= 0", field="offset_std_m")
 
 
+def format_scene_config(input_format: str) -> SceneConfig:
+    """A format's scene defaults: its step counts and cities, every other field at its default
+    (Argoverse 1: 20 + 30 steps in MIA and PIT; Argoverse 2: 50 + 60 steps in its six cities)."""
+    if input_format == "av2":
+        return av2_scene_config()
+    return SceneConfig()
+
+
+_FORMAT_SCENE = SceneConfig()
+"""The marker default of ``CacheConfig.scene``, replaced by :func:`format_scene_config` of the
+config's format. It is told apart by identity: a scene config passed explicitly, even one equal
+to it, is kept as it is."""
+
+
 @dataclass(frozen=True, kw_only=True)
 class CacheConfig:
-    """How scenes are grouped and written into Zarr shards."""
+    """How scenes are grouped and written into Zarr shards.
+
+    ``scene`` defaults to the format's scene config (``CacheConfig(format="av2")`` reads AV2's
+    50 + 60 steps and its cities); a ``scene`` passed explicitly is kept as it is.
+    """
 
     scenes_per_shard: int = 512
     compression_level: int = 5
     """zstd level of the shard arrays."""
-    scene: SceneConfig = field(default_factory=SceneConfig)
+    scene: SceneConfig = _FORMAT_SCENE
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     format: str = "av1"
     """Raw input format, one of INPUT_FORMATS (``ftgn.pipeline.formats``)."""
@@ -135,6 +153,8 @@ class CacheConfig:
             raise ConfigError(
                 f"format {self.format!r}; expected one of {list(INPUT_FORMATS)}", field="format"
             )
+        if self.scene is _FORMAT_SCENE:
+            object.__setattr__(self, "scene", format_scene_config(self.format))
         if self.scenes_per_shard < 1:
             raise ConfigError("scenes_per_shard must be >= 1", field="scenes_per_shard")
         if not 1 <= self.compression_level <= 22:

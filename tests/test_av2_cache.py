@@ -23,7 +23,7 @@ from ftgn.pipeline.cache import fingerprint
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.verify import verify_cache
-from ftgn.pipeline.config import AV2_CITIES, CacheConfig, av2_scene_config
+from ftgn.pipeline.config import AV2_CITIES, CacheConfig, SceneConfig, av2_scene_config
 from ftgn.pipeline.formats import detect_format, get_format
 from ftgn.pipeline.render import render_scene
 
@@ -60,8 +60,10 @@ def test_format_is_config_and_enters_the_version_id() -> None:
     code = fingerprint.code_version()
     a = fingerprint.version_id(hashes, CacheConfig(), 1, code)
     b = fingerprint.version_id(hashes, CacheConfig(format="av2", scene=CFG), 1, code)
-    c = fingerprint.version_id(hashes, CacheConfig(format="av2"), 1, code)
+    c = fingerprint.version_id(hashes, CacheConfig(format="av2", scene=SceneConfig()), 1, code)
     assert len({a, b, c}) == 3
+    # CacheConfig(format="av2") has AV2's scene defaults: the same version as b.
+    assert fingerprint.version_id(hashes, CacheConfig(format="av2"), 1, code) == b
     with pytest.raises(ConfigError, match="format 'av3'"):
         CacheConfig(format="av3")
 

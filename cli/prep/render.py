@@ -70,11 +70,10 @@ def render(
                 field="variant",
             )
         params = cache.augmentation(i, variant)
-    min_vectors = int(cache.manifest["config"]["augment"]["min_vectors_for_offset"])
     suffix = "" if variant is None else f"-v{variant}"
     path = render_scene(
         record, out or Path(f"scene-{record.scene_id}{suffix}.png"), t=t, augment=params,
-        augment_min_vectors=min_vectors,
+        augment_min_vectors=cache.config.augment.min_vectors_for_offset,
     )  # fmt: skip
     console.print(
         f"[green]wrote[/] {path} ({cache.split} scene {i}, id {record.scene_id})", highlight=False

@@ -96,8 +96,7 @@ class ShardStream(IterableDataset[Sample]):
         self.shuffle, self.buffer_size, self.drop_last = shuffle, buffer_size, drop_last
         self.augment = augment
         self.variants = cache.num_variants if augment else 0
-        aug = cache.manifest["config"].get("augment", {})
-        self._min_vectors = int(aug.get("min_vectors_for_offset", 3))
+        self._min_vectors = cache.config.augment.min_vectors_for_offset
         self._counts = [s.num_scenes for s in cache.shards]
         self._len = rank_size(sum(self._counts), world_size, drop_last=drop_last)
         self._cursor = shared_position()

@@ -13,12 +13,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from ftgn.errors import CacheError, CorruptShardError
+from ftgn.errors import CacheError, ConfigError, CorruptShardError
 from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.checksum import check_shard
 from ftgn.pipeline.cache.shard import SCHEMA_VERSION, ShardData, read_shard
 from ftgn.pipeline.cache.store import Store, StoreLike, as_store
+from ftgn.pipeline.config import CacheConfig, from_dict
 from ftgn.pipeline.records import SceneRecord
 
 
@@ -46,6 +47,8 @@ class CacheSplit:
         self.root: Path | str = store.location
         """The version folder: a ``Path``, or the URL of a remote version."""
         self.manifest = manifest
+        self.config = manifest_config(manifest, store)
+        """The config the version was built with (scene steps, augmentation, format), typed."""
         self.split = split
         self.verify = verify
         self.shards = mf.shard_entries(manifest, split)
@@ -59,7 +62,7 @@ class CacheSplit:
 
     @property
     def num_variants(self) -> int:
-        return int(self.manifest["config"]["augment"]["variants"])
+        return self.config.augment.variants
 
     @property
     def num_shards(self) -> int:
@@ -130,6 +133,20 @@ class CacheSplit:
     def __iter__(self) -> Iterator[SceneRecord]:
         for j in range(self.num_shards):
             yield from self.iter_shard(j)
+
+
+def manifest_config(manifest: dict[str, Any], store: Store) -> CacheConfig:
+    """The manifest's ``config`` as a :class:`CacheConfig`; a :class:`CacheError` naming the
+    manifest when it is not one."""
+    raw = manifest.get("config")
+    try:
+        if not isinstance(raw, dict):
+            raise ConfigError(f"expected an object of CacheConfig fields, got {type(raw).__name__}")
+        return from_dict(CacheConfig, raw)
+    except ConfigError as exc:
+        raise CacheError(
+            f"config is not a CacheConfig ({exc})", path=store.where(mf.MANIFEST), field="config"
+        ) from None
 
 
 def open_manifest(where: StoreLike) -> tuple[Store, dict[str, Any]]:
