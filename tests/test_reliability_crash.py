@@ -121,6 +121,7 @@ KILL_POINTS = [
     KillPoint("torn-sidecar", "atomic", "write_json_atomic", "shard.json", 2, "torn"),
     KillPoint("before-shard-rename", "os", "rename", ".incomplete-", 3, "before"),
     KillPoint("after-shard-rename", "os", "rename", ".incomplete-", 3, "after"),
+    KillPoint("before-index-replace", "os", "replace", "index.parquet", 1, "before"),
     KillPoint("before-quarantine-replace", "os", "replace", "quarantine.jsonl", 1, "before"),
     KillPoint("torn-manifest-temp", "atomic", "write_json_atomic", "manifest.json", 1, "torn"),
     KillPoint("before-manifest-rename", "os", "replace", "manifest.json", 1, "before"),
@@ -341,9 +342,10 @@ def _fd_is(name: str) -> Callable[[int], bool]:
     [
         ("train/shard-00001.zarr", lambda m: fail_nth(m, zarr_local, "_put", ARRAYS_PER_SHARD + 5, _chunk)),
         ("train/shard-00001.zarr", lambda m: fail_nth(m, os, "fsync", 2, _fd_is("shard.json"))),
+        ("index.parquet", lambda m: fail_nth(m, os, "fsync", 1, _fd_is("index.parquet"))),
         ("manifest.json", lambda m: fail_nth(m, os, "fsync", 1, _fd_is("manifest.json"))),
     ],
-    ids=["chunk-write", "sidecar", "manifest"],
+    ids=["chunk-write", "sidecar", "index", "manifest"],
 )  # fmt: skip
 def test_full_disk_is_a_clean_error_and_resumable(
     blamed: str, patch: Callable[[pytest.MonkeyPatch], None], raw: Path,

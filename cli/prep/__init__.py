@@ -4,7 +4,18 @@ from __future__ import annotations
 
 import typer
 
-from ftgn.cli.prep import build_cache, inspect, render, stats, synth, verify, versions
+from ftgn.cli.prep import (
+    build_cache,
+    diff,
+    index,
+    inspect,
+    render,
+    stats,
+    synth,
+    verify,
+    versions,
+    view,
+)
 
 app = typer.Typer(
     name="ftgn-prep",
@@ -20,6 +31,9 @@ app.command("stats")(stats.stats)
 app.command("verify")(verify.verify)
 app.command("render")(render.render)
 app.command("versions")(versions.versions)
+app.command("index")(index.index)
+app.command("view")(view.view)
+app.command("diff")(diff.diff)
 
 
 def main() -> None:

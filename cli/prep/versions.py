@@ -8,17 +8,28 @@ import typer
 from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
+from ftgn.cli.prep.lineage import version_tree_view
 from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache.lineage import version_tree
 from ftgn.pipeline.cache.store import as_store
 
 
 @cli_errors
 def versions(
     root: Annotated[str, typer.Argument(help="Cache root: a path or a URL (s3://, ...).")],
+    tree: Annotated[
+        bool,
+        typer.Option(
+            "--tree", help="Show versions with the views made from them, their sizes and dates."
+        ),
+    ] = False,
 ) -> None:
     """List every complete version under ROOT (the LATEST one marked)."""
     store = as_store(root)
+    if tree:
+        console.print(version_tree_view(f"cache {store.where()}", version_tree(store)))
+        return
     found = mf.list_versions(store)
     if not found:
         raise CacheError("no cache versions here", path=store.where())

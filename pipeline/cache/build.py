@@ -4,8 +4,10 @@ The orchestrator, top to bottom: plan (hash the inputs, derive the version id, c
 shard tasks; ``plan.py``), explain how this version differs from the previous one, take the
 version's lock (``lock.py``), keep every finished shard whose checksums still verify, run the rest
 on an engine (``pool.py``, ``engines.py``; each shard is built whole by one ``worker.py`` worker, so
-any worker count gives the same bytes), then write the quarantine, the manifest and ``LATEST``
-(``manifest.py``). Bad input files are quarantined with their reason; the build goes on.
+any worker count gives the same bytes), then write the scene index (``indexer.py``), the
+quarantine, the manifest and ``LATEST`` (``manifest.py``). Bad input files are quarantined with
+their reason; the build goes on. The index is derived from the shards and the inputs, so it is not
+part of the version id.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from pathlib import Path
 
 from ftgn.errors import CacheError, VersionMismatchError
 from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache.indexer import build_index, intact_index
 from ftgn.pipeline.cache.lock import BuildLock
 from ftgn.pipeline.cache.plan import BuildPlan, plan_build
 from ftgn.pipeline.cache.pool import Runner, run_local
@@ -90,7 +93,12 @@ def build_cache(
                 f"no scene could be built ({len(report.quarantined)} files quarantined)",
                 path=plan.version_root,
             )
-        mf.write_manifest(plan.version_root, plan.manifest_base, report.results)
+        base = plan.manifest_base
+        index = intact_index(plan.version_root) if report.up_to_date else None
+        if index is None:
+            index = build_index(plan.version_root, Path(raw).resolve(), base["format"],
+                                plan.tasks, report.results, base, workers)  # fmt: skip
+        mf.write_manifest(plan.version_root, {**base, "index": index}, report.results)
     report.seconds = time.perf_counter() - t0
     return report
 
@@ -99,7 +107,8 @@ def previous_versions(plan: BuildPlan, *, refuse_new_version: bool) -> list[str]
     """Why the newest other version under the plan's root differs from the plan (empty when
     there is none); with ``refuse_new_version``, a :class:`VersionMismatchError` instead."""
     root = LocalStore(plan.version_root.parent)
-    others = [v for v in mf.list_versions(root) if v.location != plan.version_root]
+    others = [v for v in mf.list_versions(root)  # views (named by the user, not v-<id>) aside
+              if v.location != plan.version_root and v.name.startswith("v-")]  # fmt: skip
     if not others:
         return []
     latest = mf.find_version(root) if root.is_file(mf.LATEST) else others[-1]

@@ -26,6 +26,7 @@ from ftgn.errors import CacheError
 from ftgn.pipeline.cache import atomic
 from ftgn.pipeline.cache.store import Store, StoreLike, as_store
 from ftgn.schemas import load_schema
+from ftgn.schemas.derived import load_derived_schema
 
 if TYPE_CHECKING:
     from ftgn.pipeline.cache.worker import ShardResult
@@ -35,6 +36,10 @@ LATEST = "LATEST"
 QUARANTINE = "quarantine.jsonl"
 MANIFEST_SCHEMA = load_schema("manifest_v1")
 MANIFEST_VERSION: int = MANIFEST_SCHEMA["version"]
+VIEW_SCHEMA = load_derived_schema("view_manifest_v2")
+VIEW_MANIFEST_VERSION: int = VIEW_SCHEMA["version"]
+"""A view's manifest (``views.py``) has its own layout version, so that an ftgn that reads only
+version 1 refuses a view by its version instead of looking for shards in the view's folder."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -79,16 +84,21 @@ def validate_manifest(manifest: Any, path: str | Path) -> None:
     """Refuse a foreign, unknown-version, incomplete or unsafe manifest (``path``: for errors)."""
     if not isinstance(manifest, dict) or manifest.get("schema") != MANIFEST_SCHEMA["schema"]:
         raise CacheError("not an ftgn cache manifest", path=path, field="schema")
-    if manifest.get("schema_version") != MANIFEST_VERSION:
+    view = manifest.get("schema_version") == VIEW_MANIFEST_VERSION
+    if manifest.get("schema_version") != MANIFEST_VERSION and not view:
         raise CacheError(
             f"manifest schema version {manifest.get('schema_version')!r}; this ftgn reads "
-            f"version {MANIFEST_VERSION}",
+            f"versions {MANIFEST_VERSION} and {VIEW_MANIFEST_VERSION} (a view)",
             path=path,
             field="schema_version",
         )
-    missing = [k for k in MANIFEST_SCHEMA["required"] if k not in manifest]
+    required = (VIEW_SCHEMA if view else MANIFEST_SCHEMA)["required"]
+    missing = [k for k in required if k not in manifest]
     if missing:
         raise CacheError(f"manifest lacks keys {missing}", path=path)
+    if view and manifest["kind"] != VIEW_SCHEMA["kind"]:
+        raise CacheError(f"manifest kind {manifest['kind']!r}; expected 'view'", path=path,
+                         field="kind")  # fmt: skip
 
     def bad(what: str, field: str) -> CacheError:
         return CacheError(f"manifest {what}", path=path, field=field)
@@ -104,11 +114,13 @@ def validate_manifest(manifest: Any, path: str | Path) -> None:
         for shard in info["shards"]:
             if not isinstance(shard, dict):
                 raise bad(f"split {split!r} lists a shard that is not an object", "shards")
-            for key, kind in _SHARD_KEYS.items():
+            for key, kind in (_VIEW_SHARD_KEYS if view else _SHARD_KEYS).items():
                 if not isinstance(shard.get(key), kind):
                     raise bad(f"shard entry {shard.get('path')!r} lacks a valid {key!r}", key)
             rel = PurePosixPath(shard["path"])
-            if rel.is_absolute() or ".." in rel.parts or rel.parts[:1] != (split,):
+            if view:
+                _validate_view_shard(shard, path)
+            elif rel.is_absolute() or ".." in rel.parts or rel.parts[:1] != (split,):
                 raise CacheError(
                     f"shard path {shard['path']!r} points outside the cache version; expected "
                     f"{split}/shard-NNNNN.zarr",
@@ -117,12 +129,60 @@ def validate_manifest(manifest: Any, path: str | Path) -> None:
                 )
     if not isinstance(manifest["quarantine"], list):
         raise bad("'quarantine' is not a list", "quarantine")
+    if view:
+        for key in ("parents", "sources"):
+            items = manifest[key]
+            named = (isinstance(p, dict) and _plain_name(p.get("name"))
+                     and isinstance(p.get("version_id"), str) for p in items)  # fmt: skip
+            if not isinstance(items, list) or not all(named):
+                raise bad(f"{key!r} is not a list of {{name, version_id}}", key)
 
 
 _SHARD_KEYS: dict[str, type | tuple[type, ...]] = {
     "path": str, "first_scene": int, "num_scenes": int, "checksum": str, "arrays": dict,
 }  # fmt: skip
 """Keys every shard entry must have, with their JSON types."""
+_VIEW_SHARD_KEYS = {**_SHARD_KEYS, "source": str, "source_scenes": int}
+"""A view's shard entry also names its source version and the shard's own scene count."""
+
+
+def _plain_name(name: Any) -> bool:
+    """A folder name directly under the cache root (no path, not hidden)."""
+    return isinstance(name, str) and bool(name) and "/" not in name and not name.startswith(".")
+
+
+def _validate_view_shard(shard: dict[str, Any], path: str | Path) -> None:
+    """A view's shard entry stays inside one source version of the same root, and its rows are
+    strictly ascending rows of that shard."""
+    rel = PurePosixPath(shard["path"])
+    if not _plain_name(shard["source"]):
+        raise CacheError(f"shard source {shard['source']!r} is not a version folder name",
+                         path=path, field="source")  # fmt: skip
+    if rel.is_absolute() or ".." in rel.parts or len(rel.parts) != 2:
+        raise CacheError(
+            f"shard path {shard['path']!r} points outside its source version; expected "
+            "<split>/shard-NNNNN.zarr",
+            path=path,
+            field="shards",
+        )
+    rows, n = shard.get("rows"), shard["source_scenes"]
+    if rows is None:
+        if shard["num_scenes"] != n:
+            raise CacheError(f"shard entry {shard['path']!r} takes all {n} rows but says "
+                             f"{shard['num_scenes']} scenes", path=path, field="rows")  # fmt: skip
+        return
+    ok = isinstance(rows, list) and all(isinstance(r, int) for r in rows)
+    if (
+        not ok
+        or len(rows) != shard["num_scenes"]
+        or any(not 0 <= a < b <= n for a, b in zip(rows, [*rows[1:], n], strict=True))
+    ):
+        raise CacheError(
+            f"shard entry {shard['source']}/{shard['path']} rows are not {shard['num_scenes']} "
+            f"strictly ascending rows of its {n} scenes",
+            path=path,
+            field="rows",
+        )
 
 
 def read_latest(root: Store) -> str | None:

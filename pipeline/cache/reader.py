@@ -1,8 +1,10 @@
-"""Read a cache version: ``open_cache(path, split)`` → length, ``scene(i)``, shards.
+"""Read a cache version or view: ``open_cache(path, split)`` → length, ``scene(i)``, shards.
 
 A shard is checksummed against the manifest before it is decoded (by default), so a flipped byte
 or a truncated chunk is refused with the shard and array named instead of being trained on. Nothing
-in a cache is executed: the manifest is JSON and the shards are plain numeric Zarr arrays.
+in a cache is executed: the manifest is JSON and the shards are plain numeric Zarr arrays. A view
+reads its sources' shards and keeps its selected rows (``selection.py``); to everything above the
+reader it is a version like any other.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from ftgn.errors import CacheError, CorruptShardError
 from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.checksum import check_shard
+from ftgn.pipeline.cache.selection import restrict_shard, shard_sources
 from ftgn.pipeline.cache.shard import SCHEMA_VERSION, ShardData, read_shard
 from ftgn.pipeline.cache.store import Store, StoreLike, as_store
 from ftgn.pipeline.records import SceneRecord
@@ -49,6 +52,8 @@ class CacheSplit:
         self.split = split
         self.verify = verify
         self.shards = mf.shard_entries(manifest, split)
+        self.sources = shard_sources(store, manifest, split)
+        """Where each shard is read from: this folder, or a view's source version and rows."""
         self._starts = [s.first_scene for s in self.shards]
         self._cache: OrderedDict[int, ShardData] = OrderedDict()
         self._max_cached = max_cached_shards
@@ -73,23 +78,25 @@ class CacheSplit:
         if j in self._cache:
             self._cache.move_to_end(j)
             return self._cache[j]
-        info = self.shards[j]
+        info, source = self.shards[j], self.sources[j]
         if self.verify:
-            problems = check_shard(self.store, info.path, info.arrays)
+            problems = check_shard(source.store, info.path, info.arrays)
             if problems:
-                raise CorruptShardError("; ".join(problems), path=self.store.where())
-        data = read_shard(self.store, info.path)
+                raise CorruptShardError("; ".join(problems), path=source.store.where())
+        data = read_shard(source.store, info.path)
         if data.attrs.get("schema_version") != SCHEMA_VERSION:
             raise CorruptShardError(
                 f"shard schema version {data.attrs.get('schema_version')!r}; expected "
                 f"{SCHEMA_VERSION}",
-                path=self.store.where(info.path),
+                path=source.store.where(info.path),
             )
-        if len(data) != info.num_scenes:
+        if len(data) != source.scenes:
             raise CorruptShardError(
-                f"{len(data)} scenes; the manifest says {info.num_scenes}",
-                path=self.store.where(info.path),
+                f"{len(data)} scenes; the manifest says {source.scenes}",
+                path=source.store.where(info.path),
             )
+        if source.rows is not None:
+            data = restrict_shard(data, source.rows)
         self._cache[j] = data
         if len(self._cache) > self._max_cached:
             self._cache.popitem(last=False)

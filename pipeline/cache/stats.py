@@ -1,9 +1,9 @@
-"""Summary statistics of a cache version, computed from the decoded shard columns.
+"""Summary statistics of a cache version or view, read from its scene index.
 
-Per-scene quantities come straight from the count arrays (``scene_num_agents``, ``lane_num_points``,
-``frame_num_edges`` ...) with numpy reductions, one pass per shard and no per-scene Python loop, so
-10k scenes take about a second. Only the arrays a statistic needs are decoded (through the one
-shard decoder), from any store: a local root or a URL.
+The per-scene quantities are the index's columns (``index.py``: counts from the shard's count
+arrays, AGENT speed and displacement), so stats decode no shard when the version has an index
+file; a version built before there was one gets its index computed in memory (one decode of the
+needed arrays per shard). Any store works: a local root or a URL.
 """
 
 from __future__ import annotations
@@ -12,47 +12,21 @@ from collections import Counter
 from typing import Any
 
 import numpy as np
+import polars as pl
 
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.shard import CITY_NAMES, read_columns
+from ftgn.pipeline.cache.index import scenes_of
+from ftgn.pipeline.cache.index import shard_scene_values as shard_scene_values
+from ftgn.pipeline.cache.indexer import index_table
+from ftgn.pipeline.cache.selection import shard_sources
 from ftgn.pipeline.cache.store import Store, StoreLike
 
 HIST_BINS = 20
-NEEDED = (
-    "city", "scene_num_agents", "scene_num_lanes", "frame_num_edges", "agent_num_points",
-    "lane_num_points", "agent_xy", "agent_frame", "obs_time_s", "future_xy",
-)  # fmt: skip
 PER_SCENE = ("agents", "lanes", "vectors", "edges")
-
-
-def shard_scene_values(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Per-scene values of one shard: counts, AGENT speed (m/s) and future displacement (m)."""
-    n_agents = c["scene_num_agents"].astype(np.int64)
-    n_lanes = c["scene_num_lanes"].astype(np.int64)
-    s = n_agents.shape[0]
-    agent_scene = np.repeat(np.arange(s), n_agents)
-    lane_scene = np.repeat(np.arange(s), n_lanes)
-    a_vec = c["agent_num_points"].astype(np.float64) - 1
-    l_vec = c["lane_num_points"].astype(np.float64) - 1
-    vectors = np.bincount(agent_scene, a_vec, s) + np.bincount(lane_scene, l_vec, s)
-    # The AGENT is each scene's first agent; its last two observed points give the speed.
-    a_start = np.concatenate([[0], np.cumsum(n_agents)])
-    p_end = np.concatenate([[0], np.cumsum(c["agent_num_points"].astype(np.int64))])
-    has = n_agents > 0
-    last = p_end[a_start[:-1][has] + 1] - 1
-    xy, frame, t_s = c["agent_xy"].astype(np.float64), c["agent_frame"], c["obs_time_s"]
-    rows = np.flatnonzero(has)
-    dt = t_s[rows, frame[last]].astype(np.float64) - t_s[rows, frame[last - 1]]
-    dist = np.linalg.norm(xy[last] - xy[last - 1], axis=1)
-    speed = np.full(s, np.nan)
-    speed[rows] = np.where(dt > 0, dist / np.where(dt > 0, dt, 1.0), np.nan)
-    fut = c["future_xy"]
-    disp = np.linalg.norm(fut[:, -1].astype(np.float64), axis=1) if fut.shape[1] else np.zeros(0)
-    return {
-        "agents": n_agents, "lanes": n_lanes, "vectors": vectors.astype(np.int64),
-        "edges": c["frame_num_edges"].astype(np.int64).sum(axis=1), "agent_speed_mps": speed,
-        "future_displacement_m": disp,
-    }  # fmt: skip
+_COLUMN = {"agents": "num_agents", "lanes": "num_lanes", "vectors": "num_vectors",
+           "edges": "num_edges", "agent_speed_mps": "agent_speed_mps",
+           "future_displacement_m": "future_displacement_m"}  # fmt: skip
+"""Statistic → the index column it summarizes."""
 
 
 def distribution(values: np.ndarray, bins: int = HIST_BINS) -> dict[str, Any]:
@@ -70,28 +44,28 @@ def distribution(values: np.ndarray, bins: int = HIST_BINS) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def split_stats(version: Store, info: dict[str, Any]) -> dict[str, Any]:
-    parts: dict[str, list[np.ndarray]] = {}
-    cities: Counter[str] = Counter()
-    size = 0
-    for shard in info["shards"]:
-        cols, _ = read_columns(version, shard["path"], NEEDED)
-        for k, v in shard_scene_values(cols).items():
-            parts.setdefault(k, []).append(v)
-        codes, n = np.unique(cols["city"], return_counts=True)
-        cities.update(
-            {CITY_NAMES.get(int(a), str(a)): int(b) for a, b in zip(codes, n, strict=True)}
-        )
-        size += sum(version.files(shard["path"]).values())
-    values = {k: np.concatenate(v) for k, v in parts.items()}
-    scenes = int(values["agents"].shape[0]) if values else 0
+def split_stats(
+    version: Store, manifest: dict[str, Any], split: str, table: pl.DataFrame
+) -> dict[str, Any]:
+    """Statistics of one split from its rows of the scene index ``table``."""
+    info = manifest["splits"][split]
+    rows = scenes_of(table, split)
+    scenes = rows.height
+    values = {k: rows[c].cast(pl.Float64).fill_null(np.nan).to_numpy() for k, c in _COLUMN.items()}
+    cities = Counter(rows["city"].to_list())
+    size = sum(
+        sum(src.store.files(shard["path"]).values())
+        for shard, src in zip(info["shards"], shard_sources(version, manifest, split), strict=True)
+    )
     out: dict[str, Any] = {
         "scenes": scenes, "shards": len(info["shards"]), "cities": dict(sorted(cities.items())),
         "bytes": size, "bytes_per_scene": size / scenes if scenes else None,
-        "per_scene": {k: distribution(values[k]) if values else {"count": 0} for k in PER_SCENE},
+        "per_scene": {k: distribution(values[k]) for k in PER_SCENE},
     }  # fmt: skip
     for k in ("agent_speed_mps", "future_displacement_m"):
-        out[k] = distribution(values[k]) if values else {"count": 0}
+        out[k] = distribution(values[k])
+    for k in ("agent_turns", "agent_stops"):  # scenes where it holds (schemas/derived/...)
+        out[k] = int(rows[k].sum())
     return out
 
 
@@ -100,12 +74,13 @@ def cache_stats(where: StoreLike) -> dict[str, Any]:
     URL)."""
     version = mf.find_version(where)
     manifest = mf.read_manifest(version)
+    table = index_table(version, manifest)
     quarantine = manifest["quarantine"]
     return {
         "version": version.name,
         "version_id": manifest["version_id"],
         "path": version.where(),
-        "splits": {s: split_stats(version, info) for s, info in sorted(manifest["splits"].items())},
+        "splits": {s: split_stats(version, manifest, s, table) for s in sorted(manifest["splits"])},
         "quarantine": {
             "total": len(quarantine),
             "by_kind": dict(sorted(Counter(q["kind"] for q in quarantine).items())),

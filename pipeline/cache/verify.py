@@ -5,6 +5,12 @@ and proves every shard of every split decodes with the schema's dtypes and shape
 offsets are consistent (``consistency.check_columns``), so a cache that verifies clean never fails
 mid-epoch. Each problem is one line naming the shard and the array; leftovers of interrupted
 builds (``*.incomplete*``) are warnings, not problems. Any store verifies: a local root or a URL.
+
+The scene index is checked too: its sha256 against the manifest, and every derived column of
+every row against the decoded shard. A view is checked through its sources: each shard it reads
+is verified in its source version (problems named ``<source>/<split>/shard-NNNNN.zarr``), its
+selected rows against the shard, and its index against those rows; a missing or replaced source
+is a problem, a missing lineage parent that it does not read from a warning.
 """
 
 from __future__ import annotations
@@ -15,10 +21,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import polars as pl
+
 from ftgn.errors import CacheError
+from ftgn.pipeline.cache import index as ix
 from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache import verify_views as vv
 from ftgn.pipeline.cache.checksum import GROUP_KEY, check_shard, combined_checksum
 from ftgn.pipeline.cache.consistency import check_columns
+from ftgn.pipeline.cache.indexer import dt_s
+from ftgn.pipeline.cache.selection import is_view, restrict_columns, source_versions
 from ftgn.pipeline.cache.shard import (
     ARRAYS,
     CITY_NAMES,
@@ -75,9 +88,20 @@ def check_cache(where: StoreLike) -> VerifyReport:
             f"{manifest.get('shard_schema_version')!r}; this ftgn reads version {SCHEMA_VERSION}"
         )
         return report
+    try:
+        sources = source_versions(version, manifest) if is_view(manifest) else {}
+    except CacheError as exc:
+        report.problems.append(str(exc))
+        return report
+    index = vv.read_index(version, manifest, report.problems, report.warnings)
     for split in sorted(manifest["splits"]):
-        _check_split(version, manifest, split, report)
-    _check_quarantine(version, manifest, report)
+        _check_split(version, manifest, split, report, sources, index)
+    if is_view(manifest):
+        vv.check_lineage(version, manifest, sources, report.warnings)
+    else:
+        _check_quarantine(version, manifest, report)
+    if index is not None:
+        vv.check_index_layout(version, manifest, index, report.problems)
     _check_leftovers(version, manifest, report)
     return report
 
@@ -99,22 +123,36 @@ def _check_latest(store: Store) -> list[str]:
 
 
 def _check_split(
-    version: Store, manifest: dict[str, Any], split: str, report: VerifyReport
-) -> None:
+    version: Store, manifest: dict[str, Any], split: str, report: VerifyReport,
+    sources: dict[str, Any], index: pl.DataFrame | None,
+) -> None:  # fmt: skip
     info = manifest["splits"][split]
     total, ids, cities, decoded = 0, Counter[str](), Counter[str](), True
-    for index, entry in enumerate(mf.shard_entries(manifest, split)):
+    rows = None if index is None else ix.scenes_of(index, split)
+    for position, entry in enumerate(mf.shard_entries(manifest, split)):
         if entry.first_scene != total:
             report.problems.append(
                 f"{entry.path}: manifest first_scene {entry.first_scene}; the shards before sum "
                 f"to {total}"
             )
         total += entry.num_scenes
-        found = _check_shard(version, manifest, split, index, entry, report)
+        home = vv.shard_home(version, manifest, split, position, sources, report.problems)
+        before = len(report.problems)
+        found = None if home is None else _check_shard(*home[:5], report, prefix=home[5])
+        picked = info["shards"][position].get("rows")
+        intact = found is not None and len(report.problems) == before
+        if found is not None and picked is not None:  # a view's rows of a consistent shard
+            found = restrict_columns(found, np.asarray(picked)) if intact else None
         decoded = decoded and found is not None
         if found is not None:
-            ids.update(found[0])
-            cities.update(found[1])
+            ids.update(untext(found["scene_id"], errors="replace"))
+            codes = found["city"].tolist() if found["city"].ndim == 1 else []
+            cities.update(CITY_NAMES.get(int(c), "?") for c in codes)
+        if found is not None and intact and rows is not None:
+            label = f"{version.where(ix.INDEX_FILE)}: split {split!r} shard {position}"
+            want = ix.scene_rows(found, split=split, shard=position, dt_s=dt_s(manifest))
+            got = rows.filter(pl.col("shard") == position)
+            report.problems.extend(ix.row_problems(label, got, want))
         report.shards += 1
     report.scenes += total
     if info.get("scenes") != total:
@@ -134,9 +172,21 @@ def _check_split(
 
 def _check_shard(
     version: Store, manifest: dict[str, Any], split: str, index: int, entry: mf.ShardEntry,
+    report: VerifyReport, *, prefix: str = "",
+) -> dict[str, np.ndarray] | None:  # fmt: skip
+    """Append the shard's problems (named with ``prefix``, a view's source); its decoded columns
+    when they decode."""
+    start = len(report.problems)
+    try:
+        return _check_one_shard(version, manifest, split, index, entry, report)
+    finally:
+        report.problems[start:] = [prefix + p for p in report.problems[start:]]
+
+
+def _check_one_shard(
+    version: Store, manifest: dict[str, Any], split: str, index: int, entry: mf.ShardEntry,
     report: VerifyReport,
-) -> tuple[list[str], list[str]] | None:  # fmt: skip
-    """Append the shard's problems; its (scene ids, cities) when it decodes."""
+) -> dict[str, np.ndarray] | None:  # fmt: skip
     label = entry.path
     report.problems.extend(check_shard(version, entry.path, entry.arrays))
     if not version.is_dir(entry.path):
@@ -170,8 +220,7 @@ def _check_shard(
         max_lane_points=cfg["scene"]["max_lane_points"],
     )  # fmt: skip
     report.problems.extend(problems)
-    codes = cols["city"].tolist() if cols["city"].ndim == 1 else []
-    return untext(cols["scene_id"], errors="replace"), [CITY_NAMES.get(int(c), "?") for c in codes]
+    return cols
 
 
 def _check_quarantine(version: Store, manifest: dict[str, Any], report: VerifyReport) -> None:

@@ -1,0 +1,44 @@
+"""``ftgn-prep index``: give an existing version (or view) its scene index."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ftgn.cli.common import cli_errors, console
+from ftgn.errors import ConfigError
+from ftgn.pipeline.cache.indexer import ensure_index
+
+
+@cli_errors
+def index(
+    cache: Annotated[
+        str,
+        typer.Option(
+            help="Cache root (its LATEST version) or a version or view folder; a local path."
+        ),
+    ],
+    raw: Annotated[
+        Path | None,
+        typer.Option(
+            help="The raw release the version was built from: also record each input's hash (checked against the manifest), so that `diff` can tell changed inputs."
+        ),
+    ] = None,
+    workers: Annotated[int, typer.Option(help="Threads that hash the raw inputs.")] = 4,
+) -> None:
+    """Write the version's scene index (index.parquet) and record it in the manifest, unless it
+    has an intact one; builds since the index was introduced write it themselves."""
+    if workers < 1:
+        raise ConfigError(f"--workers {workers}; expected >= 1", field="workers")
+    if raw is not None and not raw.is_dir():
+        raise ConfigError("not a folder", path=raw)
+    report = ensure_index(cache, raw=raw, workers=workers)
+    state = "up to date" if report.up_to_date else "wrote"
+    hashes = "with" if report.hashed else "without"
+    console.print(
+        f"[green]{state}[/] {report.version / 'index.parquet'}: {report.scenes} scenes, "
+        f"{report.rows - report.scenes} quarantined inputs, {hashes} input hashes",
+        highlight=False,
+    )
