@@ -1,6 +1,6 @@
 """``make bench``: speed, size and memory of ftgn on generated demo data; prints tables.
 
-Usage: ``python -m bench.run [--scenes N] [--only pipeline,model,loader]``. Data and scratch
+Usage: ``python -m bench.run [--scenes N] [--only pipeline,loader,model,scale,views]``. Data and scratch
 caches live in ``.bench/`` (reused between runs). Numbers are for this machine; nothing here is
 asserted: targets are printed beside the measurements.
 """
@@ -34,7 +34,9 @@ def show(title: str, rows: list[tuple[str, str, str]]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--scenes", type=int, default=10_000, help="demo dataset size")
-    parser.add_argument("--only", default="pipeline,loader,model,scale", help="sections to run")
+    parser.add_argument(
+        "--only", default="pipeline,loader,model,scale,views", help="sections to run"
+    )
     parser.add_argument("--work", type=Path, default=Path(".bench"))
     args = parser.parse_args()
     sections = set(args.only.split(","))
@@ -70,6 +72,11 @@ def main() -> None:
         rows += scale_bench.bench_ddp(raw, args.work)
         results["scaling"] = rows
         show("scaling out (this machine)", rows)
+    if "views" in sections:
+        from bench import views_bench
+
+        results["views"] = views_bench.bench_views(raw, args.work)
+        show("dataset versions and views", results["views"])
     (args.work / "results.json").write_text(json.dumps(results, indent=1))
     console.print(f"results saved to {args.work / 'results.json'}")
 

@@ -8,6 +8,7 @@ import shutil
 from pathlib import Path
 
 import fsspec
+import polars as pl
 import pytest
 import torch
 from typer.testing import CliRunner
@@ -16,6 +17,7 @@ from ftgn.cli.ftgn import app as ftgn_app
 from ftgn.cli.prep import app
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.indexer import scene_index
 from ftgn.pipeline.cache.lineage import diff_versions, version_tree
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.cache.stats import cache_stats
@@ -123,6 +125,24 @@ def test_train_and_eval_on_a_view(root: Path, tmp_path: Path) -> None:
     res = runner.invoke(ftgn_app, ["eval", "--checkpoint", str(run / "last.pt"), "--cache",
                                    str(root), "--split", "val"])  # fmt: skip
     assert res.exit_code == 1 and "allow-other-version" in res.output  # a view is its own version
+
+
+def test_readme_python_example_runs(root: Path, tmp_path: Path) -> None:
+    """The README's Python example of the index and views runs as written."""
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    block = readme.split("- From Python, with polars:\n\n```python\n", 1)[1].split("```", 1)[0]
+    copy = Path(shutil.copytree(root, tmp_path / "cache"))
+    names: dict[str, object] = {}
+    exec(compile(block.replace('"ROOT', f'"{copy}'), "README", "exec"), names)
+    assert len(names["trainval"]) == 36  # type: ignore[arg-type]
+    assert (
+        names["turning"].height
+        == scene_index(copy)
+        .filter(  # type: ignore[attr-defined]
+            pl.col("agent_turns") & (pl.col("city") == "PIT")
+        )
+        .height
+    )
 
 
 def test_a_view_reads_from_a_url(root: Path) -> None:

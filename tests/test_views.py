@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import subprocess
 from collections.abc import Callable
 from pathlib import Path
 
@@ -345,6 +346,9 @@ def test_view_id_rerun_and_overwrite(root: Path) -> None:
     assert (root / "busy" / "manifest.json").stat().st_mtime_ns == stamp
     with pytest.raises(ConfigError, match="--overwrite"):
         make_view([root], "busy", ViewSpec(where="num_agents > 12"))
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    (root / f".busy.incomplete-{dead.pid}").mkdir()  # what a killed run leaves
     replaced = make_view([root], "busy", ViewSpec(where="num_agents > 12"), overwrite=True)
     assert (
         not replaced.up_to_date
@@ -365,9 +369,10 @@ def test_view_id_rerun_and_overwrite(root: Path) -> None:
         (lambda: ViewSpec(merge=("train",)), "go together"),
         (lambda: ViewSpec(splits=("nope",)), "no split 'nope'"),
         (lambda: ViewSpec(merge=("train", "val"), merge_as="test"), "is a split already"),
+        (lambda: ViewSpec(splits=("train",), merge=("train", "val"), merge_as="tv"), "--merge: no split 'val'"),
     ],
     ids=["unknown-column", "not-boolean", "empty", "sample-0", "first-negative", "merge-alone",
-         "unknown-split", "merge-onto-split"],
+         "unknown-split", "merge-onto-split", "merge-of-a-dropped-split"],
 )  # fmt: skip
 def test_bad_specs_are_config_errors(built: Path, spec: Callable[[], ViewSpec], match: str) -> None:
     with pytest.raises(ConfigError, match=match):

@@ -22,9 +22,10 @@ import numpy as np
 import polars as pl
 
 from ftgn.errors import CacheError
+from ftgn.pipeline.cache.selection import ranges
 from ftgn.pipeline.cache.shard import CITY_NAMES, untext
 from ftgn.pipeline.cache.store import Store
-from ftgn.pipeline.records import F64, I64
+from ftgn.pipeline.records import F64
 from ftgn.schemas.derived import load_derived_schema
 
 INDEX_SCHEMA = load_derived_schema("scene_index_v1")
@@ -132,14 +133,6 @@ def agent_motion(c: dict[str, np.ndarray], dt_s: float) -> dict[str, np.ndarray]
     w = min(HEADING_WINDOW_STEPS, future.shape[1] - 1)
     final = np.linalg.norm(future[:, -1] - future[:, -1 - w], axis=1) / (w * dt_s)
     return {"agent_heading_change_deg": change, "agent_final_speed_mps": final}
-
-
-def ranges(starts: np.ndarray, ends: np.ndarray) -> I64:
-    """The concatenation of ``arange(starts[i], ends[i])`` (int64), without a Python loop."""
-    lengths = (ends - starts).astype(np.int64)
-    begin = np.cumsum(lengths) - lengths
-    out: I64 = np.arange(int(lengths.sum()), dtype=np.int64) - np.repeat(begin - starts, lengths)
-    return out
 
 
 def _column(values: np.ndarray | list[Any], dtype: type[pl.DataType], name: str) -> pl.Series:

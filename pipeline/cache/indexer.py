@@ -33,7 +33,7 @@ from ftgn.pipeline.cache.lock import BuildLock
 from ftgn.pipeline.cache.plan import hash_inputs
 from ftgn.pipeline.cache.selection import is_view, listed_shards, source_versions
 from ftgn.pipeline.cache.shard import SHARD_INFO, read_columns
-from ftgn.pipeline.cache.store import LocalStore, Store, local_path
+from ftgn.pipeline.cache.store import LocalStore, Store, StoreLike, local_path
 from ftgn.pipeline.config import FRAME_RATE_HZ
 from ftgn.pipeline.formats import get_format
 
@@ -125,6 +125,13 @@ def view_index(version: Store, manifest: Mapping[str, Any]) -> pl.DataFrame:
                 row=pl.int_range(rows.height, dtype=pl.Int32),
             ))  # fmt: skip
     return ix.concat(parts)
+
+
+def scene_index(where: StoreLike) -> pl.DataFrame:
+    """The scene index of a cache root (its LATEST version), a version or a view; a path, URL or
+    store (see :func:`index_table`)."""
+    version = mf.find_version(where)
+    return index_table(version, mf.read_manifest(version))
 
 
 def index_table(version: Store, manifest: Mapping[str, Any]) -> pl.DataFrame:

@@ -88,7 +88,7 @@ def validate_manifest(manifest: Any, path: str | Path) -> None:
     if manifest.get("schema_version") != MANIFEST_VERSION and not view:
         raise CacheError(
             f"manifest schema version {manifest.get('schema_version')!r}; this ftgn reads "
-            f"versions {MANIFEST_VERSION} and {VIEW_MANIFEST_VERSION} (a view)",
+            f"version {MANIFEST_VERSION} (and {VIEW_MANIFEST_VERSION} for a view)",
             path=path,
             field="schema_version",
         )

@@ -20,7 +20,6 @@ import numpy as np
 
 from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.index import ranges
 from ftgn.pipeline.cache.shard import ARRAYS, ShardData, untext
 from ftgn.pipeline.cache.store import Store
 from ftgn.pipeline.records import I64
@@ -105,6 +104,14 @@ def shard_sources(version: Store, manifest: Mapping[str, Any], split: str) -> li
 
 
 # --------------------------------------------------------------------------- restricting rows
+
+
+def ranges(starts: np.ndarray, ends: np.ndarray) -> I64:
+    """The concatenation of ``arange(starts[i], ends[i])`` (int64), without a Python loop."""
+    lengths = (ends - starts).astype(np.int64)
+    begin = np.cumsum(lengths) - lengths
+    out: I64 = np.arange(int(lengths.sum()), dtype=np.int64) - np.repeat(begin - starts, lengths)
+    return out
 
 
 def level_rows(c: Mapping[str, np.ndarray], rows: I64) -> dict[str, I64]:

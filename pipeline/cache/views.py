@@ -144,17 +144,22 @@ def _rows_of(parent: Store, manifest: dict[str, Any]) -> pl.DataFrame:
     )  # fmt: skip
 
 
-def select(tables: Sequence[pl.DataFrame], spec: ViewSpec) -> tuple[pl.DataFrame, list[str]]:
-    """Apply ``spec`` to the parents' rows (in parent order): the selected rows in view order,
-    and the view's split names."""
+def select(
+    tables: Sequence[pl.DataFrame], have: Sequence[str], spec: ViewSpec
+) -> tuple[pl.DataFrame, list[str]]:
+    """Apply ``spec`` to the parents' rows (in parent order; ``have``: their splits): the
+    selected rows in view order, and the view's split names."""
     rows = pl.concat(list(tables), how="vertical").with_row_index("_order")
-    have = sorted(set(rows["split"].to_list()))
-    for name in [*(spec.splits or ()), *(spec.merge or ())]:
+    have = sorted(have)
+    for name in spec.splits or ():
         if name not in have:
             raise ConfigError(f"no split {name!r}; the parents have {have}", field="split")
     if spec.splits is not None:
         rows = rows.filter(pl.col("split").is_in(spec.splits))
     splits = sorted(spec.splits or have)
+    for name in spec.merge or ():
+        if name not in splits:
+            raise ConfigError(f"--merge: no split {name!r} (kept: {splits})", field="merge")
     rank = pl.lit(0)
     if spec.merge is not None and spec.merge_as is not None:
         if spec.merge_as in splits and spec.merge_as not in spec.merge:
@@ -211,9 +216,10 @@ def shard_entries(
     part = part.with_columns(shard=cut.fill_null(True).cum_sum().cast(pl.Int32) - 1)
     part = part.with_columns(row=pl.int_range(pl.len(), dtype=pl.Int32).over("shard"))
     entries, first = [], 0
+    listed = {name: listed_shards(m) for name, m in sources.items()}
     for _, group in part.group_by(["shard"], maintain_order=True):
         name, shard_path = group["_source"][0], group["_path"][0]
-        theirs = listed_shards(sources[name])[shard_path][2]
+        theirs = listed[name][shard_path][2]
         picked, n = group["_base"].to_list(), int(group["_scenes"][0])
         entries.append({
             "source": name, "path": shard_path, "source_scenes": n,
@@ -258,9 +264,9 @@ def make_view(
     if done is not None:
         return ViewReport(name=name, path=target, version_id=vid, splits=done, bytes_written=0,
                           seconds=time.perf_counter() - t0, up_to_date=True)  # fmt: skip
-    rows, split_names = select(
-        [_rows_of(s, m) for s, m in zip(stores, manifests, strict=True)], spec
-    )
+    have = {s for m in manifests for s in m["splits"]}
+    rows, split_names = select([_rows_of(s, m) for s, m in zip(stores, manifests, strict=True)],
+                               sorted(have), spec)  # fmt: skip
     if rows.height == 0:
         raise ConfigError("the selection is empty: no scene of the parents passes it")
     sources: dict[str, dict[str, Any]] = {}
@@ -311,7 +317,12 @@ def _existing(target: Path, vid: str, overwrite: bool) -> dict[str, int] | None:
         raise ConfigError(f"{target} exists and is not a view; choose another --name",
                           path=target)  # fmt: skip
     if theirs["version_id"] == vid:
-        return {s: i["scenes"] for s, i in theirs["splits"].items()}
+        try:
+            if ix.read_index(LocalStore(target), theirs) is not None:
+                return {s: i["scenes"] for s, i in theirs["splits"].items()}
+        except CacheError:
+            pass
+        return None  # this view, damaged: made again
     if not overwrite:
         raise ConfigError(f"view {target.name!r} exists with another selection (id "
                           f"{theirs['version_id'][:16]}); pass --overwrite to replace it",
@@ -319,11 +330,25 @@ def _existing(target: Path, vid: str, overwrite: bool) -> dict[str, int] | None:
     return None
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def _write(target: Path, blob: bytes, manifest: dict[str, Any]) -> int:
     """Write the view under ``.<name>.incomplete-<pid>``, then rename it into place (replacing
     an older view of that name); the bytes written."""
     tmp = target.with_name(f".{target.name}.incomplete-{os.getpid()}")
     old = target.with_name(f".{target.name}.replaced-{os.getpid()}")
+    for stale in target.parent.glob(f".{target.name}.*-*"):  # left by a killed run
+        pid = stale.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(stale, ignore_errors=True)
     shutil.rmtree(tmp, ignore_errors=True)
     try:
         tmp.mkdir()
@@ -335,6 +360,8 @@ def _write(target: Path, blob: bytes, manifest: dict[str, Any]) -> int:
         os.rename(tmp, target)
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old.exists() and not target.exists():
+            os.rename(old, target)  # the previous view stays
         raise CacheError(f"cannot write the view ({exc.strerror or exc})", path=target) from exc
     shutil.rmtree(old, ignore_errors=True)
     return written
