@@ -2,7 +2,8 @@
 view against the full version.
 
 Usage: ``python -m bench.views_bench [--scenes N]`` (or ``python -m bench.run --only views``).
-The cache is built once under ``.bench/cache-views`` (2 workers, shards of 512) and reused.
+The cache is built afresh under ``.bench/cache-views`` (2 workers, shards of 512), so that the
+index's share of a build is measured against a real build.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ def _epoch_rate(where: Path) -> tuple[float, int, int]:
 
 def bench_views(raw: Path, work: Path, repeats: int = 3) -> list[Row]:
     root = work / "cache-views"
+    shutil.rmtree(root, ignore_errors=True)
     t0 = time.perf_counter()
     report = build_cache(raw, raw / "map_files", root, workers=2,
                          config=CacheConfig(scenes_per_shard=512))  # fmt: skip
@@ -62,11 +64,12 @@ def bench_views(raw: Path, work: Path, repeats: int = 3) -> list[Row]:
     decode = _timed(lambda: version_index(version, existing_shards(version, manifest),
                                           manifest["quarantine"], dt=dt_s(manifest)), repeats)  # fmt: skip
     hashed = _timed(lambda: ensure_index(root, raw=raw, workers=2), repeats)
-    note = "the build's time" if not report.up_to_date else "a rerun that finds it complete"
+    share = statistics.median(hashed) / build_s
     rows.append(("scene index of the version, from the shards", f"{statistics.median(decode):.2f} s",
                  f"{total:,} scenes, {len(existing_shards(version, manifest))} shards; range {_spread(decode)} s"))  # fmt: skip
     rows.append(("scene index with the inputs re-hashed (what a build adds)", f"{statistics.median(hashed):.2f} s",
-                 f"range {_spread(hashed)} s; {note}: {build_s:.1f} s"))  # fmt: skip
+                 f"range {_spread(hashed)} s; {100 * share:.0f}% of the build ({build_s:.1f} s, "
+                 f"{report.scenes:,} scenes)"))  # fmt: skip
     stats = _timed(lambda: cache_stats(root), repeats)
     rows.append(("ftgn-prep stats, reading the index", f"{statistics.median(stats):.2f} s",
                  f"range {_spread(stats)} s; the shards' bytes are listed, not decoded"))  # fmt: skip

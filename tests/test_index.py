@@ -80,7 +80,8 @@ def test_index_is_written_with_the_manifest_and_matches_the_shards(built: Path, 
     manifest = mf.read_manifest(version)
     blob = (Path(version.location) / "index.parquet").read_bytes()
     assert manifest["index"] == {"path": "index.parquet", "rows": 40 + 2, "schema_version": 1,
-                                 "sha256": hashlib.sha256(blob).hexdigest()}  # fmt: skip
+                                 "sha256": hashlib.sha256(blob).hexdigest(),
+                                 "definitions": ix.DEFINITIONS}  # fmt: skip
     table = table_of(built)
     for split in manifest["splits"]:
         rows = ix.scenes_of(table, split)
@@ -107,7 +108,15 @@ def test_index_is_written_with_the_manifest_and_matches_the_shards(built: Path, 
 def test_index_is_not_part_of_the_version_id_or_the_code_version(raw: Path, tmp_path: Path) -> None:
     """The index's modules and schema are outside what the code version hashes, and the same
     build gives the same index bytes for any worker count."""
-    for module in ("index", "indexer", "views", "selection", "lineage", "verify_views"):
+    for module in (
+        "index",
+        "indexer",
+        "views",
+        "view_select",
+        "selection",
+        "lineage",
+        "verify_views",
+    ):
         assert f"ftgn.pipeline.cache.{module}" not in shard_code_modules()
     assert "ftgn.schemas.derived" not in shard_code_modules()
     hashed = sorted(Path(ftgn.schemas.__file__).resolve().parent.glob("*.json"))  # code_version's
@@ -258,7 +267,20 @@ def test_verify_recomputes_the_index_from_the_shards(cache: Path) -> None:
     assert problems and "scene index checksum mismatch" in problems[0]
     with pytest.raises(CacheError, match="checksum mismatch"):
         cache_stats(cache)
-    (Path(mf.resolve_version(cache)) / "index.parquet").unlink()
+    version = Path(mf.resolve_version(cache))
+    manifest = json.loads((version / "manifest.json").read_text())
+    changed = {**ix.DEFINITIONS, "turn_threshold_deg": 45.0}  # another ftgn's definition of a turn
+    manifest["index"] = {
+        **ix.index_entry(ix.index_bytes(table), table.height),
+        "definitions": changed,
+    }
+    (version / "index.parquet").write_bytes(ix.index_bytes(table))
+    (version / "manifest.json").write_text(json.dumps(manifest))
+    assert "made with definitions" in check_cache(cache).problems[0]
+    manifest["index"]["definitions"] = ix.DEFINITIONS
+    (version / "manifest.json").write_text(json.dumps(manifest))
+    assert check_cache(cache).problems == []
+    (version / "index.parquet").unlink()
     assert "scene index missing" in check_cache(cache).problems[0]
     res = CliRunner().invoke(app, ["index", "--cache", str(cache)])  # rebuilds a damaged index
     assert res.exit_code == 0 and check_cache(cache).problems == []

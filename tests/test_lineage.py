@@ -8,6 +8,7 @@ import shutil
 from pathlib import Path
 
 import fsspec
+import h5py
 import polars as pl
 import pytest
 import torch
@@ -125,6 +126,24 @@ def test_train_and_eval_on_a_view(root: Path, tmp_path: Path) -> None:
     res = runner.invoke(ftgn_app, ["eval", "--checkpoint", str(run / "last.pt"), "--cache",
                                    str(root), "--split", "val"])  # fmt: skip
     assert res.exit_code == 1 and "allow-other-version" in res.output  # a view is its own version
+
+
+def test_leaderboard_recipe(root: Path, tmp_path: Path) -> None:
+    """The README's commands: merge train and val, train on it without validation, predict test."""
+    code, out = prep("view", "--cache", str(root), "--name", "trainval", "--merge", "train,val",
+                     "--as", "trainval")  # fmt: skip
+    assert code == 0, out
+    runner, run = CliRunner(), tmp_path / "run"
+    res = runner.invoke(ftgn_app, ["train", "--cache", str(root / "trainval"), "--split", "trainval",
+                                   "--val-split", "", "--out", str(run), "--hidden", "32",
+                                   "--batch-size", "8", "--max-steps", "2", "--workers", "0"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    preds = tmp_path / "preds.h5"
+    res = runner.invoke(ftgn_app, ["predict", "--checkpoint", str(run / "last.pt"), "--cache",
+                                   str(root / "trainval"), "--split", "test", "--out", str(preds)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    with h5py.File(preds) as f:
+        assert f["argoverse_forecasting"].shape[0] == 4 * 6 * 30  # the 4 test scenes, K = 6
 
 
 def test_readme_python_example_runs(root: Path, tmp_path: Path) -> None:

@@ -211,7 +211,7 @@ def index_bytes(table: pl.DataFrame) -> bytes:
 def index_entry(blob: bytes, rows: int) -> dict[str, Any]:
     """The manifest's ``index`` entry for the file ``blob``."""
     return {"path": INDEX_FILE, "sha256": hashlib.sha256(blob).hexdigest(), "rows": rows,
-            "schema_version": INDEX_VERSION}  # fmt: skip
+            "schema_version": INDEX_VERSION, "definitions": DEFINITIONS}  # fmt: skip
 
 
 def parse_index(blob: bytes, where: str) -> pl.DataFrame:
@@ -243,6 +243,10 @@ def read_index(version: Store, manifest: Mapping[str, Any]) -> pl.DataFrame | No
     if entry.get("schema_version") != INDEX_VERSION:
         raise CacheError(f"scene index schema version {entry.get('schema_version')!r}; this ftgn "
                          f"reads {INDEX_VERSION} (run `ftgn-prep index --cache` to rebuild it)",
+                         path=where)  # fmt: skip
+    if entry.get("definitions") != DEFINITIONS:
+        raise CacheError(f"scene index made with definitions {entry.get('definitions')}, not "
+                         f"{DEFINITIONS} (run `ftgn-prep index --cache` to rebuild it)",
                          path=where)  # fmt: skip
     try:
         blob = version.read_bytes(INDEX_FILE)
