@@ -31,11 +31,11 @@ $(DEMO)/raw/.complete: | $(STAMP)
 	@touch $@
 
 demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the cache, train FTGN for a few minutes on CPU, evaluate, render.
-	$(BIN)/ftgn-prep build-cache $(DEMO)/raw --maps $(DEMO)/raw/map_files --out $(DEMO)/cache --workers $(DEMO_WORKERS) --augment-variants 4
-	$(BIN)/ftgn-prep stats $(DEMO)/cache --plot $(DEMO)/stats.png
-	$(BIN)/ftgn-prep verify $(DEMO)/cache
-	$(BIN)/ftgn-prep render $(DEMO)/cache --split val --scene 0 --out $(DEMO)/scene.png
-	$(BIN)/ftgn train --cache $(DEMO)/cache --out $(DEMO)/run --config configs/demo.json --max-minutes $(DEMO_TRAIN_MINUTES) --val-max-scenes 500 --workers 0
+	$(BIN)/ftgn-prep build-cache $(DEMO)/raw --maps $(DEMO)/raw/map_files --cache $(DEMO)/cache --workers $(DEMO_WORKERS) --augment-variants 4
+	$(BIN)/ftgn-prep stats --cache $(DEMO)/cache --png $(DEMO)/stats.png
+	$(BIN)/ftgn-prep verify --cache $(DEMO)/cache
+	$(BIN)/ftgn-prep render --cache $(DEMO)/cache --split val --scene 0 --out $(DEMO)/scene.png
+	$(BIN)/ftgn train --cache $(DEMO)/cache --out $(DEMO)/run --config configs/demo.json --max-minutes $(DEMO_TRAIN_MINUTES) --val-max-scenes 500 --workers 0 --overwrite
 	$(BIN)/ftgn eval --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --split val
 	$(BIN)/ftgn render --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --scene 0 --out $(DEMO)/predictions.png
 	@echo "demo: cache $(DEMO)/cache, scene $(DEMO)/scene.png, histograms $(DEMO)/stats.png, predictions $(DEMO)/predictions.png"

@@ -60,7 +60,7 @@ class Soak:
     def command(self, root: Path) -> list[str]:
         return [
             sys.executable, "-c", "from ftgn.cli.prep import main; main()", "build-cache",
-            str(self.raw), "--maps", str(self.raw / "map_files"), "--out", str(root),
+            str(self.raw), "--maps", str(self.raw / "map_files"), "--cache", str(root),
             "--workers", str(self.workers), "--scenes-per-shard", str(self.scenes_per_shard),
         ]  # fmt: skip
 

@@ -1,16 +1,29 @@
-"""What every command shares: one console, and FtgnError → one clear line and an exit code."""
+"""What both command lines share: the Typer app factory, one console, every failure as one line
+``error: ...`` with the exit code of the one rule, the old spellings of renamed options, the
+checks of the paths a command is given, and progress output that works off a terminal.
+
+Exit codes (both tools): **2** when the command line or a config is wrong (a bad option value, a
+path that does not exist or is not the kind of thing asked for); **1** when the data or the
+environment is wrong (a bad input, a corrupt cache or checkpoint, a lock held, a full disk);
+**130** when interrupted (Ctrl-C).
+"""
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
-from typing import ParamSpec, TypeVar
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from rich.console import Console
 from rich.markup import escape
+from typer.core import TyperCommand, TyperGroup
 
-from ftgn.errors import FtgnError
+from ftgn.errors import ConfigError, FtgnError
+from ftgn.pipeline.cache.store import is_remote, local_path
 
 console = Console()
 err_console = Console(stderr=True)
@@ -18,18 +31,299 @@ err_console = Console(stderr=True)
 P = ParamSpec("P")
 R = TypeVar("R")
 
+INTERRUPTED_EXIT_CODE = 130
+"""128 + SIGINT, what a shell reports for a program stopped by Ctrl-C."""
+
+
+def print_error(message: str) -> None:
+    """The one line of a failure, on stderr, never wrapped."""
+    err_console.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
+
+
+def print_warning(message: str) -> None:
+    err_console.print(f"[yellow]warning:[/] {escape(message)}", highlight=False, soft_wrap=True)
+
+
+def os_error_message(exc: OSError) -> str:
+    """``<file>: <reason>`` of an operating-system error (a full disk, a permission denied)."""
+    reason = exc.strerror or str(exc)
+    name = exc.filename if exc.filename is not None else None
+    return f"{name}: {reason}" if name is not None else reason
+
 
 def cli_errors(fn: Callable[P, R]) -> Callable[P, R]:
-    """Turn the toolkit's typed errors into ``error: <message>`` and the error's exit code."""
+    """Run a command body: a toolkit error becomes ``error: <message>`` and its exit code, an
+    operating-system error (disk full, permission denied) one line and exit 1, Ctrl-C one line
+    and exit 130; none of them shows a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return fn(*args, **kwargs)
         except FtgnError as exc:
-            err_console.print(
-                f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True
-            )
+            print_error(str(exc))
             raise typer.Exit(exc.exit_code) from None
+        except KeyboardInterrupt:
+            print_error("interrupted")
+            raise typer.Exit(INTERRUPTED_EXIT_CODE) from None
+        except BrokenPipeError:
+            raise  # stdout closed by a pager or `head`: Typer exits quietly
+        except OSError as exc:
+            print_error(os_error_message(exc))
+            raise typer.Exit(1) from None
 
     return wrapper
+
+
+def _is(exc: BaseException, name: str) -> bool:
+    """Whether ``exc`` is a Click exception of class ``name``, by name: Typer may use its own
+    copy of Click (typer._click) or the click package, and this works with both."""
+    return any(cls.__name__ == name for cls in type(exc).__mro__)
+
+
+def usage_message(exc: Exception) -> str:
+    """Click's usage error as one line: the message, then where the help is. An unknown option
+    is never told to use a hidden old spelling."""
+    ctx = getattr(exc, "ctx", None)
+    possibilities = getattr(exc, "possibilities", None)
+    if possibilities and ctx is not None:
+        hidden = {o for p in ctx.command.params if getattr(p, "hidden", False) for o in p.opts}
+        # a Click NoSuchOption, typed as a plain Exception here
+        exc.possibilities = [o for o in possibilities if o not in hidden]  # type: ignore[attr-defined]
+    message = str(getattr(exc, "format_message", lambda: str(exc))()).strip().rstrip(".")
+    if message[:1].isupper() and message[1:2].islower():
+        message = message[0].lower() + message[1:]
+    path = getattr(ctx, "command_path", None)
+    return f"{message} (see '{path} --help')" if path else message
+
+
+class FtgnGroup(TyperGroup):
+    """A Typer group whose usage errors (a missing option, a value out of range, an unknown
+    command) are one line ``error: ...`` and exit 2, as every other failure is one line."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        windows_expand_args: bool = True,
+        **extra: Any,
+    ) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, False, windows_expand_args, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, False, windows_expand_args, **extra)
+        except KeyboardInterrupt:
+            print_error("interrupted")
+            sys.exit(INTERRUPTED_EXIT_CODE)
+        except Exception as exc:
+            if _is(exc, "NoArgsIsHelpError"):  # the help was printed: `ftgn` alone
+                sys.exit(int(getattr(exc, "exit_code", 2)))
+            if _is(exc, "ClickException"):
+                print_error(usage_message(exc))
+                sys.exit(int(getattr(exc, "exit_code", 2)))
+            if _is(exc, "Abort"):
+                print_error("interrupted")
+                sys.exit(INTERRUPTED_EXIT_CODE)
+            raise
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+class FtgnCommand(TyperCommand):
+    """A command whose hidden arguments (an old positional spelling) stay out of the usage line
+    too, not only out of the help's table."""
+
+    def collect_usage_pieces(self, ctx: Any) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            if not (param.param_type_name == "argument" and getattr(param, "hidden", False)):
+                pieces.extend(param.get_usage_pieces(ctx))
+        return pieces
+
+
+def add_commands(app: typer.Typer, commands: dict[str, Callable[..., Any]]) -> None:
+    """Register ``name → function`` as :class:`FtgnCommand` commands of ``app``."""
+    for name, fn in commands.items():
+        app.command(name, cls=FtgnCommand)(fn)
+
+
+def make_app(name: str, help: str) -> typer.Typer:
+    """The one app factory of ``ftgn`` and ``ftgn-prep`` (commands: :func:`add_commands`)."""
+    return typer.Typer(
+        name=name,
+        help=help,
+        cls=FtgnGroup,
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+    )
+
+
+# ----------------------------------------------------------------------------- old spellings
+
+
+def deprecated(old: str, new: str, command: str) -> None:
+    """The one line a use of an old spelling prints (on stderr, so it never spoils ``--json``)."""
+    print_warning(f"{command}: {old} is deprecated and goes in the next release; use {new}")
+
+
+def renamed(value: R | None, old_value: R | None, *, old: str, new: str, command: str) -> R | None:
+    """The value of an option given under its new spelling or (with a deprecation line) its old
+    one; both at once is a usage error."""
+    if old_value is None:
+        return value
+    if value is not None:
+        raise ConfigError(f"give {new} or {old} (its old spelling), not both")
+    deprecated(old, new, command)
+    return old_value
+
+
+CacheToRead = Annotated[
+    str | None,
+    typer.Option(
+        "--cache",
+        metavar="ROOT",
+        help="Cache root or version folder: a path or a URL (s3://, gs://, ...). Required.",
+        show_default=False,
+    ),
+]
+"""``--cache ROOT`` of the commands that read a cache."""
+
+LegacyRoot = Annotated[str | None, typer.Argument(hidden=True, show_default=False)]
+"""The old positional ROOT of stats, verify, render and versions (hidden; one release)."""
+
+
+def cache_option(
+    cache: str | None, legacy_root: str | None, command: str, *, legacy: str = "ROOT"
+) -> str:
+    """``--cache ROOT``, or the command's old positional ROOT (with a deprecation line)."""
+    value = renamed(cache, legacy_root, old=f"the positional {legacy}", new="--cache ROOT",
+                    command=command)  # fmt: skip
+    if value is None:
+        raise ConfigError(f"missing option '--cache' (see '{command} --help')")
+    return value
+
+
+# ----------------------------------------------------------------------------- path checks
+
+CACHE_ENTRIES = ("manifest.json", "LATEST", ".lock")
+
+
+def holds_cache(folder: Path) -> bool:
+    """Whether a local folder is a cache version (a manifest) or a cache root (LATEST, a lock, or
+    a ``v-<id>`` version folder), complete or not."""
+    if any((folder / name).exists() for name in CACHE_ENTRIES):
+        return True
+    return any(p.name.startswith("v-") and p.is_dir() for p in folder.iterdir())
+
+
+def cache_to_read(location: str) -> str:
+    """A local cache to read must exist and be a cache (a URL is checked when it is read): a
+    missing path, a file, or a folder that holds no cache (a raw release, an empty folder) is a
+    usage error, exit 2."""
+    if is_remote(location):
+        return location
+    path = local_path(location)
+    if not path.exists():
+        raise ConfigError("cache not found", path=path)
+    if not path.is_dir():
+        raise ConfigError("is a file; expected a cache root or version folder", path=path)
+    if not holds_cache(path):
+        raise ConfigError(
+            "not an ftgn cache (no manifest.json, no LATEST, no v-<id> version folder); "
+            "build one with `ftgn-prep build-cache RAW --cache ROOT`",
+            path=path,
+        )
+    return location
+
+
+def cache_to_build(location: str) -> Path:
+    """A cache root to build into: new, empty, or a cache root already (then the build resumes
+    or adds a version); a file, a version folder or a folder of other files is refused."""
+    path = local_path(location)
+    if not path.exists():
+        return path
+    if not path.is_dir():
+        raise ConfigError("is a file; expected a folder for the cache root", path=path)
+    if (path / "manifest.json").exists():
+        raise ConfigError("is a cache version folder; build into its cache root", path=path)
+    if any(path.iterdir()) and not holds_cache(path):
+        raise ConfigError(
+            "holds other files and no cache; build into a new or empty folder", path=path
+        )
+    return path
+
+
+def existing_folder(path: Path, what: str) -> Path:
+    """A folder that must be there: missing or a file is a usage error (exit 2)."""
+    if not path.exists():
+        raise ConfigError(f"{what} not found", path=path)
+    if not path.is_dir():
+        raise ConfigError(f"is a file; expected the {what}", path=path)
+    return path
+
+
+def existing_file(path: Path, what: str) -> Path:
+    """A file that must be there: missing or a folder is a usage error (exit 2)."""
+    if not path.exists():
+        raise ConfigError(f"{what} not found", path=path)
+    if path.is_dir():
+        raise ConfigError(f"is a folder; expected the {what}", path=path)
+    return path
+
+
+# ----------------------------------------------------------------------------- progress
+
+PLAIN_LOG_INTERVAL_S = 30.0
+"""Off a terminal (nohup, a batch scheduler, CI), a plain progress line at most this often."""
+
+
+def interactive(out: Console) -> bool:
+    """Rich bars on a terminal; plain log lines anywhere else (a redraw is no use in a log)."""
+    return out.is_terminal
+
+
+def clock(seconds: float) -> str:
+    """``H:MM:SS`` of a duration."""
+    s = max(round(seconds), 0)
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}"
+
+
+class PlainLog:
+    """Plain progress lines for a log file: at most one per :data:`PLAIN_LOG_INTERVAL_S`
+    (read when the log starts), the last one always; each names the work done, the rate and
+    the ETA, measured from the start of this log."""
+
+    def __init__(self, out: Console, total: int, done: int = 0, unit: str = "steps") -> None:
+        self.out = out
+        self.total = total
+        self.unit = unit
+        self.start_done = done
+        self.interval_s = PLAIN_LOG_INTERVAL_S
+        self.t0 = time.perf_counter()
+        self.last_print: float | None = None
+
+    def due(self, done: int) -> bool:
+        now = time.perf_counter()
+        if done >= self.total or self.last_print is None:
+            return True
+        return now - self.last_print >= self.interval_s
+
+    def eta(self, done: int) -> str:
+        """The remaining time at the rate of this log so far; ``?`` before any progress."""
+        gained = done - self.start_done
+        if gained <= 0:
+            return "?"
+        elapsed = time.perf_counter() - self.t0
+        return clock(elapsed / gained * max(self.total - done, 0))
+
+    def line(self, done: int, *parts: str) -> None:
+        """Print ``<unit> done/total (p%) | parts | ETA`` when due."""
+        if not self.due(done):
+            return
+        self.last_print = time.perf_counter()
+        pct = 100.0 * done / max(self.total, 1)
+        text = " | ".join([f"{self.unit} {done}/{self.total} ({pct:.0f}%)", *parts,
+                           f"ETA {self.eta(done)}"])  # fmt: skip
+        self.out.print(text, highlight=False, soft_wrap=True, markup=False)

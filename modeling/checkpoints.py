@@ -14,6 +14,7 @@ command that pairs the two (train's resume, eval, predict, render) asks
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -35,14 +36,25 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Tensors and plain data only (``weights_only``): loading never executes code."""
+    """Tensors and plain data only (``weights_only``): loading never executes code. A file that
+    holds anything else is refused as not a checkpoint of ftgn's, in ftgn's own words: torch's
+    advice to retry with ``weights_only=False`` is unsafe for a file of unknown origin."""
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError("checkpoint not found", path=path)
+    if path.is_dir():
+        raise ConfigError("is a folder; expected a checkpoint file (.pt)", path=path)
+    if path.stat().st_size == 0:
+        raise CheckpointError("empty file; expected a checkpoint written by ftgn train", path=path)
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise ConfigError("checkpoint not found", path=path) from None
-    except Exception as exc:
+        with warnings.catch_warnings():  # torch warns about pickle protocols of foreign files
+            warnings.simplefilter("ignore")
+            ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:
         raise CheckpointError(
-            f"not an ftgn checkpoint ({type(exc).__name__}: {exc})", path=path
+            "not an ftgn checkpoint, or a corrupt or truncated one: it does not load as tensors "
+            "and plain data (ftgn loads nothing else, so that a file never runs code)",
+            path=path,
         ) from None
     if not isinstance(ckpt, dict):
         raise CheckpointError(f"not an ftgn checkpoint (a {type(ckpt).__name__})", path=path)
@@ -58,8 +70,14 @@ def checkpoint_field(ckpt: dict[str, Any], key: str) -> Any:
 
 def model_from_checkpoint(ckpt: dict[str, Any]) -> FTGN:
     """The model of ``ckpt``: built from its config, holding its weights (CPU, training mode)."""
-    model = build_model(from_dict(ModelConfig, checkpoint_field(ckpt, "model_config")))
-    model.load_state_dict(checkpoint_field(ckpt, "model"))
+    try:
+        model = build_model(from_dict(ModelConfig, checkpoint_field(ckpt, "model_config")))
+        model.load_state_dict(checkpoint_field(ckpt, "model"))
+    except ConfigError as exc:  # the checkpoint's config, not the command line, is wrong: exit 1
+        raise CheckpointError(f"its model config is invalid ({exc})") from None
+    except (RuntimeError, TypeError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"its weights do not fit its model config ({first})") from None
     return model
 
 

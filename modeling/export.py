@@ -31,6 +31,7 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
+from ftgn.errors import DataError
 from ftgn.pipeline.config import AV1_FUTURE_STEPS
 
 F64 = npt.NDArray[np.float64]
@@ -41,12 +42,21 @@ FUTURE_FRAMES = AV1_FUTURE_STEPS
 _MAX_EXACT_ID = 2**53
 
 
+class SequenceIdError(DataError, ValueError):
+    """A scene id the Argoverse 1 h5 cannot store: an :class:`~ftgn.errors.FtgnError` (one line
+    and exit 1 in the CLI) that is still the ``ValueError`` callers of this module catch."""
+
+
 def _seq_id(key: int | str) -> int:
     """Integer seq id of a key (an int or its decimal string, e.g. a CSV stem)."""
     try:
         sid = int(key)
     except (TypeError, ValueError):
-        raise ValueError(f"sequence id {key!r} is not an integer") from None
+        raise SequenceIdError(
+            f"sequence id {key!r} is not an integer: the Argoverse 1 forecasting h5 stores "
+            "integer sequence ids (an Argoverse 2 scenario id is a UUID; there is no Argoverse 2 "
+            "submission writer yet)"
+        ) from None
     if isinstance(key, float) or not (0 <= sid < _MAX_EXACT_ID):
         raise ValueError(f"sequence id {key!r} is not an integer in [0, 2**53)")
     return sid

@@ -88,10 +88,13 @@ class Run:
 def train(
     *, cache_root: str | Path, split: str, val_split: str | None, run_dir: Path,
     model_config: ModelConfig, train_config: TrainConfig, resume: Path | None = None,
-    allow_other_version: bool = False, reporter: Reporter | None = None,
+    allow_other_version: bool = False, overwrite: bool = False, reporter: Reporter | None = None,
     on_step_hook: Callable[[FTGN, int], None] | None = None,
 ) -> TrainResult:  # fmt: skip
+    """Train into ``run_dir``. A run folder that holds a run already is refused unless the run
+    is resumed (``resume``) or ``overwrite`` replaces it (:func:`claim_run_dir`)."""
     info = setup_distributed()
+    claim_run_dir(run_dir, info, resuming=resume is not None, overwrite=overwrite)
     cache = open_cache(cache_root, split)
     ckpt = load_checkpoint(resume) if resume is not None else None
     same_version = ckpt is None or check_dataset_version(
@@ -139,6 +142,37 @@ def train(
     barrier(info)
     return TrainResult(run_dir=run_dir, epoch=run.stream.epoch, step=run.step,
                        finished=run.stream.epoch >= tc.epochs, history=run.history)  # fmt: skip
+
+
+RUN_FILES = ("last.pt", "config.json", "history.json", "epoch-*.pt")
+"""What :func:`train` writes into a run folder (the patterns of :func:`previous_run`)."""
+
+
+def previous_run(run_dir: Path) -> list[Path]:
+    """The files of an earlier run in ``run_dir`` (none when it is new or empty)."""
+    if not run_dir.is_dir():
+        return []
+    return sorted({p for pattern in RUN_FILES for p in run_dir.glob(pattern) if p.is_file()})
+
+
+def claim_run_dir(run_dir: Path, info: DistInfo, *, resuming: bool, overwrite: bool) -> None:
+    """Never lose a run silently: a run folder holding an earlier run is refused unless this
+    run resumes (it continues what is there) or ``overwrite`` is set (then the earlier run's
+    files go first, so no stale epoch checkpoint or history stays behind). Rank 0 decides, and
+    every rank refuses alike (or the others would wait for it forever)."""
+    if run_dir.exists() and not run_dir.is_dir():
+        raise ConfigError("is a file; expected a folder for the run", path=run_dir)
+    found = previous_run(run_dir) if info.is_main else []
+    if any_rank(bool(found) and not resuming and not overwrite, info):
+        names = ", ".join(p.name for p in found) or "its files"
+        raise ConfigError(
+            f"holds a run already ({names}); continue it with --resume "
+            f"{run_dir / 'last.pt'}, or replace it with --overwrite",
+            path=run_dir,
+        )
+    if overwrite and not resuming:
+        for path in found:
+            path.unlink()
 
 
 def setup(

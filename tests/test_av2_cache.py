@@ -96,7 +96,7 @@ def av2_cache(av2_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
         copy_scenario(av2_dir, base / "raw" / split)
     out = base / "cache"
     args = ["build-cache", str(base / "raw"), "--out", str(out), "--format", "av2"]
-    r = CliRunner().invoke(prep_app, [*args, "--workers", "1"])
+    r = CliRunner().invoke(prep_app, [*args, "--workers", "0"])
     assert r.exit_code == 0, r.output
     return out
 

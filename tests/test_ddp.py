@@ -172,7 +172,8 @@ def test_cli_nproc_then_resume_in_one_process(cache_root, tmp_path) -> None:  # 
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    assert res.stdout.count("stopped (resume with") == 1  # rank 0 alone reports
+    assert res.stdout.count("resume with:") == 1  # rank 0 alone reports
+    assert f"--nproc {WORLD} --resume {run / 'last.pt'}" in res.stdout  # the real command
     ckpt = load_checkpoint(run / "last.pt")
     assert ckpt["step"] == 2 and ckpt["data_state"]["consumed"] == 8 and ckpt["epoch"] == 0
     resumed = train(cache_root=cache_root, split="train", val_split=None, run_dir=run,

@@ -40,7 +40,7 @@ def build(raw: Path, out: Path) -> dict:
     """``ftgn-prep build-cache`` in-process; the manifest of the version it built."""
     r = runner.invoke(
         app, ["build-cache", str(raw), "--maps", str(raw / "map_files"), "--out", str(out),
-              "--workers", "1"],
+              "--workers", "0"],
     )  # fmt: skip
     assert r.exit_code == 0, r.output
     return mf.read_manifest(mf.resolve_version(out))

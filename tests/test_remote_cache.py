@@ -84,7 +84,7 @@ def test_cli_builds_at_a_file_url_and_refuses_s3(synth_raw: Path, built: Path, t
     runner = CliRunner()
     args = ["build-cache", str(synth_raw), "--maps", str(synth_raw / "map_files"),
             "--split", "train", "--split", "val", "--scenes-per-shard", "8",
-            "--augment-variants", "2", "--workers", "1"]  # fmt: skip
+            "--augment-variants", "2", "--workers", "0"]  # fmt: skip
     res = runner.invoke(app, [*args, "--out", f"file://{tmp_path}/c"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "c" / mf.LATEST).read_text() == (built / mf.LATEST).read_text()
@@ -192,7 +192,8 @@ def test_prep_commands_read_a_url(uploaded, built: Path, tmp_path: Path) -> None
     assert res.exit_code == 0 and png.stat().st_size > 10_000, res.output
     res = runner.invoke(app, ["versions", url])
     assert res.exit_code == 0 and f"cache versions in {url}" in res.output, res.output
-    assert "│ * │ v-" in res.output and "train 32" in res.output
+    # the whole version id, marked LATEST
+    assert f"* {version.name} (" in res.output and "train 32" in res.output
     fs, _, _ = uploaded
     (chunk,) = fs.find(f"{base}/{version.name}/val/shard-00000.zarr/lane_xy/c")
     fs.pipe(chunk, fs.cat_file(chunk)[:-1])

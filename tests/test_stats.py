@@ -127,4 +127,4 @@ def test_cli_tables(built: Path) -> None:
 
 def test_cli_not_a_cache(tmp_path: Path) -> None:
     out = CliRunner().invoke(app(), ["stats", str(tmp_path)])
-    assert out.exit_code == 1 and "error:" in out.output
+    assert out.exit_code == 2 and "error:" in out.output  # not a cache: a usage error

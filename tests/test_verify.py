@@ -202,4 +202,4 @@ def test_cli_verify_exit_codes(cache: Path) -> None:
     assert bad.exit_code == 1
     assert f"{SHARD}: array 'agent_xy' checksum mismatch" in bad.output
     missing = runner.invoke(app, ["verify", str(cache / "nope")])
-    assert missing.exit_code == 1 and "error:" in missing.output
+    assert missing.exit_code == 2 and "error:" in missing.output  # no such path: a usage error

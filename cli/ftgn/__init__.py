@@ -2,23 +2,21 @@
 
 from __future__ import annotations
 
-import typer
-
+from ftgn.cli.common import add_commands, make_app
 from ftgn.cli.ftgn import ablate, evaluate, info, predict, render, train
 
-app = typer.Typer(
-    name="ftgn",
-    help="Train, evaluate, export and ablate FTGN on ftgn-prep shard caches.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
+app = make_app("ftgn", "Train, evaluate, export and ablate FTGN on ftgn-prep shard caches.")
+add_commands(
+    app,
+    {
+        "train": train.train,
+        "eval": evaluate.eval_command,
+        "predict": predict.predict_command,
+        "render": render.render_command,
+        "ablate": ablate.ablate,
+        "info": info.info,
+    },
 )
-app.command("train")(train.train)
-app.command("eval")(evaluate.eval_command)
-app.command("predict")(predict.predict_command)
-app.command("render")(render.render_command)
-app.command("ablate")(ablate.ablate)
-app.command("info")(info.info)
 
 
 def main() -> None:

@@ -20,6 +20,13 @@ def read_json(path: Path | None) -> dict[str, Any]:
     """``{"model": {...}, "train": {...}}`` of a config file (either part may be missing)."""
     if path is None:
         return {}
+    if not path.is_file():
+        raise ConfigError(
+            "config file not found"
+            if not path.exists()
+            else "is a folder; expected a JSON config file",
+            path=path,
+        )
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:

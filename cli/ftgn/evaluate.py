@@ -16,10 +16,15 @@ from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
 @cli_errors
 def eval_command(
     checkpoint: Annotated[Path, typer.Option(help="Checkpoint (.pt) written by ftgn train.")],
-    cache: Annotated[str, typer.Option(help="Cache root or version folder: a path or a URL.")],
+    cache: Annotated[
+        str, typer.Option(metavar="ROOT", help="Cache root or version folder: a path or a URL.")
+    ],
     split: Annotated[str, typer.Option(help="Split with ground truth.")] = "val",
-    batch_size: Annotated[int, typer.Option()] = 64,
-    max_scenes: Annotated[int | None, typer.Option(help="Only the first N scenes.")] = None,
+    batch_size: Annotated[int, typer.Option(min=1, help="Scenes per batch.")] = 64,
+    max_scenes: Annotated[
+        int | None,
+        typer.Option(min=1, help="Exactly the first N scenes of the split.", show_default="all"),
+    ] = None,
     baseline: Annotated[bool, typer.Option(help="Also score constant velocity.")] = True,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print JSON instead of a table.")

@@ -8,9 +8,9 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import cli_errors, console, renamed
 from ftgn.cli.ftgn.configs import build_configs
-from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
+from ftgn.cli.ftgn.shared import AllowOtherVersion, naming_checkpoint, open_trained
 from ftgn.errors import ConfigError
 from ftgn.modeling.checkpoints import load_checkpoint, model_from_checkpoint
 from ftgn.modeling.diagnostics import node_spread
@@ -20,25 +20,51 @@ from ftgn.pipeline.cache.reader import CacheSplit
 
 SPEC_TOTAL = 1_859_587
 """FTGN_SPEC §6.1: the official full model (endpoint_source = both, H = 128)."""
+SPREAD_SCENES = 64
+"""Scenes (one batch) the node spread is measured on unless --max-scenes says."""
 
 
 @cli_errors
 def info(
-    config: Annotated[Path | None, typer.Option(help='JSON {"model": {...}}.')] = None,
-    row: Annotated[int | None, typer.Option(help="Table 1 preset.")] = None,
+    config: Annotated[
+        Path | None, typer.Option(help='JSON {"model": {...}}.', show_default="none")
+    ] = None,
+    row: Annotated[
+        int | None,
+        typer.Option(
+            min=min(TABLE1_ROWS),
+            max=max(TABLE1_ROWS),
+            help="Table 1 preset.",
+            show_default="the full model, row 7",
+        ),
+    ] = None,
     checkpoint: Annotated[
-        Path | None, typer.Option(help="A trained model instead of a config.")
+        Path | None,
+        typer.Option(help="A trained model instead of a config.", show_default="none"),
     ] = None,
     cache: Annotated[
         str | None,
-        typer.Option(help="With --checkpoint: also measure the node spread per temporal step."),
+        typer.Option(
+            metavar="ROOT",
+            help="With --checkpoint: also measure the node spread per temporal step.",
+            show_default="none",
+        ),
     ] = None,
     split: Annotated[str, typer.Option(help="Split for --cache.")] = "val",
-    scenes: Annotated[int, typer.Option(help="Scenes (one batch) for the node spread.")] = 64,
+    max_scenes: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="The first N scenes of the split (one batch) for the node spread.",
+            show_default=str(SPREAD_SCENES),
+        ),
+    ] = None,
     allow_other_version: AllowOtherVersion = False,
+    scenes: Annotated[int | None, typer.Option("--scenes", min=1, hidden=True)] = None,
 ) -> None:
     """Print the parameter count per module and per Table 1 row; with a checkpoint and a cache,
     how distinct the temporal graph keeps a scene's nodes at every step."""
+    count = renamed(max_scenes, scenes, old="--scenes", new="--max-scenes", command="ftgn info")
     if cache is not None and checkpoint is None:
         raise ConfigError("--cache needs --checkpoint", field="cache")
     data: CacheSplit | None = None
@@ -46,7 +72,9 @@ def info(
         run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
         model, data = run.model, run.data
     elif checkpoint is not None:
-        model = model_from_checkpoint(load_checkpoint(checkpoint))
+        ckpt = load_checkpoint(checkpoint)
+        with naming_checkpoint(checkpoint):
+            model = model_from_checkpoint(ckpt)
     else:
         model = build_model(build_configs(config, row=row)[0])
     table = Table(title="FTGN parameters")
@@ -71,7 +99,7 @@ def info(
         rows.add_row(str(r), *flags, f"{count_parameters(build_model(cfg)):,}")
     console.print(rows)
     if data is not None:
-        console.print(spread_table(model, data, scenes))
+        console.print(spread_table(model, data, count or SPREAD_SCENES))
 
 
 def spread_table(model: FTGN, data: CacheSplit, scenes: int) -> Table:

@@ -34,10 +34,12 @@ def scene_index(data: CacheSplit, scene: str) -> int:
 @cli_errors
 def render_command(
     checkpoint: Annotated[Path, typer.Option(help="Checkpoint (.pt).")],
-    cache: Annotated[str, typer.Option(help="Cache root or version folder: a path or a URL.")],
+    cache: Annotated[
+        str, typer.Option(metavar="ROOT", help="Cache root or version folder: a path or a URL.")
+    ],
     scene: Annotated[str, typer.Option(help="Scene id, or an index into the split.")],
     out: Annotated[Path, typer.Option(help="Output PNG.")],
-    split: Annotated[str, typer.Option()] = "val",
+    split: Annotated[str, typer.Option(help="Split to look in.")] = "val",
     allow_other_version: AllowOtherVersion = False,
 ) -> None:
     """Draw one scene with the K predicted trajectories."""

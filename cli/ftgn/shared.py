@@ -3,12 +3,14 @@ progress bars, and a checkpoint opened with its model on a cache split of its da
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich.console import Console
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -20,11 +22,12 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from ftgn.cli.common import console
+from ftgn.cli.common import PlainLog, cache_to_read, console, interactive
+from ftgn.errors import CheckpointError, ConfigError
 from ftgn.modeling.checkpoints import check_dataset_version, load_checkpoint, model_from_checkpoint
 from ftgn.modeling.model import FTGN
 from ftgn.modeling.progress import Reporter, StepInfo
-from ftgn.pipeline.cache.reader import CacheSplit, open_cache
+from ftgn.pipeline.cache.reader import CacheSplit, open_manifest
 
 SHOWN = ("minADE", "minFDE", "MR", "brier-minFDE")
 """The metrics every table shows (K = 6, 2 m), in this order."""
@@ -63,6 +66,21 @@ class Trained:
     data: CacheSplit
 
 
+def open_split(cache: str | Path, split: str) -> CacheSplit:
+    """``split`` of a cache that must be there (:func:`~ftgn.cli.common.cache_to_read`); a split
+    the version lacks is a bad option value (exit 2)."""
+    version, manifest = open_manifest(cache_to_read(str(cache)))
+    check_split(manifest, split)
+    return CacheSplit(version, manifest, split)
+
+
+def check_split(manifest: dict[str, Any], split: str, option: str = "split") -> None:
+    if split not in manifest["splits"]:
+        raise ConfigError(
+            f"no split {split!r}; this version has {sorted(manifest['splits'])}", field=option
+        )
+
+
 def open_trained(
     checkpoint: Path, cache: str | Path, split: str, *, allow_other_version: bool
 ) -> Trained:
@@ -70,15 +88,33 @@ def open_trained(
     version unless ``allow_other_version``
     (:func:`~ftgn.modeling.checkpoints.check_dataset_version`)."""
     ckpt = load_checkpoint(checkpoint)
-    data = open_cache(cache, split)
-    check_dataset_version(ckpt, data, allow_other_version=allow_other_version)
-    return Trained(checkpoint=ckpt, model=model_from_checkpoint(ckpt).eval(), data=data)
+    data = open_split(cache, split)
+    with naming_checkpoint(checkpoint):
+        check_dataset_version(ckpt, data, allow_other_version=allow_other_version)
+        model = model_from_checkpoint(ckpt).eval()
+    return Trained(checkpoint=ckpt, model=model, data=data)
+
+
+@contextmanager
+def naming_checkpoint(path: Path | None) -> Iterator[None]:
+    """A :class:`CheckpointError` about a loaded checkpoint's content names its file."""
+    try:
+        yield
+    except CheckpointError as exc:
+        if exc.path is not None or path is None:
+            raise
+        raise CheckpointError(exc.reason, path=path) from None
+
+
+def loss_text(losses: Mapping[str, float]) -> str:
+    return " ".join(f"{k} {v:.3f}" for k, v in losses.items())
 
 
 class RichReporter(Reporter):
-    """Training progress as a rich bar with the latest losses; a metrics table per validation."""
+    """Training progress on a terminal: a rich bar with the latest losses; a metrics table per
+    validation."""
 
-    def __init__(self) -> None:
+    def __init__(self, out: Console | None = None) -> None:
         self.progress = Progress(
             TextColumn("[progress.description]{task.description}"),
             BarColumn(),
@@ -86,7 +122,7 @@ class RichReporter(Reporter):
             TextColumn("{task.fields[info]}"),
             TimeElapsedColumn(),
             TimeRemainingColumn(),
-            console=console,
+            console=out or console,
         )
         self.task: TaskID | None = None
 
@@ -99,11 +135,10 @@ class RichReporter(Reporter):
     def on_step(self, info: StepInfo) -> None:
         if self.task is None:
             return
-        loss = " ".join(f"{k} {v:.3f}" for k, v in info.losses.items())
         self.progress.update(
             self.task,
             completed=info.step,
-            info=f"epoch {info.epoch} | {loss} | {info.scenes_per_s:.0f} scenes/s",
+            info=f"epoch {info.epoch} | {loss_text(info.losses)} | {info.scenes_per_s:.0f} scenes/s",
         )
 
     def on_eval(self, epoch: int, metrics: dict[str, float]) -> None:
@@ -113,3 +148,36 @@ class RichReporter(Reporter):
 
     def stop(self) -> None:
         self.progress.stop()
+
+
+class PlainReporter(Reporter):
+    """Training progress for a log (nohup, a batch scheduler, CI): a plain line at a fixed
+    interval (:data:`~ftgn.cli.common.PLAIN_LOG_INTERVAL_S`) with the step, epoch, losses,
+    scenes/s and ETA, and one line per validation; nothing is redrawn or cut."""
+
+    def __init__(self, out: Console | None = None) -> None:
+        self.out = out or console
+        self.log: PlainLog | None = None
+
+    def on_start(self, total_steps: int, done_steps: int) -> None:
+        self.log = PlainLog(self.out, total_steps, done_steps, unit="step")
+        self.out.print(
+            f"training: step {done_steps} of {total_steps}", highlight=False, soft_wrap=True
+        )
+
+    def on_step(self, info: StepInfo) -> None:
+        if self.log is not None:
+            self.log.line(info.step, f"epoch {info.epoch}", loss_text(info.losses),
+                          f"{info.scenes_per_s:.0f} scenes/s")  # fmt: skip
+
+    def on_eval(self, epoch: int, metrics: dict[str, float]) -> None:
+        cells = " ".join(f"{k} {v}" for k, v in zip(SHOWN, metric_cells(metrics), strict=True))
+        self.out.print(f"validation after epoch {epoch}: {cells}", highlight=False, soft_wrap=True)
+
+    def stop(self) -> None: ...
+
+
+def make_reporter(out: Console | None = None) -> RichReporter | PlainReporter:
+    """Rich bars on a terminal, plain log lines anywhere else."""
+    out = out or console
+    return RichReporter(out) if interactive(out) else PlainReporter(out)

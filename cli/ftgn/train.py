@@ -1,66 +1,150 @@
-"""``ftgn train``: stream a cache and train FTGN, with rich progress and metric tables."""
+"""``ftgn train``: stream a cache and train FTGN; rich progress on a terminal, plain log lines
+off one; it ends with the command that resumes the run."""
 
 from __future__ import annotations
 
 import os
+import shlex
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import cache_to_read, cli_errors, console, existing_file
 from ftgn.cli.ftgn import launch
 from ftgn.cli.ftgn.configs import build_configs
-from ftgn.cli.ftgn.shared import AllowOtherVersion, RichReporter
+from ftgn.cli.ftgn.shared import AllowOtherVersion, check_split, make_reporter, naming_checkpoint
+from ftgn.modeling.model import TABLE1_ROWS, ModelConfig
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import train as run_train
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.modeling.train_config import TrainConfig
+from ftgn.pipeline.cache.reader import CacheSplit, open_manifest
+
+TC = TrainConfig()
+"""The recipe an option falls back to (after the --config file): its defaults show in --help."""
+MC = ModelConfig()
+
+
+def resume_command(
+    cache: str, out: Path, split: str, val_split: str | None, nproc: int
+) -> str:  # fmt: skip
+    """The command that continues this run: the checkpoint holds the recipe, so the cache, the
+    splits and the run folder are all it needs."""
+    args = ["ftgn", "train", "--cache", cache, "--out", str(out)]
+    if split != "train":
+        args += ["--split", split]
+    if val_split != "val":
+        args += ["--val-split", val_split or ""]
+    if nproc > 1:
+        args += ["--nproc", str(nproc)]
+    return shlex.join([*args, "--resume", str(out / "last.pt")])
 
 
 @cli_errors
 def train(
     cache: Annotated[
         str,
-        typer.Option(help="Cache root or version folder: a path or a URL (file://, s3://, gs://)."),
+        typer.Option(
+            metavar="ROOT",
+            help="Cache root or version folder: a path or a URL (file://, s3://, gs://).",
+        ),
     ],
-    out: Annotated[Path, typer.Option(help="Run folder (checkpoints, config, history).")],
+    out: Annotated[
+        Path,
+        typer.Option(
+            help="Run folder (checkpoints, config, history); one that holds a run needs --resume or --overwrite."
+        ),
+    ],
     split: Annotated[str, typer.Option(help="Training split.")] = "train",
-    val_split: Annotated[str | None, typer.Option(help="Validation split ('' for none).")] = "val",
+    val_split: Annotated[str, typer.Option(help="Validation split ('' for none).")] = "val",
     config: Annotated[
-        Path | None, typer.Option(help='JSON {"model": {...}, "train": {...}}.')
+        Path | None,
+        typer.Option(
+            help='JSON {"model": {...}, "train": {...}}; the options below override it.',
+            show_default="none",
+        ),
     ] = None,
-    row: Annotated[int | None, typer.Option(help="Preset of the paper's Table 1 row 1..7.")] = None,
-    epochs: Annotated[int | None, typer.Option()] = None,
-    batch_size: Annotated[int | None, typer.Option()] = None,
-    lr: Annotated[float | None, typer.Option()] = None,
-    hidden: Annotated[int | None, typer.Option(help="Model width H.")] = None,
-    workers: Annotated[int | None, typer.Option(help="DataLoader workers.")] = None,
+    row: Annotated[
+        int | None,
+        typer.Option(
+            min=min(TABLE1_ROWS),
+            max=max(TABLE1_ROWS),
+            help="Preset of the paper's Table 1 row.",
+            show_default="the full model, row 7",
+        ),
+    ] = None,
+    epochs: Annotated[
+        int | None, typer.Option(min=1, help="Epochs.", show_default=str(TC.epochs))
+    ] = None,
+    batch_size: Annotated[
+        int | None,
+        typer.Option(min=1, help="Global batch (scenes).", show_default=str(TC.batch_size)),
+    ] = None,
+    lr: Annotated[
+        float | None, typer.Option(min=0.0, help="Learning rate.", show_default=str(TC.lr))
+    ] = None,
+    hidden: Annotated[
+        int | None, typer.Option(min=1, help="Model width H.", show_default=str(MC.hidden))
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            help="DataLoader worker processes; 0 = in this process.",
+            show_default=str(TC.num_workers),
+        ),
+    ] = None,
     max_minutes: Annotated[
-        float | None, typer.Option(help="Stop (resumably) after this long.")
+        float | None,
+        typer.Option(min=0.0, help="Stop (resumably) after this long.", show_default="no limit"),
     ] = None,
     max_steps: Annotated[
-        int | None, typer.Option(help="Stop (resumably) after this many steps.")
+        int | None,
+        typer.Option(
+            min=1, help="Stop (resumably) after this many steps in all.", show_default="no limit"
+        ),
     ] = None,
-    val_every: Annotated[int | None, typer.Option(help="Validate every N epochs.")] = None,
+    val_every: Annotated[
+        int | None,
+        typer.Option(min=1, help="Validate every N epochs.", show_default=str(TC.val_every)),
+    ] = None,
     val_max_scenes: Annotated[
-        int | None, typer.Option(help="Validate on the first N scenes only.")
+        int | None,
+        typer.Option(min=1, help="Validate on the first N scenes only.", show_default="all"),
     ] = None,
-    threads: Annotated[int | None, typer.Option(help="torch threads.")] = None,
+    threads: Annotated[
+        int | None,
+        typer.Option(min=1, help="torch intra-op threads.", show_default="torch's choice"),
+    ] = None,
     precision: Annotated[
-        str | None, typer.Option(help="fp32 or bf16 (autocast; for GPUs).")
+        str | None,
+        typer.Option(help="fp32 or bf16 (autocast; for GPUs).", show_default=TC.precision),
     ] = None,
-    resume: Annotated[Path | None, typer.Option(help="Checkpoint to continue from.")] = None,
+    resume: Annotated[
+        Path | None,
+        typer.Option(help="Checkpoint to continue from (RUN/last.pt).", show_default="none"),
+    ] = None,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace the run that --out holds.")
+    ] = False,
     allow_other_version: AllowOtherVersion = False,
     nproc: Annotated[
-        int, typer.Option(help="DDP processes on this machine (re-runs itself under torchrun).")
+        int,
+        typer.Option(min=1, help="DDP processes on this machine (re-runs itself under torchrun)."),
     ] = 1,
 ) -> None:
     """Train FTGN (or a Table 1 variant) on a cache split; the model's observed and future steps
     are the cache's unless the config file sets them."""
+    version, manifest = open_manifest(cache_to_read(cache))
+    check_split(manifest, split)
+    if val_split:
+        check_split(manifest, val_split, "val-split")
+    if resume is not None:
+        existing_file(resume, "checkpoint")
     model_cfg, train_cfg = build_configs(
         config,
         row=row,
-        steps=scene_steps(open_cache(cache, split)),
+        steps=scene_steps(CacheSplit(version, manifest, split)),
         model={"hidden": hidden},
         train={
             "epochs": epochs,
@@ -77,24 +161,37 @@ def train(
     )
     if nproc > 1 and not launch.under_torchrun():
         raise typer.Exit(launch.relaunch(nproc))
-    reporter = RichReporter()
+    reporter = make_reporter()
     try:
-        result = run_train(
-            cache_root=cache,
-            split=split,
-            val_split=val_split or None,
-            run_dir=out,
-            model_config=model_cfg,
-            train_config=train_cfg,
-            resume=resume,
-            allow_other_version=allow_other_version,
-            reporter=reporter,
-        )
+        with naming_checkpoint(resume):
+            result = run_train(
+                cache_root=cache,
+                split=split,
+                val_split=val_split or None,
+                run_dir=out,
+                model_config=model_cfg,
+                train_config=train_cfg,
+                resume=resume,
+                allow_other_version=allow_other_version,
+                overwrite=overwrite,
+                reporter=reporter,
+            )
     finally:
         reporter.stop()
     if int(os.environ.get("RANK", "0")) != 0:
         return
-    state = "finished" if result.finished else "stopped (resume with --resume RUN/last.pt)"
+    if launch.under_torchrun() and os.environ.get("WORLD_SIZE") == os.environ.get(
+        "LOCAL_WORLD_SIZE"
+    ):  # relaunched by --nproc (argv has lost it): this machine's ranks
+        nproc = int(os.environ.get("LOCAL_WORLD_SIZE", nproc))
+    where = f"at epoch {result.epoch}, step {result.step}; checkpoint {out / 'last.pt'}"
+    if result.finished:
+        console.print(f"[green]finished[/] {where}", highlight=False, soft_wrap=True)
+        return
+    console.print(f"[yellow]stopped[/] {where}; resume with:", highlight=False, soft_wrap=True)
     console.print(
-        f"[green]{state}[/] at epoch {result.epoch}, step {result.step}; checkpoint {out / 'last.pt'}"
+        f"  {resume_command(cache, out, split, val_split or None, nproc)}",
+        highlight=False,
+        soft_wrap=True,
+        markup=False,
     )

@@ -2,24 +2,25 @@
 
 from __future__ import annotations
 
-import typer
-
+from ftgn.cli.common import add_commands, make_app
 from ftgn.cli.prep import build_cache, inspect, render, stats, synth, verify, versions
 
-app = typer.Typer(
-    name="ftgn-prep",
-    help="Build, inspect and verify ftgn's Zarr shard caches of Argoverse forecasting data.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
+app = make_app(
+    "ftgn-prep",
+    "Build, inspect and verify ftgn's Zarr shard caches of Argoverse forecasting data.",
 )
-app.command("synth")(synth.synth)
-app.command("build-cache")(build_cache.build_cache)
-app.command("inspect")(inspect.inspect)
-app.command("stats")(stats.stats)
-app.command("verify")(verify.verify)
-app.command("render")(render.render)
-app.command("versions")(versions.versions)
+add_commands(
+    app,
+    {
+        "synth": synth.synth,
+        "build-cache": build_cache.build_cache,
+        "inspect": inspect.inspect,
+        "stats": stats.stats,
+        "verify": verify.verify,
+        "render": render.render,
+        "versions": versions.versions,
+    },
+)
 
 
 def main() -> None:

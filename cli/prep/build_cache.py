@@ -6,6 +6,7 @@ import dataclasses
 import json
 import os
 import time
+from functools import partial
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -14,18 +15,28 @@ from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
     Progress,
+    TaskID,
     TextColumn,
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import (
+    PlainLog,
+    cache_to_build,
+    cli_errors,
+    console,
+    existing_file,
+    existing_folder,
+    interactive,
+    renamed,
+)
 from ftgn.errors import ConfigError
 from ftgn.pipeline.cache.build import build_cache as run_build
 from ftgn.pipeline.cache.engines import get_runner
 from ftgn.pipeline.cache.plan import BuildPlan
-from ftgn.pipeline.cache.store import local_path
+from ftgn.pipeline.cache.pool import Runner, run_local
 from ftgn.pipeline.cache.worker import ShardResult
 from ftgn.pipeline.config import CacheConfig, from_dict, to_dict
 from ftgn.pipeline.formats import detect_format, get_format
@@ -64,19 +75,86 @@ def load_config(
     return config
 
 
+DEFAULTS = CacheConfig()
+
+
+class BuildProgress:
+    """build-cache's progress: a rich bar on a terminal; plain lines (scenes done, scenes/s,
+    ETA) at a fixed interval anywhere else."""
+
+    def __init__(self) -> None:
+        self.rich = interactive(console)
+        self.bar = Progress(
+            TextColumn("[progress.description]{task.description}"), BarColumn(),
+            MofNCompleteColumn(), TextColumn("{task.fields[rate]}"), TimeElapsedColumn(),
+            TimeRemainingColumn(), console=console,
+        )  # fmt: skip
+        self.log: PlainLog | None = None
+        self.task: TaskID | None = None
+        self.t0: float | None = None
+        self.built = 0
+        self.done = 0
+        self.rate = ""
+
+    def start(self, total: int) -> None:
+        if self.rich:
+            self.task = self.bar.add_task("scenes", total=total, rate="")
+            self.bar.start()
+        else:
+            self.log = PlainLog(console, total, unit="scenes")
+
+    def on_shard(self, result: ShardResult) -> None:
+        files = result.num_scenes + len(result.quarantine)
+        if not result.reused:
+            self.t0 = self.t0 or time.perf_counter() - result.seconds
+            self.built += files
+            dt = max(time.perf_counter() - self.t0, 1e-9)
+            self.rate = f"{self.built / dt:,.0f} scenes/s"
+        self.done += files
+        if self.task is not None:
+            self.bar.update(self.task, rate=self.rate)
+            self.bar.advance(self.task, files)
+        elif self.log is not None:
+            self.log.line(self.done, self.rate or "reused")
+
+    def stop(self) -> None:
+        self.bar.stop()
+
+
+def workers_and_runner(engine: str, workers: int | None, address: str | None) -> tuple[int, Runner]:
+    """``--workers`` has one meaning: N >= 0 processes, 0 = in the calling process (default one
+    per CPU). Ray has no calling-process mode: at least one actor (default one per cluster
+    CPU)."""
+    cpus = os.cpu_count() or 1
+    if engine == "ray":
+        actors = 0 if workers is None else max(workers, 1)  # 0: one per cluster CPU
+        return max(workers or cpus, 1), get_runner(engine, address=address, actors=actors)
+    get_runner(engine, address=address)  # the same checks (an --address needs ray)
+    n = cpus if workers is None else workers
+    return max(n, 1), partial(run_local, in_process=n == 0)
+
+
 @cli_errors
 def build_cache(
     raw: Annotated[
         Path,
         typer.Argument(
-            help="Raw data root: AV1 train/, val/, test_obs/ with data/*.csv; AV2 train/, val/, test/ with <scenario_id>/ folders."
+            help="Raw release folder: AV1 train/, val/, test_obs/ with data/*.csv; AV2 train/, val/, test/ with <scenario_id>/ folders.",
         ),
     ],
-    out: Annotated[
-        str, typer.Option(help="Cache root (path or file:// URL); versions live in ROOT/v-<id>.")
-    ],
+    cache: Annotated[
+        str | None,
+        typer.Option(
+            metavar="ROOT",
+            help="Cache root to build into (path or file:// URL); versions live in ROOT/v-<id>. Required.",
+        ),
+    ] = None,
     maps: Annotated[
-        Path | None, typer.Option(help="Folder of city vector-map XML files (AV1 only).")
+        Path | None,
+        typer.Option(
+            help="Folder of city vector-map XML files (AV1 only; AV2 scenarios carry their own).",
+            show_default="none",
+        ),
     ] = None,
     input_format: Annotated[
         str,
@@ -85,16 +163,33 @@ def build_cache(
         ),
     ] = "auto",
     split: Annotated[
-        list[str] | None, typer.Option(help="Split(s) to build (default: all found).")
+        list[str] | None,
+        typer.Option(help="Split(s) to build.", show_default="all found"),
     ] = None,
     workers: Annotated[
-        int, typer.Option(help="Worker processes (default: CPU count; ray: one per cluster CPU).")
-    ] = 0,
-    scenes_per_shard: Annotated[int | None, typer.Option(help="Scenes per shard.")] = None,
-    augment_variants: Annotated[
-        int | None, typer.Option(help="Cached augmentation variants per scene.")
+        int | None,
+        typer.Option(
+            min=0,
+            help="Worker processes; 0 = in this process. Ray: actors (at least one; default one per cluster CPU).",
+            show_default="one per CPU",
+        ),
     ] = None,
-    config: Annotated[Path | None, typer.Option(help="JSON file of a CacheConfig.")] = None,
+    scenes_per_shard: Annotated[
+        int | None,
+        typer.Option(min=1, help="Scenes per shard.", show_default=str(DEFAULTS.scenes_per_shard)),
+    ] = None,
+    augment_variants: Annotated[
+        int | None,
+        typer.Option(
+            min=0,
+            help="Cached augmentation variants per scene.",
+            show_default=str(DEFAULTS.augment.variants),
+        ),
+    ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="JSON file of a CacheConfig.", show_default="none"),
+    ] = None,
     no_new_version: Annotated[
         bool,
         typer.Option(
@@ -105,21 +200,26 @@ def build_cache(
     address: Annotated[
         str | None,
         typer.Option(
-            help="Ray cluster to use (auto, HOST:6379, ray://HOST:10001); default: start Ray locally."
+            help="Ray cluster to use (auto, HOST:6379, ray://HOST:10001).",
+            show_default="start Ray locally",
         ),
     ] = None,
+    out: Annotated[str | None, typer.Option("--out", hidden=True)] = None,
 ) -> None:
     """Build (or resume) the cache version defined by the inputs and config."""
+    command = "ftgn-prep build-cache"
+    root = renamed(cache, out, old="--out", new="--cache", command=command)
+    if root is None:
+        raise ConfigError(f"missing option '--cache' (see '{command} --help')")
+    existing_folder(raw, "raw data folder")
+    if maps is not None:
+        existing_folder(maps, "map folder")
+    if config is not None:
+        existing_file(config, "config file")
+    out_root = cache_to_build(root)
     cfg = load_config(config, scenes_per_shard, augment_variants, input_format, raw)
-    n_workers = workers or os.cpu_count() or 1
-    runner = get_runner(engine, address=address, actors=workers)
-    out_root = local_path(out)
-    progress = Progress(
-        TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TextColumn("{task.fields[rate]}"), TimeElapsedColumn(), TimeRemainingColumn(),
-        console=console,
-    )  # fmt: skip
-    state: dict[str, Any] = {}
+    n_workers, runner = workers_and_runner(engine, workers, address)
+    progress = BuildProgress()
 
     def on_plan(plan: BuildPlan, previous: list[str]) -> None:
         console.print(f"version [bold]{plan.version_root.name}[/] → {plan.version_root}")
@@ -129,25 +229,13 @@ def build_cache(
             )
             for why in previous:
                 console.print(f"  - {why}")
-        total = sum(len(t.files) for t in plan.tasks)
-        state["task"] = progress.add_task("scenes", total=total, rate="")
-        state["t0"] = None
-        state["built"] = 0
-        progress.start()
-
-    def on_shard(result: ShardResult) -> None:
-        files = result.num_scenes + len(result.quarantine)
-        if not result.reused:
-            state["t0"] = state["t0"] or time.perf_counter() - result.seconds
-            state["built"] += files
-            dt = max(time.perf_counter() - state["t0"], 1e-9)
-            progress.update(state["task"], rate=f"{state['built'] / dt:,.0f} scenes/s")
-        progress.advance(state["task"], files)
+        progress.start(sum(len(t.files) for t in plan.tasks))
 
     try:
         report = run_build(
             raw, maps, out_root, splits=split, workers=n_workers, config=cfg,
-            refuse_new_version=no_new_version, on_plan=on_plan, on_shard=on_shard, runner=runner,
+            refuse_new_version=no_new_version, on_plan=on_plan, on_shard=progress.on_shard,
+            runner=runner,
         )  # fmt: skip
     finally:
         progress.stop()

@@ -11,10 +11,12 @@ import typer
 from rich import box
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import cli_errors, console, existing_file, existing_folder
+from ftgn.errors import ConfigError
 from ftgn.pipeline.cache.shard import scene_columns
 from ftgn.pipeline.cache.stats import shard_scene_values
 from ftgn.pipeline.formats import format_of_input
+from ftgn.pipeline.inputs import SPLITS
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
 
 SPLIT_OF_DIR = {"train": "train", "val": "val", "test_obs": "test", "test": "test"}
@@ -77,20 +79,33 @@ def inspect(
     ],
     maps: Annotated[
         Path | None,
-        typer.Option(help="AV1: folder of vector maps (default: a map_files folder above FILE)."),
+        typer.Option(
+            help="AV1: folder of vector maps.", show_default="a map_files folder above FILE"
+        ),
     ] = None,
     split: Annotated[
         str | None,
-        typer.Option(help="train, val or test (default: from FILE's parent folders, else val)."),
+        typer.Option(
+            help="train, val or test.", show_default="from FILE's parent folders, else val"
+        ),
     ] = None,
-    png: Annotated[Path | None, typer.Option(help="Also draw the scene to this PNG.")] = None,
+    png: Annotated[
+        Path | None, typer.Option(help="Also draw the scene to this PNG.", show_default="none")
+    ] = None,
     t: Annotated[
         int | None,
-        typer.Option("--t", help="Observed frame whose edges --png draws (default: the last)."),
+        typer.Option(
+            "--t", min=0, help="Observed frame whose edges --png draws.", show_default="the last"
+        ),
     ] = None,
 ) -> None:
     """Build one file's scene as build-cache would, and summarize it; a bad file exits non-zero
     with the reason the cache would quarantine it for."""
+    existing_file(file, "input file")
+    if maps is not None:
+        existing_folder(maps, "map folder")
+    if split is not None and split not in SPLITS:
+        raise ConfigError(f"split {split!r}; expected one of {', '.join(SPLITS)}", field="split")
     split = split or detect_split(file)
     raw, scene = read_input(file, split, maps)
     kinds = np.bincount(scene.agent_kind.astype(np.int64), minlength=3)

@@ -7,8 +7,15 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cli_errors, console
-from ftgn.errors import CacheError, ConfigError
+from ftgn.cli.common import (
+    CacheToRead,
+    LegacyRoot,
+    cache_option,
+    cache_to_read,
+    cli_errors,
+    console,
+)
+from ftgn.errors import ConfigError
 from ftgn.pipeline.cache.reader import CacheSplit, open_cache, open_manifest
 from ftgn.pipeline.cache.store import StoreLike
 
@@ -31,51 +38,58 @@ def find_scene(root: StoreLike, scene: str, split: str | None) -> tuple[CacheSpl
         if int(scene) < len(cache):
             return cache, int(scene)
     where = f"split {split!r}" if split else f"splits {names}"
-    raise CacheError(
-        f"no scene with id {scene!r} (nor index, if a number) in {where}", path=version.where()
+    raise ConfigError(
+        f"no scene with id {scene!r} (nor index, if a number) in {where}", field="scene"
     )
 
 
 @cli_errors
 def render(
-    root: Annotated[
-        str, typer.Argument(help="Cache root or version folder: a path or a URL (s3://, ...).")
-    ],
     scene: Annotated[str, typer.Option(help="Scene id, or an index into --split.")],
+    cache: CacheToRead = None,
     out: Annotated[
-        Path | None, typer.Option(help="PNG to write (default: scene-<id>.png).")
+        Path | None, typer.Option(help="PNG to write.", show_default="scene-<id>.png")
     ] = None,
     t: Annotated[
         int | None,
         typer.Option(
-            "--t", help="Observed frame whose temporal edges are drawn (default: the last)."
+            "--t",
+            min=0,
+            help="Observed frame whose temporal edges are drawn.",
+            show_default="the last",
         ),
     ] = None,
-    variant: Annotated[int | None, typer.Option(help="Draw cached augmentation variant K.")] = None,
-    split: Annotated[
-        str | None, typer.Option(help="Split to look in (default: val first, then all).")
+    variant: Annotated[
+        int | None,
+        typer.Option(min=0, help="Draw cached augmentation variant K.", show_default="none"),
     ] = None,
+    split: Annotated[
+        str | None, typer.Option(help="Split to look in.", show_default="val first, then all")
+    ] = None,
+    root: LegacyRoot = None,
 ) -> None:
     """Draw lanes, agents, the AGENT's future and the edges at frame t of one cached scene."""
     from ftgn.pipeline.render import render_scene
 
-    cache, i = find_scene(root, scene, split)
-    record = cache.scene(i)
+    command = "ftgn-prep render"
+    location = cache_to_read(cache_option(cache, root, command))
+    data, i = find_scene(location, scene, split)
+    record = data.scene(i)
     params = None
     if variant is not None:
-        if not 0 <= variant < cache.num_variants:
+        if not 0 <= variant < data.num_variants:
             raise ConfigError(
-                f"variant {variant}; this cache has {cache.num_variants} cached variants "
+                f"variant {variant}; this cache has {data.num_variants} cached variants "
                 "(build-cache --augment-variants)",
                 field="variant",
             )
-        params = cache.augmentation(i, variant)
-    min_vectors = int(cache.manifest["config"]["augment"]["min_vectors_for_offset"])
+        params = data.augmentation(i, variant)
+    min_vectors = int(data.manifest["config"]["augment"]["min_vectors_for_offset"])
     suffix = "" if variant is None else f"-v{variant}"
     path = render_scene(
         record, out or Path(f"scene-{record.scene_id}{suffix}.png"), t=t, augment=params,
         augment_min_vectors=min_vectors,
     )  # fmt: skip
     console.print(
-        f"[green]wrote[/] {path} ({cache.split} scene {i}, id {record.scene_id})", highlight=False
+        f"[green]wrote[/] {path} ({data.split} scene {i}, id {record.scene_id})", highlight=False
     )

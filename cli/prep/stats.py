@@ -9,7 +9,16 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console, err_console
+from ftgn.cli.common import (
+    CacheToRead,
+    LegacyRoot,
+    cache_option,
+    cache_to_read,
+    cli_errors,
+    console,
+    err_console,
+    renamed,
+)
 from ftgn.pipeline.cache.stats import PER_SCENE, cache_stats
 
 QUANTITIES = (*((k, f"{k} / scene") for k in PER_SCENE),
@@ -56,16 +65,21 @@ def tables(stats: dict[str, Any]) -> list[Table]:
 
 @cli_errors
 def stats(
-    root: Annotated[
-        str, typer.Argument(help="Cache root or version folder: a path or a URL (s3://, ...).")
-    ],
+    cache: CacheToRead = None,
     json_out: Annotated[
         bool, typer.Option("--json", help="Print the statistics as JSON to stdout.")
     ] = False,
-    plot: Annotated[Path | None, typer.Option(help="Also draw the histograms to this PNG.")] = None,
+    png: Annotated[
+        Path | None, typer.Option(help="Also draw the histograms to this PNG.", show_default="none")
+    ] = None,
+    root: LegacyRoot = None,
+    plot: Annotated[Path | None, typer.Option("--plot", hidden=True)] = None,
 ) -> None:
     """Scenes per split and city, per-scene sizes, AGENT speed and displacement, quarantine."""
-    result = cache_stats(root)
+    command = "ftgn-prep stats"
+    location = cache_to_read(cache_option(cache, root, command))
+    png = renamed(png, plot, old="--plot", new="--png", command=command)
+    result = cache_stats(location)
     if json_out:
         typer.echo(json.dumps(result, indent=1, sort_keys=True))
     else:
@@ -73,8 +87,8 @@ def stats(
             console.print(table)
         if not result["quarantine"]["total"]:
             console.print("no quarantined files")
-    if plot is not None:
+    if png is not None:
         from ftgn.pipeline.render import render_histograms
 
-        out = render_histograms(result, plot)
+        out = render_histograms(result, png)
         (err_console if json_out else console).print(f"[green]wrote[/] {out}", highlight=False)

@@ -8,28 +8,56 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import cli_errors, console, interactive
+
+
+def counts(values: dict[str, int]) -> str:
+    return ", ".join(f"{k} {v:,}" for k, v in values.items())
 
 
 @cli_errors
 def synth(
-    out: Annotated[
-        Path, typer.Argument(help="Output folder (map_files/, train/, val/, test_obs/).")
+    raw: Annotated[
+        Path,
+        typer.Argument(
+            help="Folder to write the release into (map_files/, train/, val/, test_obs/): new or empty, or holding this same synth (then nothing is written).",
+        ),
     ],
-    scenes: Annotated[int, typer.Option(help="Number of sequences over all splits.")] = 1000,
+    scenes: Annotated[int, typer.Option(min=1, help="Number of sequences over all splits.")] = 1000,
     seed: Annotated[
-        int, typer.Option(help="Random seed; the same seed gives identical files.")
+        int, typer.Option(min=0, help="Random seed; the same seed gives identical files.")
     ] = 0,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace the dataset RAW holds.")
+    ] = False,
 ) -> None:
     """Write synthetic Argoverse 1 forecasting CSVs and vector maps."""
-    from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
+    from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
 
     config = SynthConfig(scenes=scenes, seed=seed)
     with Progress(
         "[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
-        TimeRemainingColumn(), console=console, transient=True,
+        TimeRemainingColumn(), console=console, transient=True, disable=not interactive(console),
     ) as bar:  # fmt: skip
         task = bar.add_task("synth", total=scenes)
-        summary = write_dataset(out, config, progress=lambda n: bar.advance(task, n))
-    console.print(f"[green]wrote[/] {scenes} sequences to {out}")
-    console.print(summary)
+        summary = write_dataset(
+            raw, config, progress=lambda n: bar.advance(task, n), overwrite=overwrite
+        )
+    if summary.unchanged:
+        console.print(
+            f"[green]unchanged[/] {raw} holds this synth already ({scenes:,} sequences, seed "
+            f"{seed}; {SYNTH_RECORD}): nothing written",
+            highlight=False,
+        )
+        return
+    console.print(f"[green]wrote[/] {scenes:,} sequences to {raw} (seed {seed})", highlight=False)
+    lanes = ", ".join(
+        f"{c} {n:,} lanes ({summary.map_files[c].name})" for c, n in summary.lanes_per_city.items()
+    )
+    for label, text in (
+        ("splits", counts(summary.scenes_per_split)),
+        ("cities", counts(summary.scenes_per_city)),
+        ("maps", f"{lanes} in {raw / 'map_files'}"),
+        ("rows", f"{summary.rows:,} CSV rows"),
+    ):
+        console.print(f"  {label:<7}{text}", highlight=False, soft_wrap=True)

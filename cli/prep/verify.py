@@ -3,30 +3,35 @@
 from __future__ import annotations
 
 import time
-from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import (
+    CacheToRead,
+    LegacyRoot,
+    cache_option,
+    cache_to_read,
+    cli_errors,
+    console,
+    print_error,
+)
 from ftgn.pipeline.cache.verify import check_cache
 
 
 @cli_errors
-def verify(
-    root: Annotated[
-        str, typer.Argument(help="Cache root or version folder: a path or a URL (s3://, ...).")
-    ],
-) -> None:
+def verify(cache: CacheToRead = None, root: LegacyRoot = None) -> None:
     """Check the manifest, every shard's checksums, decoding and offsets; exit 1 on any problem."""
+    location = cache_to_read(cache_option(cache, root, "ftgn-prep verify"))
     t0 = time.perf_counter()
-    report = check_cache(root)
+    report = check_cache(location)
     for w in report.warnings:
         console.print(f"[yellow]warning:[/] {w}", highlight=False, soft_wrap=True)
     for p in report.problems:
         console.print(f"[red]problem:[/] {p}", highlight=False, soft_wrap=True)
-    name = report.version.name if report.version else root
+    name = report.version.name if report.version else location
     if report.problems:
-        console.print(f"[bold red]{len(report.problems)} problem(s)[/] in {name}", highlight=False)
+        n = len(report.problems)
+        print_error(f"{n} problem{'s' if n > 1 else ''} in {name}")  # the data is bad: exit 1
         raise typer.Exit(1)
     console.print(
         f"[bold green]ok[/] {name}: {report.shards} shards, {report.scenes} scenes verified in "

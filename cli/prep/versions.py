@@ -2,36 +2,42 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-import typer
-from rich.table import Table
-
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import (
+    CacheToRead,
+    LegacyRoot,
+    cache_option,
+    cache_to_read,
+    cli_errors,
+    console,
+)
 from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.store import as_store
 
 
 @cli_errors
-def versions(
-    root: Annotated[str, typer.Argument(help="Cache root: a path or a URL (s3://, ...).")],
-) -> None:
-    """List every complete version under ROOT (the LATEST one marked)."""
-    store = as_store(root)
+def versions(cache: CacheToRead = None, root: LegacyRoot = None) -> None:
+    """List every complete version under the cache root (the LATEST one marked *)."""
+    store = as_store(cache_to_read(cache_option(cache, root, "ftgn-prep versions")))
     found = mf.list_versions(store)
     if not found:
         raise CacheError("no cache versions here", path=store.where())
     latest = mf.read_latest(store)
-    table = Table(title=f"cache versions in {store.where()}")
-    for col in ("", "version", "code", "splits (scenes)", "quarantined", "variants", "shard size"):
-        table.add_column(col)
+    console.print(f"cache versions in {store.where()} (* = LATEST)", highlight=False)
     for v in found:
         m = mf.read_manifest(v)
-        splits = ", ".join(f"{s} {info['scenes']}" for s, info in sorted(m["splits"].items()))
-        table.add_row(
-            "*" if v.name == latest else "", v.name, m["code_version"], splits,
-            str(len(m["quarantine"])), str(m["config"]["augment"]["variants"]),
-            str(m["config"]["scenes_per_shard"]),
-        )  # fmt: skip
-    console.print(table)
+        splits = ", ".join(f"{s} {info['scenes']:,}" for s, info in sorted(m["splits"].items()))
+        mark = "*" if v.name == latest else " "
+        # The name on a line of its own, never shortened: the whole id, at any terminal width.
+        console.print(
+            f"{mark} [bold]{v.name}[/] ({m.get('format', 'av1')}, code {m['code_version']})",
+            highlight=False,
+            soft_wrap=True,
+        )
+        console.print(f"    scenes: {splits}", highlight=False)
+        console.print(
+            f"    {m['config']['scenes_per_shard']} scenes per shard, "
+            f"{m['config']['augment']['variants']} augmentation variants, "
+            f"{len(m['quarantine'])} quarantined files",
+            highlight=False,
+        )

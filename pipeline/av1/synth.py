@@ -9,11 +9,15 @@ config whatever the order or subset of scenes written.
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import shutil
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -98,6 +102,13 @@ class SynthSummary:
     scenes_per_split: dict[str, int]
     scenes_per_city: dict[str, int]
     rows: int
+    unchanged: bool = False
+    """True when ``out`` held this very synth already and nothing was written."""
+
+
+SYNTH_RECORD = "ftgn-synth.json"
+"""The record of what ``write_dataset`` generated in a folder (its config and summary), written
+last: a folder with it holds one complete synth, and the same synth again is a no-op."""
 
 
 @dataclass(eq=False)
@@ -366,11 +377,83 @@ def sequence_ids(cfg: SynthConfig) -> np.ndarray:
     return rng.choice(max(4 * cfg.scenes, 100), size=cfg.scenes, replace=False) + 1
 
 
+def synth_record(config: SynthConfig, summary: SynthSummary) -> dict[str, Any]:
+    """The JSON of :data:`SYNTH_RECORD`: the config (all that determines the bytes) and what it
+    made; no time stamps, so the same synth writes the same record."""
+    return {
+        "generator": "ftgn-prep synth",
+        "config": json.loads(json.dumps(asdict(config))),
+        "scenes_per_split": summary.scenes_per_split,
+        "scenes_per_city": summary.scenes_per_city,
+        "lanes_per_city": summary.lanes_per_city,
+        "map_files": {c: p.name for c, p in summary.map_files.items()},
+        "rows": summary.rows,
+    }
+
+
+def read_synth_record(out: Path) -> dict[str, Any] | None:
+    """``out``'s :data:`SYNTH_RECORD`, or None when it has none (or one that does not parse)."""
+    try:
+        record = json.loads((out / SYNTH_RECORD).read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def describe(config: dict[str, Any]) -> str:
+    return f"{config.get('scenes')} scenes, seed {config.get('seed')}"
+
+
+def claim_output(out: Path, config: SynthConfig, *, overwrite: bool) -> SynthSummary | None:
+    """Never mix two datasets in one folder: ``out`` must be new or empty, or hold exactly this
+    synth (then the summary of what is there: nothing to write), or ``overwrite`` is set (then
+    what a synth writes goes first). Anything else is refused (exit 2)."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError("is a file; expected a folder for the dataset", path=out)
+    if not out.is_dir() or not any(out.iterdir()):
+        return None
+    record = read_synth_record(out)
+    wanted = json.loads(json.dumps(asdict(config)))
+    if overwrite:
+        for name in (*SPLITS, "map_files", SYNTH_RECORD):
+            target = out / name
+            if target.is_dir():
+                shutil.rmtree(target)
+            elif target.exists():
+                target.unlink()
+        return None
+    if record is not None and record.get("config") == wanted:
+        return SynthSummary(
+            out=out,
+            map_files={c: out / "map_files" / n for c, n in record["map_files"].items()},
+            lanes_per_city=record["lanes_per_city"],
+            scenes_per_split=record["scenes_per_split"],
+            scenes_per_city=record["scenes_per_city"],
+            rows=record["rows"],
+            unchanged=True,
+        )
+    if record is not None:
+        held = f"another synth ({describe(record.get('config') or {})})"
+    else:
+        held = "other files (no synth record)"
+    raise ConfigError(
+        f"holds {held}; writing {describe(wanted)} here would mix two datasets: choose a new "
+        "or empty folder, or pass --overwrite to replace it",
+        path=out,
+    )
+
+
 def write_dataset(
-    out: Path, config: SynthConfig, progress: Callable[[int], None] | None = None
-) -> SynthSummary:
-    """Write the maps and every split; ``progress(n)`` after each batch of ``n`` scenes."""
+    out: Path, config: SynthConfig, progress: Callable[[int], None] | None = None, *,
+    overwrite: bool = False,
+) -> SynthSummary:  # fmt: skip
+    """Write the maps and every split; ``progress(n)`` after each batch of ``n`` scenes. A
+    folder that holds other data is refused unless ``overwrite`` (:func:`claim_output`); the
+    same synth again writes nothing (the summary says ``unchanged``)."""
     out = Path(out)
+    existing = claim_output(out, config, overwrite=overwrite)
+    if existing is not None:
+        return existing
     cities = city_maps(config)
     maps = {name: write_map(city, out / "map_files") for name, city in cities.items()}
     counts = config.split_counts()
@@ -393,7 +476,7 @@ def write_dataset(
                 pending = 0
     if progress is not None and pending:
         progress(pending)
-    return SynthSummary(
+    summary = SynthSummary(
         out=out,
         map_files=maps,
         lanes_per_city={name: city.n_lanes for name, city in cities.items()},
@@ -401,3 +484,7 @@ def write_dataset(
         scenes_per_city=per_city,
         rows=rows,
     )
+    tmp = out / f".{SYNTH_RECORD}.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps(synth_record(config, summary), indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, out / SYNTH_RECORD)  # last: the record marks a complete synth
+    return summary

@@ -21,14 +21,19 @@ Runner = Callable[[Sequence[ShardTask], int, WorkerSpec], Iterator[ShardResult]]
 completion order."""
 
 
-def run_local(tasks: Sequence[ShardTask], workers: int, spec: WorkerSpec) -> Iterator[ShardResult]:
-    """Run shard tasks on a local process pool; results in completion order."""
-    if workers <= 1:
+def run_local(
+    tasks: Sequence[ShardTask], workers: int, spec: WorkerSpec, *, in_process: bool | None = None
+) -> Iterator[ShardResult]:
+    """Run shard tasks on a local process pool; results in completion order. ``in_process``:
+    True runs them in this process, False on a pool of ``workers`` processes (even one: the
+    command line's ``--workers 1``), None (the library's default) in this process for
+    ``workers <= 1``."""
+    if in_process or (in_process is None and workers <= 1):
         for task in tasks:
             yield run_task(spec, task)
         return
     # spawn: polars and zarr keep thread pools that do not survive fork.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=max(workers, 1), mp_context=get_context("spawn")) as pool:
         pending: set[Future[ShardResult]] = {pool.submit(run_task, spec, t) for t in tasks}
         try:
             while pending:
