@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
-from ftgn.cli.common import cli_errors, console, interactive
+from ftgn.cli.common import PlainLog, cli_errors, console, interactive
 
 
 def counts(values: dict[str, int]) -> str:
@@ -35,14 +35,22 @@ def synth(
     from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
 
     config = SynthConfig(scenes=scenes, seed=seed)
+    log = None if interactive(console) else PlainLog(console, scenes, unit="scenes")
+    done = 0
+
+    def advance(n: int) -> None:
+        nonlocal done
+        done += n
+        bar.advance(task, n)
+        if log is not None:
+            log.line(done)
+
     with Progress(
         "[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
-        TimeRemainingColumn(), console=console, transient=True, disable=not interactive(console),
+        TimeRemainingColumn(), console=console, transient=True, disable=log is not None,
     ) as bar:  # fmt: skip
         task = bar.add_task("synth", total=scenes)
-        summary = write_dataset(
-            raw, config, progress=lambda n: bar.advance(task, n), overwrite=overwrite
-        )
+        summary = write_dataset(raw, config, progress=advance, overwrite=overwrite)
     if summary.unchanged:
         console.print(
             f"[green]unchanged[/] {raw} holds this synth already ({scenes:,} sequences, seed "
