@@ -8,7 +8,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import cache_to_read, cli_errors, console
 from ftgn.pipeline.cache.lineage import diff_versions
 
 SHOWN = 5
@@ -68,7 +68,7 @@ def diff(
 ) -> None:
     """Config fields, schema and code versions, inputs added / removed / changed (by hash) and
     scenes added / removed per split, from A to B."""
-    result = diff_versions(cache, a, b)
+    result = diff_versions(cache_to_read(cache), a, b)
     if json_out:
         typer.echo(json.dumps(result, indent=1, sort_keys=True))
     else:

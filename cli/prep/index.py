@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import cache_to_read, cli_errors, console
 from ftgn.errors import ConfigError
 from ftgn.pipeline.cache.indexer import ensure_index
 
@@ -26,15 +26,15 @@ def index(
             help="The raw release the version was built from: also record each input's hash (checked against the manifest), so that `diff` can tell changed inputs."
         ),
     ] = None,
-    workers: Annotated[int, typer.Option(help="Threads that hash the raw inputs.")] = 4,
+    threads: Annotated[
+        int, typer.Option(min=1, help="Threads that hash the raw inputs (with --raw).")
+    ] = 4,
 ) -> None:
     """Write the version's scene index (index.parquet) and record it in the manifest, unless it
     has an intact one; builds since the index was introduced write it themselves."""
-    if workers < 1:
-        raise ConfigError(f"--workers {workers}; expected >= 1", field="workers")
     if raw is not None and not raw.is_dir():
-        raise ConfigError("not a folder", path=raw)
-    report = ensure_index(cache, raw=raw, workers=workers)
+        raise ConfigError("raw data folder not found (expected a folder)", path=raw)
+    report = ensure_index(cache_to_read(cache), raw=raw, workers=threads)
     state = "up to date" if report.up_to_date else "wrote"
     hashes = "with" if report.hashed else "without"
     console.print(

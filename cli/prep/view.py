@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import cache_to_read, cli_errors, console
 from ftgn.pipeline.cache.views import ViewSpec, make_view
 
 
@@ -66,7 +66,7 @@ def view(
         merge=tuple(s.strip() for s in merge.split(",")) if merge is not None else None,
         merge_as=merge_as, where=where, sample_fraction=sample, sample_seed=seed, first=first,
     )  # fmt: skip
-    report = make_view(cache, name, spec, overwrite=overwrite)
+    report = make_view([cache_to_read(c) for c in cache], name, spec, overwrite=overwrite)
     if json_out:
         typer.echo(json.dumps({"name": report.name, "path": str(report.path),
                                "version_id": report.version_id, "splits": report.splits,
