@@ -23,7 +23,8 @@ def index(
     raw: Annotated[
         Path | None,
         typer.Option(
-            help="The raw release the version was built from: also record each input's hash (checked against the manifest), so that `diff` can tell changed inputs."
+            help="The raw release the version was built from: also record each input's hash (checked against the manifest), so that `diff` can tell changed inputs.",
+            show_default="none",
         ),
     ] = None,
     threads: Annotated[

@@ -24,32 +24,42 @@ def view(
         str, typer.Option(help="The view's folder name, next to the versions in the cache root.")
     ],
     split: Annotated[
-        list[str] | None, typer.Option(help="Keep only this split (repeat for several).")
+        list[str] | None,
+        typer.Option(help="Keep only this split (repeat for several).", show_default="every split"),
     ] = None,
     merge: Annotated[
         str | None,
         typer.Option(
-            help="Comma-separated splits to merge into one split named by --as, in this order (e.g. train,val)."
+            help="Comma-separated splits to merge into one split named by --as, in this order (e.g. train,val).",
+            show_default="none",
         ),
     ] = None,
     merge_as: Annotated[
-        str | None, typer.Option("--as", help="The merged split's name (e.g. trainval).")
+        str | None,
+        typer.Option("--as", help="The merged split's name (e.g. trainval).", show_default="none"),
     ] = None,
     where: Annotated[
         str | None,
         typer.Option(
-            help="Polars SQL condition over the scene index, e.g. \"city = 'PIT' AND agent_speed_mps > 5\" (columns: schemas/derived/scene_index_v1.json)."
+            help="Polars SQL condition over the scene index, e.g. \"city = 'PIT' AND agent_speed_mps > 5\" (columns: schemas/derived/scene_index_v1.json).",
+            show_default="every scene",
         ),
     ] = None,
     sample: Annotated[
         float | None,
         typer.Option(
-            help="Keep this fraction (0 < F <= 1) of the scenes: those whose hash of (--seed, scene id) falls below it; the same for everyone."
+            help="Keep this fraction (0 < F <= 1) of the scenes: those whose hash of (--seed, scene id) falls below it; the same for everyone.",
+            min=0.0,
+            max=1.0,
+            show_default="1 (all)",
         ),
     ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of --sample.")] = 0,
+    seed: Annotated[int, typer.Option(min=0, help="Seed of --sample.")] = 0,
     first: Annotated[
-        int | None, typer.Option(help="Keep exactly the first N scenes of each split.")
+        int | None,
+        typer.Option(
+            min=0, help="Keep exactly the first N scenes of each split.", show_default="all"
+        ),
     ] = None,
     overwrite: Annotated[
         bool,
