@@ -289,7 +289,8 @@ def test_verify_recomputes_the_index_from_the_shards(cache: Path) -> None:
 def test_rerun_of_a_finished_build_keeps_its_index(
     built: Path, raw: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A rerun that finds the version complete does not hash the inputs a second time."""
+    """A build never hashes the inputs a second time for its index: the plan's hashes serve, also
+    when a rerun finds the version complete but its index damaged."""
     root = Path(shutil.copytree(built, tmp_path / "cache"))
     calls = []
     original = indexer.input_hashes
@@ -304,4 +305,4 @@ def test_rerun_of_a_finished_build_keeps_its_index(
     assert cache_files(root) == cache_files(built)
     (Path(mf.resolve_version(root)) / "index.parquet").unlink()  # damaged: the rerun rebuilds it
     assert build_cache(raw, raw / "map_files", root, workers=1, config=CFG).up_to_date
-    assert calls == [1] and cache_files(root) == cache_files(built)
+    assert calls == [] and cache_files(root) == cache_files(built)

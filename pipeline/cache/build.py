@@ -97,7 +97,8 @@ def build_cache(
         index = intact_index(plan.version_root) if report.up_to_date else None
         if index is None:
             index = build_index(plan.version_root, Path(raw).resolve(), base["format"],
-                                plan.tasks, report.results, base, workers)  # fmt: skip
+                                plan.tasks, report.results, base, workers,
+                                source_hashes=plan.source_hashes)  # fmt: skip
         mf.write_manifest(plan.version_root, {**base, "index": index}, report.results)
     report.seconds = time.perf_counter() - t0
     return report

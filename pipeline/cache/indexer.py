@@ -3,10 +3,10 @@
 
 A version's rows come from its shards (one decode of the :data:`~.index.NEEDED` arrays per shard)
 and its inputs: each scene's file (the shard's input list less the quarantined ones, in order)
-and that file's content hash. The build hashed every input to plan the version id but keeps only
-the per-split digests, so the hashes are taken again here and checked against those digests:
-they are proven to be the inputs the version id was derived from. A view's rows are its sources'
-rows, renumbered (nothing is decoded).
+and that file's content hash. At the end of a build the hashes are the plan's own, the ones the
+version id was derived from; for an existing version (the manifest keeps only per-split digests)
+they are taken again and checked against those digests, so they are proven to be the same inputs.
+A view's rows are its sources' rows, renumbered (nothing is decoded).
 
 The index file is written atomically under a dot-name that ``manifest.stale_temporaries`` finds,
 before the manifest that records its sha256.
@@ -257,15 +257,19 @@ def intact_index(version_root: Path) -> dict[str, Any] | None:
 
 def build_index(
     version_root: Path, raw: Path, format_name: str, tasks: Sequence[Any], results: Sequence[Any],
-    base: Mapping[str, Any], workers: int,
+    base: Mapping[str, Any], workers: int, source_hashes: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
-    """At the end of a build: hash the inputs (checked against the plan's digests), index the
-    shards just written and write the file; the manifest's ``index`` entry."""
+    """At the end of a build: index the shards just written and write the file; the manifest's
+    ``index`` entry. ``source_hashes`` are the plan's (taken while planning, so the inputs are not
+    read twice); without them the inputs are hashed again and checked against the digests."""
     inputs: dict[str, list[str]] = {}
     for t in sorted(tasks, key=lambda t: (t.split, t.index)):
         inputs.setdefault(t.split, []).extend(t.rel_files)
-    digests = {s: d["digest"] for s, d in base["inputs"]["splits"].items()}
-    hashes = input_hashes(raw, format_name, inputs, digests, workers)
+    if source_hashes is not None and all(r in source_hashes for rs in inputs.values() for r in rs):
+        hashes = dict(source_hashes)
+    else:
+        digests = {s: d["digest"] for s, d in base["inputs"]["splits"].items()}
+        hashes = input_hashes(raw, format_name, inputs, digests, workers)
     files = {(t.split, t.index): tuple(t.rel_files) for t in tasks}
     shards = [IndexedShard(split=r.split, position=r.index, path=r.path,
                            files=files.get((r.split, r.index))) for r in results]  # fmt: skip

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +72,9 @@ class BuildPlan:
     """The manifest less its shards and quarantine (``manifest.write_manifest`` adds them)."""
     tasks: tuple[ShardTask, ...]
     worker: WorkerSpec
+    source_hashes: dict[str, str] = field(default_factory=dict)
+    """Input (raw-relative path) → its content hash, as the scene index records it
+    (``source_sha256``); taken while planning so the index does not read the inputs again."""
 
 
 def hash_inputs(paths: Sequence[Path], workers: int) -> list[str]:
@@ -136,6 +139,20 @@ def plan_build(
         map_files=tuple((c, str(p), map_hash[c]) for c, p in sorted(map_paths.items())),
         max_points=config.scene.max_lane_points,
     )
+
+    def source_hash(files: list[Path]) -> str:
+        """One file's hash, or the digest of an input's several files (AV2: parquet + map)."""
+        rels = [f.relative_to(raw).as_posix() for f in files]
+        return (
+            file_hash[rels[0]] if len(rels) == 1 else inputs_digest({r: file_hash[r] for r in rels})
+        )
+
+    sources = {p.relative_to(raw).as_posix(): source_hash(fs) for p, fs in parts.items()}
     return BuildPlan(
-        version_id=vid, version_root=vroot, manifest_base=base, tasks=tuple(tasks), worker=worker
+        version_id=vid,
+        version_root=vroot,
+        manifest_base=base,
+        tasks=tuple(tasks),
+        worker=worker,
+        source_hashes=sources,
     )
