@@ -20,7 +20,7 @@ import numpy as np
 
 from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.shard import ARRAYS, ShardData, untext
+from ftgn.pipeline.cache.shard import ARRAYS, ShardData, shard_data, untext
 from ftgn.pipeline.cache.store import Store
 from ftgn.pipeline.records import I64
 
@@ -148,28 +148,6 @@ def restrict_columns(c: Mapping[str, np.ndarray], rows: I64) -> dict[str, np.nda
         else:
             out[name] = values[take[level]]
     return out
-
-
-def shard_data(columns: dict[str, np.ndarray], attrs: dict[str, Any]) -> ShardData:
-    """A :class:`ShardData` over decoded columns (the offsets that ``read_shard`` derives)."""
-
-    def offsets(counts: np.ndarray) -> np.ndarray:
-        return np.concatenate([[0], np.cumsum(counts.astype(np.int64))]).astype(np.int64)
-
-    agents = columns["scene_num_agents"].astype(np.int64)
-    lanes = columns["scene_num_lanes"].astype(np.int64)
-    return ShardData(
-        columns=columns,
-        attrs=attrs,
-        scene_ids=untext(columns["scene_id"]),
-        track_ids=untext(columns["agent_track_id"]),
-        agent_start=offsets(agents),
-        lane_start=offsets(lanes),
-        apoint_offsets=offsets(columns["agent_num_points"]),
-        lpoint_offsets=offsets(columns["lane_num_points"]),
-        edge_offsets=offsets(columns["frame_num_edges"].astype(np.int64).sum(axis=1)),
-        node_start=offsets(agents + lanes),
-    )
 
 
 def restrict_shard(data: ShardData, rows: I64) -> ShardData:

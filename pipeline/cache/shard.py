@@ -280,7 +280,11 @@ def read_columns(
 
 def read_shard(where: StoreLike, rel: str = "") -> ShardData:
     """Decode every array of the shard at ``rel`` of ``where`` (a store, path or URL)."""
-    columns, attrs = read_columns(where, rel)
+    return shard_data(*read_columns(where, rel))
+
+
+def shard_data(columns: dict[str, np.ndarray], attrs: dict[str, Any]) -> ShardData:
+    """A :class:`ShardData` over decoded or sliced columns; the offsets come from the counts."""
     agents = columns["scene_num_agents"].astype(np.int64)
     lanes = columns["scene_num_lanes"].astype(np.int64)
     return ShardData(
