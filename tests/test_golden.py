@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from golden_lib import (
     GOLDEN,
     MODEL_CONFIGS,
@@ -30,6 +31,20 @@ POSITION_ATOL_M = 1e-5
 """Scene coordinates: float32 of a float64 computation; a faithful change keeps them to 1e-5 m."""
 TRAJECTORY_ATOL_M = 1e-4
 """Model trajectories: the official-equivalence tolerance (1e-4 m of the fp32 reference)."""
+GOLDEN_CPU = json.loads((GOLDEN / "model_cpu.json").read_text())["cpu_capability"]
+"""The kernel set (``torch.backends.cpu.get_cpu_capability()``) ``model.npz`` was computed with."""
+CROSS_CPU_RTOL = 4e-5
+"""On another kernel set (AVX2 vs AVX-512) float32 sums round differently, and the official
+temporal loop (ten attention steps, no residual) amplifies it: measured on an AVX2 machine against
+the AVX-512 fixture, the model arrays differ by at most 1.3e-5 of each array's largest magnitude
+(row 2; the no-TG and residual rows by 1e-6). There, each array is held to 4e-5 of its scale."""
+
+
+def model_tolerance(want: np.ndarray, tight: float) -> float:
+    """``tight`` on the fixture's own kernel set, else the cross-CPU bound scaled to ``want``."""
+    if torch.backends.cpu.get_cpu_capability() == GOLDEN_CPU:
+        return tight
+    return max(tight, CROSS_CPU_RTOL * float(np.abs(want).max()))
 
 
 @pytest.fixture(scope="module")
@@ -89,21 +104,26 @@ def test_model_outputs_losses_and_gradients(name: str, scenes: list[SceneRecord]
     got = model_outputs(name, golden_samples(scenes))
     assert str(got["grad_names"]) == str(want["grad_names"]), "parameter names changed"
     for key in ("trajectories", "train_trajectories", "goals"):
-        _compare(f"{name} {key}", got[key], want[key], TRAJECTORY_ATOL_M)
-    np.testing.assert_allclose(got["logits"], want["logits"], rtol=1e-4, atol=1e-4)
-    np.testing.assert_allclose(got["probabilities"], want["probabilities"], rtol=0, atol=1e-5)
+        _compare(
+            f"{name} {key}", got[key], want[key], model_tolerance(want[key], TRAJECTORY_ATOL_M)
+        )
+    logit_atol = model_tolerance(want["logits"], 1e-4)
+    np.testing.assert_allclose(got["logits"], want["logits"], rtol=1e-4, atol=logit_atol)
+    # a probability moves at most as much as the logits do
+    prob_atol = model_tolerance(want["logits"], 1e-5)
+    np.testing.assert_allclose(got["probabilities"], want["probabilities"], rtol=0, atol=prob_atol)
     np.testing.assert_allclose(got["losses"], want["losses"], rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(got["grad_norms"], want["grad_norms"], rtol=1e-3, atol=1e-6)
+    grad_atol = model_tolerance(want["grad_norms"], 1e-6)
+    np.testing.assert_allclose(got["grad_norms"], want["grad_norms"], rtol=1e-3, atol=grad_atol)
 
 
 @pytest.mark.parametrize("name", ["row1", "row7", "row7-residual"])
 def test_batch_of_one_equals_golden(name: str, scenes: list[SceneRecord]) -> None:
     """Canonical padding: each scene alone gives the golden batched trajectories."""
     want = np.load(GOLDEN / "model.npz")[f"{name}/trajectories"]
+    atol = model_tolerance(want, TRAJECTORY_ATOL_M)
     for b, traj in enumerate(single_scene_trajectories(name, golden_samples(scenes))):
-        np.testing.assert_allclose(
-            traj, want[b], rtol=0, atol=TRAJECTORY_ATOL_M, err_msg=f"scene {b}"
-        )
+        np.testing.assert_allclose(traj, want[b], rtol=0, atol=atol, err_msg=f"scene {b}")
 
 
 def test_av2_scene_digest(shared_data: Path) -> None:

@@ -16,6 +16,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/ for golden_lib
 
@@ -76,6 +77,8 @@ def main() -> None:
         f"{name}/{k}": v for name in MODEL_CONFIGS for k, v in model_outputs(name, samples).items()
     }
     np.savez_compressed(GOLDEN / "model.npz", **model)
+    cpu = {"cpu_capability": torch.backends.cpu.get_cpu_capability()}
+    (GOLDEN / "model_cpu.json").write_text(json.dumps(cpu, indent=1) + "\n")
     if SHARED.is_dir():
         av2 = build_av2_scene(SHARED)
         digest = {k: array_digest(v) for k, v in scene_arrays(av2).items()}
