@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ftgn.cli.common import add_commands, make_app
-from ftgn.cli.ftgn import ablate, evaluate, info, predict, render, train
+from ftgn.cli.ftgn import ablate, evaluate, import_official, info, predict, render, train
 
 app = make_app("ftgn", "Train, evaluate, export and ablate FTGN on ftgn-prep shard caches.")
 add_commands(
@@ -15,6 +15,7 @@ add_commands(
         "render": render.render_command,
         "ablate": ablate.ablate,
         "info": info.info,
+        "import-official": import_official.import_official,
     },
 )
 
