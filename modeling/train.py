@@ -46,6 +46,7 @@ from ftgn.modeling.distributed import (
     wrap_model,
 )
 from ftgn.modeling.evaluate import evaluate
+from ftgn.modeling.init_from import REPORT_FILE, InitPlan
 from ftgn.modeling.model import FTGN, ModelConfig, build_model
 from ftgn.modeling.progress import LossWindow, Reporter, StepInfo
 from ftgn.modeling.train_config import TrainConfig, resumed_config
@@ -83,16 +84,19 @@ class Run:
     reporter: Reporter
     step: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
+    init_from: dict[str, Any] | None = None
+    """Where some modules' initial weights came from (:mod:`.init_from`), or None."""
 
 
 def train(
     *, cache_root: str | Path, split: str, val_split: str | None, run_dir: Path,
     model_config: ModelConfig, train_config: TrainConfig, resume: Path | None = None,
     allow_other_version: bool = False, overwrite: bool = False, reporter: Reporter | None = None,
-    on_step_hook: Callable[[FTGN, int], None] | None = None,
+    on_step_hook: Callable[[FTGN, int], None] | None = None, init: InitPlan | None = None,
 ) -> TrainResult:  # fmt: skip
     """Train into ``run_dir``. A run folder that holds a run already is refused unless the run
-    is resumed (``resume``) or ``overwrite`` replaces it (:func:`claim_run_dir`)."""
+    is resumed (``resume``) or ``overwrite`` replaces it (:func:`claim_run_dir`). ``init`` sets
+    some modules' initial weights of a new run (a resumed run keeps its checkpoint's)."""
     info = setup_distributed()
     claim_run_dir(run_dir, info, resuming=resume is not None, overwrite=overwrite)
     cache = open_cache(cache_root, split)
@@ -108,6 +112,12 @@ def train(
                 reporter=(reporter or Reporter()) if info.is_main else Reporter())  # fmt: skip
     if ckpt is not None:
         restore(run, ckpt, same_version=same_version)
+        run.init_from = ckpt.get("init_from")  # recorded, never applied again
+    elif init is not None:
+        init.apply(run.core)
+        run.init_from = init.record
+        if info.is_main:
+            init.write_report(run_dir)
     run.model = wrap_model(run.core, info, run.device)  # after restore: DDP broadcasts rank 0's
     write_run_config(run)
 
@@ -144,7 +154,7 @@ def train(
                        finished=run.stream.epoch >= tc.epochs, history=run.history)  # fmt: skip
 
 
-RUN_FILES = ("last.pt", "config.json", "history.json", "epoch-*.pt")
+RUN_FILES = ("last.pt", "config.json", "history.json", "epoch-*.pt", REPORT_FILE)
 """What :func:`train` writes into a run folder (the patterns of :func:`previous_run`)."""
 
 
@@ -223,6 +233,8 @@ def write_run_config(run: Run) -> None:
     if run.dist.is_main:
         config = {"model": to_dict(run.model_config), "train": to_dict(run.tc),
                   "dataset_version": run.cache.version_id}  # fmt: skip
+        if run.init_from is not None:
+            config["init_from"] = run.init_from
         (run.run_dir / "config.json").write_text(json.dumps(config, indent=1))
 
 
@@ -281,6 +293,7 @@ def save(run: Run, name: str) -> None:
         "epoch": run.stream.epoch, "step": run.step, "data_state": run.stream.state_dict(),
         "dataset_version": run.cache.version_id, "history": run.history,
         "model": run.core.state_dict(), "optimizer": run.optimizer.state_dict(),
+        "init_from": run.init_from,
     }  # fmt: skip
     path = run.run_dir / name
     save_checkpoint(path, payload)

@@ -14,7 +14,10 @@ from ftgn.cli.common import cache_to_read, cli_errors, console, existing_file
 from ftgn.cli.ftgn import launch
 from ftgn.cli.ftgn.configs import build_configs
 from ftgn.cli.ftgn.shared import AllowOtherVersion, check_split, make_reporter, naming_checkpoint
-from ftgn.modeling.model import TABLE1_ROWS, ModelConfig
+from ftgn.errors import ConfigError
+from ftgn.modeling.checkpoints import load_checkpoint
+from ftgn.modeling.init_from import DEFAULT_MODULES, InitPlan, parse_modules, plan_init
+from ftgn.modeling.model import TABLE1_ROWS, ModelConfig, build_model
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import train as run_train
 from ftgn.modeling.train_config import TrainConfig
@@ -127,6 +130,17 @@ def train(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace the run that --out holds.")
     ] = False,
+    init_from: Annotated[
+        Path | None,
+        typer.Option(
+            help="Checkpoint (ftgn train or import-official) to initialize --init-modules from; a new run only.",
+            show_default="none",
+        ),
+    ] = None,
+    init_modules: Annotated[
+        str,
+        typer.Option(help="With --init-from: comma-separated modules of the model to initialize."),
+    ] = ",".join(DEFAULT_MODULES),
     allow_other_version: AllowOtherVersion = False,
     nproc: Annotated[
         int,
@@ -141,6 +155,14 @@ def train(
         check_split(manifest, val_split, "val-split")
     if resume is not None:
         existing_file(resume, "checkpoint")
+        if init_from is not None:
+            raise ConfigError(
+                "--init-from starts a new run; a resumed run keeps its checkpoint's weights "
+                "(and its recorded init)",
+                field="init-from",
+            )
+    if init_from is not None:
+        existing_file(init_from, "checkpoint")
     model_cfg, train_cfg = build_configs(
         config,
         row=row,
@@ -161,6 +183,7 @@ def train(
     )
     if nproc > 1 and not launch.under_torchrun():
         raise typer.Exit(launch.relaunch(nproc))
+    init = None if init_from is None else planned_init(init_from, init_modules, model_cfg)
     reporter = make_reporter()
     try:
         with naming_checkpoint(resume):
@@ -175,6 +198,7 @@ def train(
                 allow_other_version=allow_other_version,
                 overwrite=overwrite,
                 reporter=reporter,
+                init=init,
             )
     finally:
         reporter.stop()
@@ -195,3 +219,14 @@ def train(
         soft_wrap=True,
         markup=False,
     )
+
+
+def planned_init(path: Path, modules: str, model_cfg: ModelConfig) -> InitPlan:
+    """The checked init of ``--init-from``, its one-line summary printed (rank 0)."""
+    wanted = parse_modules(modules)
+    with naming_checkpoint(path):
+        plan = plan_init(load_checkpoint(path), path, build_model(model_cfg), wanted)
+    if int(os.environ.get("RANK", "0")) == 0:
+        console.print(plan.summary() + "; per tensor in RUN/init_report.json",
+                      highlight=False, soft_wrap=True, markup=False)  # fmt: skip
+    return plan
