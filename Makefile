@@ -10,8 +10,13 @@ DEMO ?= demo
 DEMO_SCENES ?= 10000
 DEMO_WORKERS ?= 2
 DEMO_TRAIN_MINUTES ?= 6
+# TWO_STAGE=1: the paper's two-stage recipe for ablate/table1 targets (row 1 first, then the
+# rows with a temporal graph start from its VectorNet); their runs go to <folder>-two-stage.
+TWO_STAGE ?= 0
+STAGED := $(if $(filter 1,$(TWO_STAGE)),-two-stage)
+STAGE_FLAG := $(if $(STAGED),--two-stage)
 
-.PHONY: help setup demo ablate table1 table1-residual test test-fast check lint typecheck format bench clean
+.PHONY: help setup demo ablate table1 table1-residual table1-two-stage test test-fast check lint typecheck format bench clean
 
 help: ## Show this help.
 	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -41,13 +46,16 @@ demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the
 	@echo "demo: cache $(DEMO)/cache, scene $(DEMO)/scene.png, histograms $(DEMO)/stats.png, predictions $(DEMO)/predictions.png"
 
 ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (run make demo first).
-	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate --config configs/demo.json --max-steps 200 --workers 0
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate$(STAGED) --config configs/demo.json --max-steps 200 --workers 0 $(STAGE_FLAG)
 
 table1: $(STAMP) ## Rows 1 (no TG) and 7 (full FTGN) of Table 1 for 12 epochs each on the demo cache (63 min here on 2 cores).
-	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1 --rows 1,7 --config configs/table1.json --workers 0
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1$(STAGED) --rows 1,7 --config configs/table1.json --workers 0 $(STAGE_FLAG)
 
 table1-residual: $(STAMP) ## Table 1 rows 7 and 1 again, the temporal loop with tg_residual (same 12-epoch recipe).
-	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1-residual --rows 7,1 --config configs/table1-residual.json --workers 0
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1-residual$(STAGED) --rows 7,1 --config configs/table1-residual.json --workers 0 $(STAGE_FLAG)
+
+table1-two-stage: $(STAMP) ## make table1 and table1-residual with TWO_STAGE=1: the paper's pretrained-VectorNet recipe.
+	$(MAKE) table1 table1-residual TWO_STAGE=1
 
 test: $(STAMP) ## Run the whole test suite (what CI runs).
 	$(BIN)/pytest -q

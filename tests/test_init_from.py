@@ -160,3 +160,27 @@ def test_resume_keeps_the_record_and_never_reapplies(
     assert resumed["step"] == 2 and resumed["init_from"] == first
     assert json.loads((run / "config.json").read_text())["init_from"] == first
     assert first["path"] == str(row1)
+
+
+@pytest.mark.slow  # trains three tiny rows and scores them
+def test_ablate_two_stage(cache: Path, tmp_path: Path) -> None:
+    """Row 1 runs first even when listed last; the rows with a temporal graph start from its
+    VectorNet and say so; row 1 itself has no init."""
+    out = tmp_path / "ablate"
+    result = CliRunner().invoke(app, ["ablate", "--cache", str(cache), "--out", str(out),
+                                      "--rows", "7,1", "--two-stage", "--max-steps", "1",
+                                      "--hidden", str(H), "--batch-size", "4", "--workers", "0",
+                                      "--val-max-scenes", "4"])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert result.output.index("Table 1 row 1") < result.output.index("Table 1 row 7")
+    assert "two-stage" in result.output
+    row1 = out / "row-1" / "last.pt"
+    assert "init_from" not in json.loads((out / "row-1" / "config.json").read_text())
+    record = json.loads((out / "row-7" / "config.json").read_text())["init_from"]
+    assert record["path"] == str(row1) and record["modules"] == ["vectornet"]
+    assert record["sha256"] == file_sha256(row1)
+    assert set(json.loads((out / "ablation.json").read_text())) == {
+        "constant velocity",
+        "row 1",
+        "row 7",
+    }

@@ -13,8 +13,10 @@ from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.configs import build_configs, replace
 from ftgn.cli.ftgn.shared import SHOWN, make_reporter, metric_cells, open_split, open_trained
 from ftgn.errors import ConfigError
+from ftgn.modeling.checkpoints import load_checkpoint
 from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
-from ftgn.modeling.model import ModelConfig
+from ftgn.modeling.init_from import DEFAULT_MODULES, InitPlan, plan_init
+from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import train
 from ftgn.modeling.train_config import TrainConfig
@@ -94,9 +96,18 @@ def ablate(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace the runs that --out holds.")
     ] = False,
+    two_stage: Annotated[
+        bool,
+        typer.Option(
+            "--two-stage",
+            help="The paper's recipe: row 1 first, then every row with a temporal graph starts from row 1's VectorNet.",
+        ),
+    ] = False,
 ) -> None:
     """Train each Table 1 row with the same recipe, score it on val, print the table."""
     wanted = parse_rows(rows)
+    if two_stage:  # row 1 is the first stage: trained first, and scored with the others
+        wanted = [1, *(r for r in wanted if r != 1)]
     if out.exists() and not out.is_dir():
         raise ConfigError("is a file; expected a folder for the runs", path=out)
     val = open_split(cache, "val")
@@ -111,18 +122,20 @@ def ablate(
                             batch_size=batch_size, num_workers=workers, val_every=10**6)  # fmt: skip
         run = out / f"row-{row}"
         console.print(f"[bold]Table 1 row {row}[/] ({PAPER_TABLE1[row][0]}) → {run}")
+        init = first_stage(out / "row-1" / "last.pt", model_cfg) if two_stage else None
         reporter = make_reporter()
         try:
             train(cache_root=cache, split="train", val_split=None, run_dir=run,
                   model_config=model_cfg, train_config=train_cfg, overwrite=overwrite,
-                  reporter=reporter)  # fmt: skip
+                  reporter=reporter, init=init)  # fmt: skip
         finally:
             reporter.stop()
         trained = open_trained(run / "last.pt", cache, "val", allow_other_version=False)
         results[f"row {row}"] = evaluate(trained.model, trained.data, max_scenes=val_max_scenes)
         (out / "ablation.json").write_text(json.dumps(results, indent=1))
+    recipe = ", two-stage" if two_stage else ""
     table = Table(
-        title=f"Table 1 on {cache} (val, {min(len(val), val_max_scenes or len(val))} scenes) | paper (Argoverse 1 val)"
+        title=f"Table 1 on {cache} (val, {min(len(val), val_max_scenes or len(val))} scenes{recipe}) | paper (Argoverse 1 val)"
     )
     for name in ("row", "components"):
         table.add_column(name)
@@ -138,3 +151,13 @@ def ablate(
                       *(f"{v:.2f}" for v in paper))  # fmt: skip
     console.print(table)
     console.print(f"saved to {out / 'ablation.json'}")
+
+
+def first_stage(row1: Path, model_cfg: ModelConfig) -> InitPlan | None:
+    """The init of a row with a temporal graph from row 1's VectorNet (FTGN_SPEC §3.4); None for
+    row 1 itself (no temporal graph: the first stage)."""
+    if not model_cfg.tg:
+        return None
+    plan = plan_init(load_checkpoint(row1), row1, build_model(model_cfg), DEFAULT_MODULES)
+    console.print(plan.summary(), highlight=False, soft_wrap=True, markup=False)
+    return plan
