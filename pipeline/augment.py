@@ -2,7 +2,11 @@
 
 Variant k of a scene is a scale s ~ U[scale_min, scale_max) for the whole scene and one offset
 delta ~ N(0, std² I) per polyline with at least ``min_vectors_for_offset`` vectors. The parameters
-derive only from (dataset version, scene id, k), so every machine loads the same variant.
+derive only from what defines them: the augment config (:func:`augment_key`), the scene id and k.
+So every machine loads the same variant, and so does a cache rebuilt by newer code: an earlier
+derivation keyed them by the dataset version id, which hashes the code version, so any change to
+the pipeline's code re-drew every augmentation, gave another training set and moved trained
+models' metrics (issue #19).
 
 Decision: the cache stores the parameters (one float per scene and two per node and variant) and
 the loader applies them, instead of materializing augmented geometry: a variant then costs ~8 bytes
@@ -14,12 +18,13 @@ threshold scaled by s, and per-polyline noise of 0.2 m would only flip borderlin
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass
 
 import numpy as np
 
-from ftgn.pipeline.config import AugmentConfig
+from ftgn.pipeline.config import AugmentConfig, config_hash
 from ftgn.pipeline.records import F32
 from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, VectorSet
 
@@ -31,23 +36,31 @@ class AugmentParams:
     """(N, 2) float32 per-node offset (m); zero where the polyline is too short."""
 
 
-def variant_rng(version_id: str, scene_id: str, variant: int) -> np.random.Generator:
-    """Counter-style RNG keyed by (dataset version, scene id, variant): order-independent."""
-    digest = hashlib.sha256(f"{version_id}/{scene_id}/{variant}".encode()).digest()
+def augment_key(config: AugmentConfig) -> str:
+    """The hash of the config's canonical JSON without ``variants``: the number of variants only
+    says how many are drawn, so a cache with 8 variants holds the 4 of one with 4 as its first."""
+    return config_hash(dataclasses.replace(config, variants=0))
+
+
+def variant_rng(key: str, scene_id: str, variant: int) -> np.random.Generator:
+    """Counter-style RNG keyed by (augment key, scene id, variant): order-independent."""
+    digest = hashlib.sha256(f"augment/{key}/{scene_id}/{variant}".encode()).digest()
     return np.random.Generator(np.random.Philox(key=int.from_bytes(digest[:16], "little")))
 
 
 def derive_params(
-    version_id: str, scene_id: str, vectors_per_node: np.ndarray, config: AugmentConfig
+    scene_id: str, vectors_per_node: np.ndarray, config: AugmentConfig
 ) -> tuple[F32, F32]:
-    """All variants of one scene: ``scales (K,)`` and ``offsets (N, K, 2)``, float32."""
+    """All variants of one scene: ``scales (K,)`` and ``offsets (N, K, 2)``, float32. They do not
+    depend on the dataset version, the code version or the shard a scene lands in."""
     k_total = config.variants
+    key = augment_key(config)
     n = vectors_per_node.shape[0]
     scales = np.zeros(k_total, np.float32)
     offsets = np.zeros((n, k_total, 2), np.float32)
     eligible = vectors_per_node >= config.min_vectors_for_offset
     for k in range(k_total):
-        rng = variant_rng(version_id, scene_id, k)
+        rng = variant_rng(key, scene_id, k)
         scales[k] = rng.uniform(config.scale_min, config.scale_max)
         delta = rng.normal(0.0, config.offset_std_m, size=(n, 2))
         offsets[:, k] = np.where(eligible[:, None], delta, 0.0)

@@ -99,6 +99,48 @@ def test_augmentation_variants_are_deterministic(built) -> None:
     assert np.all(a.offsets[short] == 0) and np.any(a.offsets[~short] != 0)
 
 
+def _augmentations(root) -> dict[str, list[tuple[float, np.ndarray]]]:  # type: ignore[no-untyped-def]
+    cache = open_cache(root, "train")
+    out = {}
+    for i in range(len(cache)):
+        params = [cache.augmentation(i, k) for k in range(cache.num_variants)]
+        out[cache.scene(i).scene_id] = [(p.scale, np.asarray(p.offsets)) for p in params]
+    return out
+
+
+@pytest.mark.slow  # builds the synthetic cache three more times
+def test_augmentation_is_the_configs_not_the_code_versions(
+    built, synth_raw, tmp_path, monkeypatch
+) -> None:
+    """Issue #19: the draws derive from the augment config, scene id and variant, so a cache
+    rebuilt by other code (another version id), with other shard sizes or more variants, trains
+    on the same augmented scenes."""
+    root, _ = built
+    want = _augmentations(root)
+    from ftgn.pipeline.cache.worker import worker_for
+
+    for module in ("plan", "worker"):
+        monkeypatch.setattr(f"ftgn.pipeline.cache.{module}.code_version", lambda: "0.0+other")
+    worker_for.cache_clear()  # this process's worker was made under the real code version
+    other = tmp_path / "other"
+    cfg = dataclasses.replace(CFG, scenes_per_shard=4, augment=AugmentConfig(variants=3))
+    build_cache(synth_raw, synth_raw / "map_files", other, workers=0, config=cfg)
+    assert open_cache(other, "train").version_id != open_cache(root, "train").version_id
+    got = _augmentations(other)
+    monkeypatch.undo()
+    worker_for.cache_clear()
+    assert sorted(got) == sorted(want)
+    for scene_id, variants in want.items():
+        for (scale, offsets), (scale2, offsets2) in zip(variants, got[scene_id], strict=False):
+            assert scale == scale2, scene_id
+            np.testing.assert_array_equal(offsets, offsets2, err_msg=scene_id)
+    redrawn = tmp_path / "redrawn"
+    cfg = dataclasses.replace(CFG, augment=AugmentConfig(variants=2, scale_max=1.2))
+    build_cache(synth_raw, synth_raw / "map_files", redrawn, workers=0, config=cfg)
+    first = next(iter(want))
+    assert _augmentations(redrawn)[first][0][0] != want[first][0][0]
+
+
 @pytest.mark.slow  # SIGKILL
 def test_resume_after_kill_matches_clean_build(built, synth_raw, tmp_path) -> None:
     _, report = built

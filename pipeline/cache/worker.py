@@ -132,7 +132,7 @@ class ShardWorker:
         scales, offsets = [], []
         for s in scenes:
             nvec = np.concatenate([np.diff(s.agent_offsets) - 1, np.diff(s.lane_offsets) - 1])
-            sc, off = derive_params(task.version_id, s.scene_id, nvec, aug)
+            sc, off = derive_params(s.scene_id, nvec, aug)
             scales.append(sc)
             offsets.append(off)
         k = aug.variants
