@@ -46,8 +46,11 @@ from ftgn.modeling.distributed import (
     wrap_model,
 )
 from ftgn.modeling.evaluate import evaluate
+from ftgn.modeling.hashes import ORDER_START, combined_hash, next_order_hash, state_digests
 from ftgn.modeling.model import FTGN, ModelConfig, build_model
 from ftgn.modeling.progress import LossWindow, Reporter, StepInfo
+from ftgn.modeling.run_dir import claim_run_dir
+from ftgn.modeling.runlog import RunLog
 from ftgn.modeling.train_config import TrainConfig, resumed_config
 from ftgn.pipeline.cache.reader import CacheSplit, open_cache
 from ftgn.pipeline.config import from_dict, to_dict
@@ -81,8 +84,11 @@ class Run:
     val_cache: CacheSplit | None
     run_dir: Path
     reporter: Reporter
+    log: RunLog
     step: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
+    data_order: str = ORDER_START
+    """Running hash of the scene ids of every batch so far (:mod:`.hashes`)."""
 
 
 def train(
@@ -109,8 +115,21 @@ def train(
     if ckpt is not None:
         restore(run, ckpt, same_version=same_version)
     run.model = wrap_model(run.core, info, run.device)  # after restore: DDP broadcasts rank 0's
-    write_run_config(run)
+    write_run_config(run, cache_root=cache_root, split=split, val_split=val_split)
+    run.log = RunLog(run_dir, resume_step=None if ckpt is None else run.step, enabled=info.is_main)
+    try:
+        _loop(run, on_step_hook)
+    finally:
+        run.log.close()
+    if info.is_main:
+        (run_dir / "history.json").write_text(json.dumps(run.history, indent=1))
+    barrier(info)
+    return TrainResult(run_dir=run_dir, epoch=run.stream.epoch, step=run.step,
+                       finished=run.stream.epoch >= run.tc.epochs, history=run.history)  # fmt: skip
 
+
+def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None) -> None:
+    """The epochs: steps, log lines, stops, validations and checkpoints."""
     tc = run.tc
     total = planned_steps(run)
     run.reporter.on_start(total, run.step)
@@ -122,8 +141,13 @@ def train(
         for group in run.optimizer.param_groups:
             group["lr"] = tc.lr_at(epoch)
         window.restart_clock()
+        t0 = time.perf_counter()
         for batch in run.loader:
-            window.add(train_step(run, batch), batch.batch_size)
+            losses = train_step(run, batch)
+            window.add(losses, batch.batch_size)
+            now = time.perf_counter()
+            record_step(run, batch, losses, epoch, now - t0)  # loading included
+            t0 = now
             if on_step_hook:
                 on_step_hook(run.core, run.step)
             if run.step % tc.log_every == 0 or run.step == total:
@@ -131,48 +155,14 @@ def train(
             stopped = should_stop(run, deadline)
             if stopped:
                 break
+            if tc.checkpoint_every is not None and run.step % tc.checkpoint_every == 0:
+                save(run, "last.pt")
         epoch_done = run.stream.epoch > epoch
         if stopped or (epoch_done and ((epoch + 1) % tc.val_every == 0 or epoch + 1 == tc.epochs)):
             validate(run, epoch)
         save(run, "last.pt")
         if epoch_done and epoch + 1 == tc.epochs:
             save(run, f"epoch-{epoch:03d}.pt")
-    if info.is_main:
-        (run_dir / "history.json").write_text(json.dumps(run.history, indent=1))
-    barrier(info)
-    return TrainResult(run_dir=run_dir, epoch=run.stream.epoch, step=run.step,
-                       finished=run.stream.epoch >= tc.epochs, history=run.history)  # fmt: skip
-
-
-RUN_FILES = ("last.pt", "config.json", "history.json", "epoch-*.pt")
-"""What :func:`train` writes into a run folder (the patterns of :func:`previous_run`)."""
-
-
-def previous_run(run_dir: Path) -> list[Path]:
-    """The files of an earlier run in ``run_dir`` (none when it is new or empty)."""
-    if not run_dir.is_dir():
-        return []
-    return sorted({p for pattern in RUN_FILES for p in run_dir.glob(pattern) if p.is_file()})
-
-
-def claim_run_dir(run_dir: Path, info: DistInfo, *, resuming: bool, overwrite: bool) -> None:
-    """Never lose a run silently: a run folder holding an earlier run is refused unless this
-    run resumes (it continues what is there) or ``overwrite`` is set (then the earlier run's
-    files go first, so no stale epoch checkpoint or history stays behind). Rank 0 decides, and
-    every rank refuses alike (or the others would wait for it forever)."""
-    if run_dir.exists() and not run_dir.is_dir():
-        raise ConfigError("is a file; expected a folder for the run", path=run_dir)
-    found = previous_run(run_dir) if info.is_main else []
-    if any_rank(bool(found) and not resuming and not overwrite, info):
-        names = ", ".join(p.name for p in found) or "its files"
-        raise ConfigError(
-            f"holds a run already ({names}); continue it with --resume "
-            f"{run_dir / 'last.pt'}, or replace it with --overwrite",
-            path=run_dir,
-        )
-    if overwrite and not resuming:
-        for path in found:
-            path.unlink()
 
 
 def setup(
@@ -200,6 +190,7 @@ def setup(
         tc=tc, model_config=model_config, dist=info, device=device, core=core, model=core,
         optimizer=torch.optim.Adam(core.parameters(), lr=tc.lr_at(0)), stream=stream,
         loader=loader, cache=cache, val_cache=val_cache, run_dir=run_dir, reporter=reporter,
+        log=RunLog(run_dir, resume_step=None, enabled=False),
     )  # fmt: skip
 
 
@@ -210,6 +201,7 @@ def restore(run: Run, ckpt: dict[str, Any], *, same_version: bool) -> None:
     run.core.load_state_dict(ckpt["model"])
     run.optimizer.load_state_dict(ckpt["optimizer"])
     run.step, run.history = int(ckpt["step"]), list(ckpt["history"])
+    run.data_order = str(ckpt.get("data_order_hash", ORDER_START))  # older checkpoints: none
     state = dict(ckpt["data_state"])
     if state["world_size"] != run.dist.world_size or not same_version:
         run.stream.resume_at_next_epoch(state)
@@ -217,12 +209,17 @@ def restore(run: Run, ckpt: dict[str, Any], *, same_version: bool) -> None:
         run.stream.load_state_dict({**state, "rank": run.dist.rank})
 
 
-def write_run_config(run: Run) -> None:
-    """``config.json``: both configs and the dataset version, readable without torch."""
+def write_run_config(
+    run: Run, *, cache_root: str | Path, split: str, val_split: str | None
+) -> None:  # fmt: skip
+    """``config.json``: both configs, the dataset version, where the data came from and the
+    thread count used (what ``ftgn repro`` re-runs the run from), readable without torch."""
     run.run_dir.mkdir(parents=True, exist_ok=True)
     if run.dist.is_main:
         config = {"model": to_dict(run.model_config), "train": to_dict(run.tc),
-                  "dataset_version": run.cache.version_id}  # fmt: skip
+                  "dataset_version": run.cache.version_id, "cache": str(cache_root),
+                  "split": split, "val_split": val_split, "world_size": run.dist.world_size,
+                  "threads_used": torch.get_num_threads()}  # fmt: skip
         (run.run_dir / "config.json").write_text(json.dumps(config, indent=1))
 
 
@@ -242,6 +239,22 @@ def train_step(run: Run, batch: Batch) -> dict[str, Tensor]:
     run.optimizer.step()
     run.step += 1
     return losses
+
+
+def record_step(
+    run: Run, batch: Batch, losses: dict[str, Tensor], epoch: int, seconds: float
+) -> None:  # fmt: skip
+    """Advance the data-order hash; rank 0 logs the step's losses and parameter digests."""
+    run.data_order = next_order_hash(run.data_order, batch.scene_ids)
+    if not run.dist.is_main:
+        return
+    digests = state_digests(run.core.state_dict())
+    run.log.step(
+        step=run.step, epoch=epoch, lr=float(run.optimizer.param_groups[0]["lr"]),
+        losses={k: float(v.detach()) for k, v in losses.items()},
+        scenes_per_s=batch.batch_size * run.dist.world_size / max(seconds, 1e-9),
+        params=combined_hash(digests), data_order=run.data_order, tensors=list(digests.values()),
+    )  # fmt: skip
 
 
 def log(run: Run, window: LossWindow, epoch: int, total: int) -> None:
@@ -268,6 +281,7 @@ def validate(run: Run, epoch: int) -> None:
     metrics = evaluate(run.core, run.val_cache, batch_size=run.tc.batch_size,
                        device=str(run.device), max_scenes=run.tc.val_max_scenes)  # fmt: skip
     run.history.append({"epoch": epoch, "step": run.step, **metrics})
+    run.log.validation(step=run.step, epoch=epoch, metrics=metrics)
     run.reporter.on_eval(epoch, metrics)
 
 
@@ -281,6 +295,8 @@ def save(run: Run, name: str) -> None:
         "epoch": run.stream.epoch, "step": run.step, "data_state": run.stream.state_dict(),
         "dataset_version": run.cache.version_id, "history": run.history,
         "model": run.core.state_dict(), "optimizer": run.optimizer.state_dict(),
+        "params_hash": combined_hash(state_digests(run.core.state_dict())),
+        "data_order_hash": run.data_order,
     }  # fmt: skip
     path = run.run_dir / name
     save_checkpoint(path, payload)

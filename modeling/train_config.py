@@ -30,6 +30,8 @@ class TrainConfig:
     """Evaluate every N epochs (and after the last)."""
     val_max_scenes: int | None = None
     log_every: int = 10
+    checkpoint_every: int | None = None
+    """Also write ``last.pt`` every N steps (default: at each epoch end and at a stop only)."""
     max_steps: int | None = None
     """Stop (with a resumable checkpoint) after this many optimizer steps in total."""
     max_minutes: float | None = None
@@ -44,6 +46,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "val_every", "log_every"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"{name} must be >= 1", field=name)
+        if self.checkpoint_every is not None and self.checkpoint_every < 1:
+            raise ConfigError("checkpoint_every must be >= 1", field="checkpoint_every")
         if self.lr <= 0:
             raise ConfigError("lr must be > 0", field="lr")
         if self.precision not in ("fp32", "bf16"):
@@ -55,9 +59,13 @@ class TrainConfig:
         return self.lr * self.lr_gamma ** sum(epoch >= m for m in self.lr_milestones)
 
 
-RESUME_MAY_CHANGE = ("max_steps", "max_minutes", "num_workers", "threads", "log_every", "epochs")
-"""On resume only the stopping rules, the epoch count and the worker count may change; the recipe
-is the checkpoint's."""
+RESUME_MAY_CHANGE = (
+    "max_steps", "max_minutes", "num_workers", "threads", "log_every", "epochs",
+    "checkpoint_every",
+)  # fmt: skip
+"""On resume only the stopping rules, the epoch count, the worker count and the logging and
+checkpoint schedules may change (none changes the trained weights); the recipe is the
+checkpoint's."""
 
 
 def resumed_config(saved: dict[str, Any], given: TrainConfig) -> TrainConfig:

@@ -55,6 +55,8 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     foreign.mkdir(parents=True)
     (foreign / "manifest.json").write_text(json.dumps({"format": "something else"}))
     (base / "empty").mkdir()
+    (base / "old_run").mkdir()  # a run folder of before per-step hashes: config.json alone
+    shutil.copy(run / "config.json", base / "old_run" / "config.json")
     (base / "bad.csv").write_bytes(b"\x00\xff garbage \x01")
     version = open_cache(cache, "train").root
     return {
@@ -66,6 +68,7 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
         "foreign_root": str(foreign.parent), "empty": str(base / "empty"),
         "missing": str(base / "no-such-thing"), "bad_csv": str(base / "bad.csv"),
         "csv": str(sorted((raw / "train" / "data").glob("*.csv"))[0]),
+        "old_run": str(base / "old_run"),
     }  # fmt: skip
 
 
@@ -260,6 +263,14 @@ CASES = [
     case(F, "info", "--checkpoint", "{junk}", code=DATA, id="info random-bytes checkpoint"),
     case(F, "info", "--checkpoint", "{empty_ckpt}", code=DATA, id="info empty checkpoint"),
     case(F, "info", *CK, "--cache", "{cache}", "--split", "nope", code=USAGE, id="info unknown split"),
+    # ftgn repro RUN
+    case(F, "repro", "{missing}", code=USAGE, id="repro missing run"),
+    case(F, "repro", "{empty}", code=USAGE, id="repro folder without a run"),
+    case(F, "repro", "{file}", code=USAGE, id="repro file for a run"),
+    case(F, "repro", "{run}", "--steps", "0", code=USAGE, id="repro zero steps"),
+    case(F, "repro", "{run}", "--steps", "9", code=USAGE, id="repro more steps than recorded"),
+    case(F, "repro", "{old_run}", code=DATA, id="repro run without hashes"),
+    case(F, "repro", "{run}", "--cache", "{missing}", code=USAGE, id="repro missing cache"),
     # both tools
     case(F, "trian", code=USAGE, id="unknown command"),
     case(P, "build-cach", code=USAGE, id="unknown command"),

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ftgn.cli.common import add_commands, make_app
-from ftgn.cli.ftgn import ablate, evaluate, info, predict, render, train
+from ftgn.cli.ftgn import ablate, evaluate, info, plot, predict, render, repro, runs, train
 
 app = make_app("ftgn", "Train, evaluate, export and ablate FTGN on ftgn-prep shard caches.")
 add_commands(
@@ -15,6 +15,9 @@ add_commands(
         "render": render.render_command,
         "ablate": ablate.ablate,
         "info": info.info,
+        "repro": repro.repro_command,
+        "plot": plot.plot_command,
+        "runs": runs.runs_command,
     },
 )
 

@@ -1,0 +1,97 @@
+"""``ftgn repro``: re-run the first K steps of a run and compare them with what it recorded.
+
+The run's ``config.json`` holds both configs, the cache, the split and the thread count it used;
+its ``hashes.jsonl`` holds per step the digest of every tensor and the data-order hash
+(:mod:`.runlog`). The replay trains the same configs into a scratch folder, without validation
+(which never changes the weights), and the two records are compared step by step: the first
+step whose data order or parameters differ is the divergence, named by its first tensor.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ftgn.errors import ConfigError, DataError
+from ftgn.modeling.model import ModelConfig, build_model
+from ftgn.modeling.run_dir import read_run_config
+from ftgn.modeling.runlog import HASHES, read_jsonl
+from ftgn.modeling.train import train
+from ftgn.modeling.train_config import TrainConfig
+from ftgn.pipeline.config import from_dict
+
+
+@dataclass(frozen=True, kw_only=True)
+class Divergence:
+    step: int
+    what: str
+    """``"data order"`` (another batch was drawn) or the first tensor that differs."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReproResult:
+    steps: int
+    threads: int
+    divergence: Divergence | None
+
+
+def recorded_steps(run_dir: Path) -> list[dict[str, Any]]:
+    """The run's per-step hashes, one record per step from step 1 on."""
+    records = read_jsonl(run_dir / HASHES)
+    if not records:
+        raise DataError(
+            f"has no {HASHES} (trained before ftgn recorded per-step hashes?)", path=run_dir
+        )
+    if [int(r["step"]) for r in records] != list(range(1, len(records) + 1)):
+        raise DataError(f"{HASHES} does not hold each step once from step 1", path=run_dir)
+    return records
+
+
+def first_divergence(
+    recorded: list[dict[str, Any]], replayed: list[dict[str, Any]], names: list[str]
+) -> Divergence | None:
+    """The first step where the replay's data order or parameters differ from the record's."""
+    for a, b in zip(recorded, replayed, strict=False):
+        if a["data_order"] != b["data_order"]:
+            return Divergence(step=int(a["step"]), what="data order")
+        if a["params"] != b["params"]:
+            pairs = zip(a["tensors"], b["tensors"], strict=False)
+            i = next((i for i, (x, y) in enumerate(pairs) if x != y), 0)
+            return Divergence(step=int(a["step"]), what=names[i] if i < len(names) else f"#{i}")
+    if len(replayed) < len(recorded):
+        return Divergence(step=len(replayed) + 1, what="the replay stopped early")
+    return None
+
+
+def repro(
+    run_dir: Path, *, steps: int | None = None, cache: str | None = None,
+    threads: int | None = None, num_workers: int | None = None,
+) -> ReproResult:  # fmt: skip
+    """Re-run the first ``steps`` steps (default: all recorded) of ``run_dir`` from its own config
+    and cache (or ``cache``), with its thread count (or ``threads``), and compare."""
+    config = read_run_config(run_dir)
+    if int(config.get("world_size", 1)) != 1:
+        raise ConfigError("repro replays single-process runs; this one ran on several ranks")
+    recorded = recorded_steps(run_dir)
+    k = len(recorded) if steps is None else steps
+    if k > len(recorded):
+        raise ConfigError(f"--steps {k}: the run recorded {len(recorded)} steps", field="steps")
+    model_config = from_dict(ModelConfig, config["model"])
+    saved = from_dict(TrainConfig, config["train"])
+    used = threads or saved.threads or int(config.get("threads_used", 0)) or None
+    tc = dataclasses.replace(
+        saved, max_steps=k, max_minutes=None, checkpoint_every=None, threads=used,
+        num_workers=saved.num_workers if num_workers is None else num_workers,
+    )  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="ftgn-repro-") as scratch:
+        out = Path(scratch) / "run"
+        train(cache_root=cache or config["cache"], split=config["split"], val_split=None,
+              run_dir=out, model_config=model_config, train_config=tc)  # fmt: skip
+        replayed = read_jsonl(out / HASHES)
+    names = list(build_model(model_config).state_dict())
+    return ReproResult(
+        steps=k, threads=used or 0, divergence=first_divergence(recorded[:k], replayed, names)
+    )
