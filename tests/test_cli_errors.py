@@ -271,6 +271,14 @@ CASES = [
     case(F, "repro", "{run}", "--steps", "9", code=USAGE, id="repro more steps than recorded"),
     case(F, "repro", "{old_run}", code=DATA, id="repro run without hashes"),
     case(F, "repro", "{run}", "--cache", "{missing}", code=USAGE, id="repro missing cache"),
+    # ftgn plot RUN / ftgn runs DIR
+    case(F, "plot", "{missing}", code=USAGE, id="plot missing run"),
+    case(F, "plot", "{file}", code=USAGE, id="plot file for a run"),
+    case(F, "plot", "{empty}", code=DATA, id="plot folder without metrics"),
+    case(F, "runs", "{missing}", code=USAGE, id="runs missing folder"),
+    case(F, "runs", "{file}", code=USAGE, id="runs file for a folder"),
+    case(F, "runs", "{empty}", code=USAGE, id="runs folder without runs"),
+    case(F, "train", "--cache", "{cache}", "--out", "{tmp}/r", "--checkpoint-every", "0", code=USAGE, id="train zero checkpoint interval"),
     # both tools
     case(F, "trian", code=USAGE, id="unknown command"),
     case(P, "build-cach", code=USAGE, id="unknown command"),

@@ -108,6 +108,14 @@ def train(
         int | None,
         typer.Option(min=1, help="Validate every N epochs.", show_default=str(TC.val_every)),
     ] = None,
+    checkpoint_every: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Also write last.pt every N steps.",
+            show_default="at epoch ends and stops",
+        ),
+    ] = None,
     val_max_scenes: Annotated[
         int | None,
         typer.Option(min=1, help="Validate on the first N scenes only.", show_default="all"),
@@ -154,6 +162,7 @@ def train(
             "max_minutes": max_minutes,
             "max_steps": max_steps,
             "val_every": val_every,
+            "checkpoint_every": checkpoint_every,
             "val_max_scenes": val_max_scenes,
             "threads": threads,
             "precision": precision,
