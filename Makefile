@@ -9,7 +9,6 @@ STAMP := $(VENV)/.installed
 DEMO ?= demo
 DEMO_SCENES ?= 10000
 DEMO_WORKERS ?= 2
-DEMO_TRAIN_MINUTES ?= 6
 
 .PHONY: help setup demo ablate table1 table1-residual test test-fast check lint typecheck format bench clean
 
@@ -30,18 +29,20 @@ $(DEMO)/raw/.complete: | $(STAMP)
 	$(BIN)/ftgn-prep synth $(DEMO)/raw --scenes $(DEMO_SCENES) --seed 0
 	@touch $@
 
-demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the cache, train FTGN for a few minutes on CPU, evaluate, render.
+demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the cache, train FTGN (tg_residual) 200 steps on CPU, evaluate, render.
 	$(BIN)/ftgn-prep build-cache $(DEMO)/raw --maps $(DEMO)/raw/map_files --cache $(DEMO)/cache --workers $(DEMO_WORKERS) --augment-variants 4
 	$(BIN)/ftgn-prep stats --cache $(DEMO)/cache --png $(DEMO)/stats.png
 	$(BIN)/ftgn-prep verify --cache $(DEMO)/cache
 	$(BIN)/ftgn-prep render --cache $(DEMO)/cache --split val --scene 0 --out $(DEMO)/scene.png
-	$(BIN)/ftgn train --cache $(DEMO)/cache --out $(DEMO)/run --config configs/demo.json --max-minutes $(DEMO_TRAIN_MINUTES) --val-max-scenes 500 --workers 0 --overwrite
+	# A fixed number of steps (configs/demo.json: 200, 2 threads), not minutes: the same model,
+	# and the same table below, on any machine of the same CPU kind, however busy.
+	$(BIN)/ftgn train --cache $(DEMO)/cache --out $(DEMO)/run --config configs/demo.json --val-max-scenes 500 --workers 0 --overwrite
 	$(BIN)/ftgn eval --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --split val
 	$(BIN)/ftgn render --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --scene 0 --out $(DEMO)/predictions.png
 	@echo "demo: cache $(DEMO)/cache, scene $(DEMO)/scene.png, histograms $(DEMO)/stats.png, predictions $(DEMO)/predictions.png"
 
 ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (run make demo first).
-	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate --config configs/demo.json --max-steps 200 --workers 0
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate --config configs/ablate.json --max-steps 200 --workers 0
 
 table1: $(STAMP) ## Rows 1 (no TG) and 7 (full FTGN) of Table 1 for 12 epochs each on the demo cache (63 min here on 2 cores).
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1 --rows 1,7 --config configs/table1.json --workers 0

@@ -166,3 +166,43 @@ def test_cli_plot_and_runs(validated: Path, base: Path, tmp_path: Path) -> None:
     cells = [c.strip() for c in row.strip("│ ").split("│")]
     assert cells[:2] == ["val", "7"] and cells[3] == config["dataset_version"][:16]
     assert cells[4] == str(STEPS) and cells[5] == f"{best:.3f}"
+
+
+# -- the demo: a fixed number of steps, the same table every time (issue #13 §4) ------------
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_demo_trains_steps_not_minutes() -> None:
+    """The demo's model must not depend on the machine's speed: steps and threads, no clock."""
+    cfg = json.loads((ROOT / "configs" / "demo.json").read_text())
+    assert cfg["model"] == {"tg_residual": True}
+    assert cfg["train"]["max_steps"] >= 100 and cfg["train"]["threads"] >= 1
+    assert "max_minutes" not in cfg["train"]
+    recipe = (ROOT / "Makefile").read_text().split("\ndemo:", 1)[1].split("\n\n", 1)[0]
+    assert "--config configs/demo.json" in recipe and "--max-minutes" not in recipe
+
+
+@pytest.mark.slow  # trains 3 steps and evaluates, twice
+def test_demo_table_is_the_same_twice(cache_root: Path, tmp_path: Path) -> None:
+    """The demo's code path (ftgn train --config, then ftgn eval) on a small version of its
+    config: the printed table is the same to the last digit."""
+    cfg = json.loads((ROOT / "configs" / "demo.json").read_text())
+    cfg["model"]["hidden"] = 16
+    cfg["train"].update(max_steps=3, batch_size=8)
+    small = tmp_path / "demo-small.json"
+    small.write_text(json.dumps(cfg))
+    runner, tables, hashes = CliRunner(), [], []
+    for name in ("a", "b"):
+        run = tmp_path / name
+        res = runner.invoke(app, ["train", "--cache", str(cache_root), "--out", str(run),
+                                  "--config", str(small), "--val-max-scenes", "8",
+                                  "--workers", "0", "--overwrite"])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        res = runner.invoke(app, ["eval", "--checkpoint", str(run / "last.pt"),
+                                  "--cache", str(cache_root), "--split", "val"])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        tables.append(res.output)
+        hashes.append(load_checkpoint(run / "last.pt")["params_hash"])
+    assert "FTGN" in tables[0] and "constant velocity" in tables[0]
+    assert tables[0] == tables[1] and hashes[0] == hashes[1]
