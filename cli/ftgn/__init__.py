@@ -3,7 +3,18 @@
 from __future__ import annotations
 
 from ftgn.cli.common import add_commands, make_app
-from ftgn.cli.ftgn import ablate, evaluate, import_official, info, predict, render, train
+from ftgn.cli.ftgn import (
+    ablate,
+    evaluate,
+    import_official,
+    info,
+    plot,
+    predict,
+    render,
+    repro,
+    runs,
+    train,
+)
 
 app = make_app("ftgn", "Train, evaluate, export and ablate FTGN on ftgn-prep shard caches.")
 add_commands(
@@ -16,6 +27,9 @@ add_commands(
         "ablate": ablate.ablate,
         "info": info.info,
         "import-official": import_official.import_official,
+        "repro": repro.repro_command,
+        "plot": plot.plot_command,
+        "runs": runs.runs_command,
     },
 )
 
