@@ -7,7 +7,7 @@ predictions are mapped back with each scene's stored transform, the ground truth
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import partial
 
@@ -18,11 +18,11 @@ from ftgn.errors import ConfigError
 from ftgn.modeling.baselines import constant_velocity_batch
 from ftgn.modeling.collate import Batch, collate
 from ftgn.modeling.data import ShardStream, StreamLoader, make_loader
-from ftgn.modeling.metrics import MetricAccumulator, batch_metrics
+from ftgn.modeling.metrics import F64, MetricAccumulator, batch_metrics
 from ftgn.modeling.model import FTGN, ModelConfig
-from ftgn.modeling.steps import scene_steps
+from ftgn.modeling.steps import SceneSteps, scene_steps
 from ftgn.pipeline.cache.reader import CacheSplit
-from ftgn.pipeline.records import scene_to_city
+from ftgn.pipeline.records import SceneRecord, scene_to_city
 
 
 @dataclass(frozen=True)
@@ -111,6 +111,23 @@ def predict(
         model.train(was_training)
 
 
+def scored_batches(
+    model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
+    max_scenes: int | None = None, device: str = "cpu",
+) -> Iterator[tuple[Predictions, dict[str, np.ndarray]]]:  # fmt: skip
+    """Each batch of :func:`predict` with its per-scene metrics (:func:`batch_metrics`, K = the
+    model's modes): the one pass that :func:`evaluate` averages and a report slices."""
+    cfg = model.config
+    for p in predict(model, cache, batch_size=batch_size, num_workers=num_workers,
+                     max_scenes=max_scenes, device=device):  # fmt: skip
+        if p.ground_truth is None:
+            raise ConfigError(
+                f"split {cache.split!r} has no ground truth to evaluate against", field="split"
+            )
+        yield p, batch_metrics(p.trajectories, p.ground_truth, p.probabilities,
+                               max_guesses=cfg.num_modes, horizon=cfg.future_steps)  # fmt: skip
+
+
 def evaluate(
     model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
     max_scenes: int | None = None, device: str = "cpu",
@@ -119,20 +136,25 @@ def evaluate(
     """minADE/minFDE/MR/brier-minFDE (K = the model's modes) over a split with a future: every
     scene, or exactly the first ``max_scenes``."""
     acc = MetricAccumulator()
-    cfg = model.config
-    for p in predict(model, cache, batch_size=batch_size, num_workers=num_workers,
-                     max_scenes=max_scenes, device=device):  # fmt: skip
-        if p.ground_truth is None:
-            raise ConfigError(
-                f"split {cache.split!r} has no ground truth to evaluate against", field="split"
-            )
-        acc.update(
-            batch_metrics(p.trajectories, p.ground_truth, p.probabilities,
-                          max_guesses=cfg.num_modes, horizon=cfg.future_steps)
-        )  # fmt: skip
+    for p, metrics in scored_batches(model, cache, batch_size=batch_size,
+                                     num_workers=num_workers, max_scenes=max_scenes,
+                                     device=device):  # fmt: skip
+        acc.update(metrics)
         if on_batch:
             on_batch(len(p.scene_ids))
     return acc.compute()
+
+
+def constant_velocity_scenes(scenes: Sequence[SceneRecord], steps: SceneSteps) -> dict[str, F64]:
+    """Per-scene metrics of the constant-velocity baseline (K = 1) on ``scenes``, in the city
+    frame, at the split's own horizon and frame rate."""
+    obs = np.stack([s.agent_points(0).astype(np.float64) for s in scenes])
+    times = np.stack([s.obs_time_s.astype(np.float64) for s in scenes])
+    pred = constant_velocity_batch(obs, steps.future_steps, steps.dt_s, obs_time_s=times)
+    city_pred = np.stack([s.to_city(p) for s, p in zip(scenes, pred, strict=True)])
+    city_gt = np.stack([s.to_city(s.future_xy) for s in scenes])
+    return batch_metrics(city_pred[:, None], city_gt, None, max_guesses=1,
+                         horizon=steps.future_steps)  # fmt: skip
 
 
 def constant_velocity_metrics(
@@ -146,11 +168,5 @@ def constant_velocity_metrics(
     n = scene_count(cache, max_scenes)
     for lo in range(0, n, 256):
         scenes = [cache.scene(i) for i in range(lo, min(lo + 256, n))]
-        obs = np.stack([s.agent_points(0).astype(np.float64) for s in scenes])
-        times = np.stack([s.obs_time_s.astype(np.float64) for s in scenes])
-        pred = constant_velocity_batch(obs, steps.future_steps, steps.dt_s, obs_time_s=times)
-        city_pred = np.stack([s.to_city(p) for s, p in zip(scenes, pred, strict=True)])
-        city_gt = np.stack([s.to_city(s.future_xy) for s in scenes])
-        acc.update(batch_metrics(city_pred[:, None], city_gt, None, max_guesses=1,
-                                 horizon=steps.future_steps))  # fmt: skip
+        acc.update(constant_velocity_scenes(scenes, steps))
     return acc.compute()

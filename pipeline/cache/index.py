@@ -128,11 +128,28 @@ def agent_motion(c: dict[str, np.ndarray], dt_s: float) -> dict[str, np.ndarray]
     observed = np.full((s, obs, 2), np.nan)
     scene = np.repeat(np.flatnonzero(n_agents > 0), end - first)
     observed[scene, c["agent_frame"][points].astype(np.int64)] = c["agent_xy"][points]
+    return {
+        "agent_heading_change_deg": heading_change_deg(observed, future),
+        "agent_final_speed_mps": final_speed_mps(future, dt_s),
+    }
+
+
+def heading_change_deg(observed: F64, future: F64) -> F64:
+    """(S,) signed heading change (deg, left positive, in (-180, 180]) from the last heading of
+    each (S, T_obs, 2) observed path (NaN where unobserved) to the last heading of its
+    (S, T, 2) future: ``agent_heading_change_deg``'s definition, for any future (a prediction's
+    too)."""
     turn = last_heading_rad(future) - last_heading_rad(observed)
-    change = np.degrees(np.pi - np.mod(np.pi - turn, 2 * np.pi))
+    change: F64 = np.degrees(np.pi - np.mod(np.pi - turn, 2 * np.pi))
+    return change
+
+
+def final_speed_mps(future: F64, dt_s: float) -> F64:
+    """(S,) speed over the last W steps of each (S, T >= 2, 2) future path (m/s):
+    ``agent_final_speed_mps``'s definition."""
     w = min(HEADING_WINDOW_STEPS, future.shape[1] - 1)
-    final = np.linalg.norm(future[:, -1] - future[:, -1 - w], axis=1) / (w * dt_s)
-    return {"agent_heading_change_deg": change, "agent_final_speed_mps": final}
+    speed: F64 = np.linalg.norm(future[:, -1] - future[:, -1 - w], axis=1) / (w * dt_s)
+    return speed
 
 
 def _column(values: np.ndarray | list[Any], dtype: type[pl.DataType], name: str) -> pl.Series:

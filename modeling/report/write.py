@@ -1,0 +1,59 @@
+"""Write a report folder: ``report.json``, ``index.html`` and ``worst/*.png`` (the gallery, drawn
+as ``ftgn render`` draws a scene: history, ground truth, the K predictions with their
+probabilities, lanes)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from ftgn.errors import ConfigError
+from ftgn.modeling.report.collect import ModelScenes
+from ftgn.modeling.report.page import render_page
+from ftgn.pipeline.cache.atomic import write_json_atomic, write_text_atomic
+from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.render import render_scene
+
+REPORT_FILES = ("report.json", "index.html", "worst")
+
+
+def check_report_dir(out: Path) -> None:
+    """A report goes into a new or empty folder, or replaces a report: never into a folder that
+    holds anything else."""
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} is a file; --report wants a folder", field="report")
+    if out.is_dir():
+        other = sorted(p.name for p in out.iterdir() if p.name not in REPORT_FILES)
+        if other and not (out / "report.json").exists():
+            raise ConfigError(
+                f"{out} holds other files ({', '.join(other[:3])}); give a new or empty folder, "
+                "or one holding a report to replace",
+                field="report",
+            )
+
+
+def render_gallery(out: Path, data: dict[str, Any], model: ModelScenes, cache: CacheSplit) -> None:
+    """One PNG per worst scene of ``model`` (the report's first), named as ``data`` says."""
+    worst = out / "worst"
+    if worst.exists():
+        shutil.rmtree(worst)
+    worst.mkdir(parents=True)
+    for g in data["failures"]["worst"]:
+        preds, probs = model.kept[g["index"]]
+        title = (f"#{g['rank']} {g['scene_id']}: minFDE {g['metrics']['minFDE']:.2f} m, "
+                 f"{g['failure']}")  # fmt: skip
+        render_scene(cache.scene(g["index"]), out / g["image"], predictions=preds,
+                     probabilities=probs, title=title)  # fmt: skip
+
+
+def write_report(out: Path, data: dict[str, Any], model: ModelScenes, cache: CacheSplit) -> Path:
+    """The report folder ``out`` for ``data``; returns the page's path."""
+    check_report_dir(out)
+    out.mkdir(parents=True, exist_ok=True)
+    render_gallery(out, data, model, cache)
+    write_json_atomic(out / "report.json", data)
+    page = out / "index.html"
+    write_text_atomic(page, render_page(data), tmp=out / f".index.html.tmp-{os.getpid()}")
+    return page
