@@ -228,6 +228,11 @@ CASES = [
     case(F, "eval", *CK, "--cache", "{cache}", "--split", "nope", code=USAGE, id="eval unknown split"),
     case(F, "eval", *CK, "--cache", "{cache}", "--max-scenes", "-1", code=USAGE, id="eval negative max scenes"),
     case(F, "eval", *CK, "--cache", "{cache}", "--batch-size", "0", code=USAGE, id="eval zero batch size"),
+    case(F, "eval", *CK, "--cache", "{cache}", "--report", "{file}", code=USAGE, id="eval a file as report folder"),
+    case(F, "eval", *CK, "--cache", "{cache}", "--report", "{raw}", code=USAGE, id="eval report into a folder of other files"),
+    case(F, "eval", *CK, "--cache", "{cache}", "--compare", "{missing}", code=USAGE, id="eval missing compare checkpoint"),
+    case(F, "eval", *CK, "--cache", "{cache}", "--compare", "{junk}", code=DATA, id="eval random-bytes compare checkpoint"),
+    case(F, "eval", *CK, "--cache", "{cache}", "--report", "{missing}", "--worst", "-1", code=USAGE, id="eval negative worst"),
     # ftgn predict
     case(F, "predict", *CK, "--cache", "{av2}", "--out", "{tmp}/p.h5", code=USAGE, id="predict an AV2 cache"),
     case(F, "predict", *CK, "--cache", "{cache}", "--out", "{tmp}/p.csv", code=USAGE, id="predict not an h5"),
