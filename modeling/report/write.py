@@ -9,14 +9,34 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ftgn.errors import ConfigError
 from ftgn.modeling.report.collect import ModelScenes
 from ftgn.modeling.report.page import render_page
 from ftgn.pipeline.cache.atomic import write_json_atomic, write_text_atomic
 from ftgn.pipeline.cache.reader import CacheSplit
-from ftgn.pipeline.render import render_scene
+from ftgn.pipeline.records import SceneRecord
+from ftgn.pipeline.render import draw_scene
 
 REPORT_FILES = ("report.json", "index.html", "worst")
+ZOOM_PAD_M = 10.0
+"""The gallery frames the AGENT's history, its ground truth and the predictions, this much
+around them (``ftgn render`` frames every agent, where a failure is a few pixels)."""
+
+
+def draw_failure(scene: SceneRecord, preds: np.ndarray, probs: np.ndarray, title: str,
+                 out: Path) -> None:  # fmt: skip
+    """``ftgn render``'s drawing of one scene, framed on the AGENT."""
+    fig = draw_scene(scene, predictions=preds, probabilities=probs, title=title)
+    pts = np.concatenate([scene.agent_points(0), scene.future_xy, preds.reshape(-1, 2)])
+    lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
+    centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2 + ZOOM_PAD_M
+    ax = fig.axes[0]
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
 
 
 def check_report_dir(out: Path) -> None:
@@ -44,8 +64,7 @@ def render_gallery(out: Path, data: dict[str, Any], model: ModelScenes, cache: C
         preds, probs = model.kept[g["index"]]
         title = (f"#{g['rank']} {g['scene_id']}: minFDE {g['metrics']['minFDE']:.2f} m, "
                  f"{g['failure']}")  # fmt: skip
-        render_scene(cache.scene(g["index"]), out / g["image"], predictions=preds,
-                     probabilities=probs, title=title)  # fmt: skip
+        draw_failure(cache.scene(g["index"]), preds, probs, title, out / g["image"])
 
 
 def write_report(out: Path, data: dict[str, Any], model: ModelScenes, cache: CacheSplit) -> Path:
