@@ -48,9 +48,13 @@ class TableWords:
     """What a frame index is called: ``step`` or ``timestep``."""
     first_line: int | None = None
     """File line of data row 1 (2 under a CSV header); None where rows have no lines."""
+    row_lines: tuple[int, ...] | None = None
+    """File line of each data row where lines were skipped (blank lines), else None."""
 
     def line(self, row: int) -> str:
         """`` (line N)`` for a row (:func:`data_row`) of a text table, else ``""``."""
+        if self.row_lines is not None and 1 <= row <= len(self.row_lines):
+            return f" (line {self.row_lines[row - 1]})"
         return "" if self.first_line is None else f" (line {row - 1 + self.first_line})"
 
 

@@ -251,4 +251,9 @@ CASES = [
     Case("no-map-for-city", drop_pit_map, "MapError", E(", field 'CITY_NAME': no vector map for city 'PIT' (have ['MIA']); expected pruned_argoverse_PIT_<ID>_vector_map.xml in the maps folder"),
          blamed=PIT_FILE, quarantined=(PIT_FILE,)),
     Case("no-lanes-near-agent", bad_file(shifted(5000.0)), None, quarantined=()),
+    # What pandas (argoverse-api) reads builds; a cut-off row is refused for its field count.
+    Case("blank-last-line", bad_file(shifted(1.0) + "\n"), None, quarantined=()),
+    Case("crlf-bom-blank-lines", bad_file(b"\xef\xbb\xbf" + (shifted(1.0) + "\n\n").replace("\n", "\r\n").encode()), None, quarantined=()),
+    Case("truncated-last-row", bad_file(csv_text([*good_lines()[:-1], ",".join(good_lines()[-1].split(",")[:3])])), "CsvFormatError",
+         E(f", row {len(good_lines()) - 1}: 3 of 6 fields (line {len(good_lines())}); expected 6 comma-separated fields ({HEADER})")),
 ]  # fmt: skip

@@ -144,3 +144,76 @@ def test_bad_input_table(tmp_path, scene_config, data, error, text, row, field) 
     if field is not None:
         assert exc.field == field
     assert "expected" in str(exc)
+
+
+# What pandas (argoverse-api's reader) accepts, read as the clean file is: the same sequence.
+def _quoted(line: str) -> str:
+    return ",".join(f'"{c}"' for c in line.split(","))
+
+
+LENIENT_CASES = [
+    ("blank_last_line", GOOD.read_bytes() + b"\n"),
+    ("blank_lines_inside", ("\n".join([*_lines()[:4], "", "  ", *_lines()[4:]]) + "\n").encode()),
+    ("blank_first_line", b"\n" + GOOD.read_bytes()),
+    ("crlf", GOOD.read_bytes().replace(b"\n", b"\r\n")),
+    ("crlf_blank_last_line", GOOD.read_bytes().replace(b"\n", b"\r\n") + b"\r\n"),
+    ("utf8_bom", b"\xef\xbb\xbf" + GOOD.read_bytes()),
+    ("quoted_fields", ("\n".join(_quoted(ln) for ln in _lines()) + "\n").encode()),
+    ("no_final_newline", GOOD.read_bytes().rstrip(b"\n")),
+]  # fmt: skip
+
+
+def _same_sequence(a, b) -> bool:  # type: ignore[no-untyped-def]
+    from dataclasses import fields
+
+    for f in fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        same = np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+        if not same:
+            return False
+    return True
+
+
+@pytest.mark.parametrize("data", [c[1] for c in LENIENT_CASES], ids=[c[0] for c in LENIENT_CASES])
+def test_reads_what_pandas_reads(tmp_path, scene_config, data) -> None:
+    path = tmp_path / "101.csv"
+    path.write_bytes(data)
+    assert _same_sequence(
+        read_sequence(path, "train", scene_config), read_sequence(GOOD, "train", scene_config)
+    )
+
+
+def _truncate_last_row(fields: int) -> bytes:
+    lines = _lines()
+    lines[-1] = ",".join(lines[-1].split(",")[:fields])
+    return ("\n".join(lines) + "\n").encode()
+
+
+def _blank_lines_after(line: int, text: str) -> bytes:
+    lines = text.splitlines()
+    return ("\n".join([*lines[:line], "", "", *lines[line:]]) + "\n").encode()
+
+
+_last_row = len(_lines()) - 1
+REFUSED_CASES = [
+    ("truncated_last_row", _truncate_last_row(3), f"row {_last_row}: 3 of 6 fields (line {_last_row + 1}); expected 6", _last_row, None),
+    ("truncated_then_blank", _truncate_last_row(3) + b"\n\n", f"row {_last_row}: 3 of 6 fields (line {_last_row + 1})", _last_row, None),
+    ("long_row", _replace_cell(4, "CITY_NAME", "MIA,7").encode(), "row 3: 7 of 6 fields (line 4)", 3, None),
+    ("empty_x", _replace_cell(6, "X", "").encode(), "empty value (line 6); expected a float", 5, "X"),
+    # With blank lines skipped, rows count as pandas counts them and the line is the file's.
+    ("bad_cell_after_blank_lines", _blank_lines_after(3, _replace_cell(7, "X", "abc")), "'abc' is not a number (line 9)", 6, "X"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("data", "text", "row", "field"),
+    [c[1:] for c in REFUSED_CASES],
+    ids=[c[0] for c in REFUSED_CASES],
+)
+def test_refusal_names_the_real_cause(tmp_path, scene_config, data, text, row, field) -> None:
+    path = tmp_path / "42.csv"
+    path.write_bytes(data)
+    with pytest.raises(CsvFormatError) as info:
+        read_sequence(path, "train", scene_config)
+    assert text in str(info.value) and "nan" not in str(info.value)
+    assert info.value.row == row and info.value.field == field

@@ -11,7 +11,9 @@ each message adds the file line, "(line N + 1)" for row N.
 
 from __future__ import annotations
 
+import csv
 import io
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -47,10 +49,46 @@ WORDS = TableWords(
 _line = WORDS.line  # ' (line N)' for a row number
 
 
-def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
-    """Parse the table with the declared schema; typed errors for encoding, header and cells."""
-    if not data.strip():
-        raise CsvFormatError(f"empty file; expected the header {','.join(COLUMNS)}", path=path)
+@dataclass(frozen=True, eq=False)
+class CsvTable:
+    """A parsed sequence table and the words its messages use (file lines of its rows)."""
+
+    frame: pl.DataFrame
+    words: TableWords
+
+
+_BOM = b"\xef\xbb\xbf"
+_MAYBE_BLANK = (b"\n\n", b"\n\r\n", b"\n ", b"\n\t")
+"""Substrings that may start a blank line: a file without any has none (a cheap test)."""
+
+
+def _skip_blank_lines(data: bytes) -> tuple[bytes, tuple[int, ...] | None]:
+    """Drop blank (whitespace-only) lines, as pandas' ``skip_blank_lines`` does.
+
+    Returns the table without them and the file line of each data row, or ``None`` where no line
+    was dropped (rows are then lines 2, 3, ...).
+    """
+    tail = data[data.rfind(b"\n") + 1 :]
+    if not (
+        data[:1].isspace() or (tail and tail.isspace()) or any(b in data for b in _MAYBE_BLANK)
+    ):
+        return data, None
+    kept = [(i + 1, ln) for i, ln in enumerate(data.split(b"\n")) if ln.strip()]
+    lines = tuple(i for i, _ in kept[1:])
+    clean = b"\n".join(ln for _, ln in kept) + b"\n"
+    return clean, None if lines == tuple(range(2, len(kept) + 1)) else lines
+
+
+def _words(row_lines: tuple[int, ...] | None) -> TableWords:
+    return WORDS if row_lines is None else replace(WORDS, row_lines=row_lines)
+
+
+def read_csv_bytes(data: bytes, path: str | Path) -> CsvTable:
+    """Parse the table with the declared schema; typed errors for encoding, header and cells.
+
+    Accepts what pandas (argoverse-api's reader) accepts: a UTF-8 BOM, CRLF line ends, blank
+    lines and quoted fields. A short or long row is refused by its field count.
+    """
     try:
         data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -61,8 +99,14 @@ def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
             path=path,
             row=row,
         ) from None
-    header_line = data.split(b"\n", 1)[0].decode().strip().lstrip("\ufeff")
-    header = [h.strip() for h in header_line.split(",")]
+    if data.startswith(_BOM):
+        data = data[len(_BOM) :]
+    if not data.strip():
+        raise CsvFormatError(f"empty file; expected the header {','.join(COLUMNS)}", path=path)
+    data, row_lines = _skip_blank_lines(data)
+    words = _words(row_lines)
+    header_line = data.split(b"\n", 1)[0].decode().strip()
+    header = [h.strip() for h in next(csv.reader([header_line]))]
     if header != list(COLUMNS):
         missing = [c for c in COLUMNS if c not in header]
         extra = [c for c in header if c not in COLUMNS]
@@ -81,16 +125,50 @@ def read_csv_bytes(data: bytes, path: str | Path) -> pl.DataFrame:
     try:
         df = pl.read_csv(io.BytesIO(data), schema=POLARS_SCHEMA, has_header=True)
     except (pl.exceptions.ComputeError, pl.exceptions.PolarsError) as exc:
-        _locate_parse_error(data, path, exc)
+        _check_field_counts(data, words, path)
+        _locate_parse_error(data, words, path, exc)
         raise AssertionError("unreachable") from exc  # _locate_parse_error always raises
     if df.height == 0:
         raise CsvFormatError(
-            f"header only, no row 1{_line(1)}; expected at least one data row", path=path, row=1
+            f"header only, no row 1{words.line(1)}; expected at least one data row",
+            path=path,
+            row=1,
         )
-    return df
+    if any(col.null_count() for col in df.iter_columns()):
+        _check_field_counts(data, words, path)
+        _locate_empty_cell(df, words, path)
+    return CsvTable(frame=df, words=words)
 
 
-def _locate_parse_error(data: bytes, path: str | Path, exc: Exception) -> None:
+def _check_field_counts(data: bytes, words: TableWords, path: str | Path) -> None:
+    """Refuse the first data row whose field count is not the header's (pandas fills a short row
+    with NaN, which would then be reported as a value; the cause is the row)."""
+    rows = csv.reader(io.StringIO(data.decode("utf-8")))
+    next(rows)
+    for index, fields in enumerate(rows):
+        if len(fields) != len(COLUMNS):
+            row = data_row(index)
+            raise CsvFormatError(
+                f"{len(fields)} of {len(COLUMNS)} fields{words.line(row)}; "
+                f"expected {len(COLUMNS)} comma-separated fields ({','.join(COLUMNS)})",
+                path=path,
+                row=row,
+            )
+
+
+def _locate_empty_cell(df: pl.DataFrame, words: TableWords, path: str | Path) -> None:
+    """Name the first empty cell (a row of the right length with a field left out)."""
+    empty = df.select(pl.any_horizontal(pl.all().is_null())).to_series()
+    index = int(empty.arg_max() or 0)
+    name = next(c for c in COLUMNS if df[c][index] is None)
+    kind = "a float" if POLARS_SCHEMA[name] == pl.Float64 else "a string"
+    row = data_row(index)
+    raise CsvFormatError(
+        f"empty value{words.line(row)}; expected {kind}", path=path, row=row, field=name
+    )
+
+
+def _locate_parse_error(data: bytes, words: TableWords, path: str | Path, exc: Exception) -> None:
     """Re-read as text to find the first cell that is not of its column's type."""
     try:
         text = pl.read_csv(
@@ -107,7 +185,7 @@ def _locate_parse_error(data: bytes, path: str | Path, exc: Exception) -> None:
         if bad.any():
             row = data_row(int(bad.arg_max() or 0))
             raise CsvFormatError(
-                f"value {col[row - 1]!r} is not a number{_line(row)}; expected a float",
+                f"value {col[row - 1]!r} is not a number{words.line(row)}; expected a float",
                 path=path,
                 row=row,
                 field=name,
@@ -147,10 +225,11 @@ def frame_indices(
 
 
 def parse_sequence(
-    df: pl.DataFrame, path: str | Path, split: str, config: SceneConfig
+    table: CsvTable, path: str | Path, split: str, config: SceneConfig
 ) -> RawSequence:
     """Validate the semantics of one sequence table and group its rows into ordered tracks."""
     p = Path(path)
+    df, words = table.frame, table.words
     cfg = config.for_split(split)
     x = df["X"].to_numpy()
     y = df["Y"].to_numpy()
@@ -160,7 +239,8 @@ def parse_sequence(
         if bad.any():
             row = first_true_row(bad)
             raise CsvFormatError(
-                f"value {float(col[row - 1])!r} is not finite{_line(row)}; expected a finite float",
+                f"value {float(col[row - 1])!r} is not finite{words.line(row)}; "
+                "expected a finite float",
                 path=p, row=row, field=name,
             )  # fmt: skip
     # String columns as numpy object arrays: elementwise numpy beats per-call polars overhead on
@@ -171,14 +251,14 @@ def parse_sequence(
         if nulls.any():
             row = first_true_row(nulls)
             raise CsvFormatError(
-                f"empty value{_line(row)}; expected a string", path=p, row=row, field=name
+                f"empty value{words.line(row)}; expected a string", path=p, row=row, field=name
             )
     back = np.diff(ts) < 0
     if back.any():
         row = first_true_row(back) + 1  # the later of the two rows
         raise SequenceError(
             f"rows are not sorted by TIMESTAMP ({float(ts[row - 1])!r} after "
-            f"{float(ts[row - 2])!r}){_line(row)}; expected time-sorted rows",
+            f"{float(ts[row - 2])!r}){words.line(row)}; expected time-sorted rows",
             path=p, row=row, field="TIMESTAMP",
         )  # fmt: skip
 
@@ -189,10 +269,10 @@ def parse_sequence(
             path=p, field="CITY_NAME",
         )  # fmt: skip
 
-    kind = encode(text["OBJECT_TYPE"], OBJECT_TYPES, "object type", "OBJECT_TYPE", WORDS, p)
+    kind = encode(text["OBJECT_TYPE"], OBJECT_TYPES, "object type", "OBJECT_TYPE", words, p)
     frame, rel_time = frame_indices(ts, cfg.total_steps, cfg, p)
     tracks = TrackCodes.of(text["TRACK_ID"])
-    track_kind = tracks.per_track(kind, "OBJECT_TYPE", WORDS, p)
+    track_kind = tracks.per_track(kind, "OBJECT_TYPE", words, p)
     for kcode in (AgentKind.AGENT, AgentKind.AV):
         n = int((track_kind == kcode).sum())
         if n != 1:
@@ -210,7 +290,7 @@ def parse_sequence(
         time_value=ts,
         city_xy=np.stack([x, y], axis=1),
     )
-    return raw_sequence(rows, cfg.obs_steps, WORDS, p)
+    return raw_sequence(rows, cfg.obs_steps, words, p)
 
 
 def read_sequence(path: str | Path, split: str, config: SceneConfig) -> RawSequence:
