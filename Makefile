@@ -21,7 +21,10 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	# The CPU build of torch first: an unpinned torch would pull a multi-GB CUDA build.
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[dev,ray]'
+	$(BIN)/python -m pip install -q -e '.[dev,ray,av2-conformance]'
+	# av2 (Argoverse 2's reader and evaluator) is the reference of the AV2 conformance tests only:
+	# its light imports come with the extra above, the package itself without its heavy deps.
+	$(BIN)/python -m pip install -q --no-deps av2==0.3.6
 	@touch $(STAMP)
 
 setup: $(STAMP) ## Create .venv and install ftgn with its dev tools.

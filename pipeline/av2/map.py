@@ -7,7 +7,9 @@ Layout: a JSON object with ``lane_segments`` ({id: segment}), ``pedestrian_cross
 ``lane_type``, ``predecessors``, ``successors`` and ``left_neighbor_id`` / ``right_neighbor_id``.
 
 What becomes of it: the centerline of a lane is the mean of its two boundaries after both are
-resampled (arc length) to the same number of points, the pipeline's polyline length; z is dropped.
+resampled to the same number of points (the pipeline's polyline length) equally spaced in 3-D arc
+length, which is how ``av2``'s ``ArgoverseStaticMap.get_lane_segment_centerline`` computes it
+(the conformance tests check this); then z is dropped.
 AV2 maps have no turn direction and no traffic-control flag: turn_direction is NONE and
 has_traffic_control False for every lane.
 """
@@ -28,6 +30,13 @@ from ftgn.pipeline.records import F64, I32, LaneTable, TurnDirection
 
 MAP_FILE = re.compile(r"^log_map_archive_(?P<id>.+)\.json$")
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BIKE", "BUS")
+MARK_TYPES: tuple[str, ...] = (
+    "DASH_SOLID_YELLOW", "DASH_SOLID_WHITE", "DASHED_WHITE", "DASHED_YELLOW",
+    "DOUBLE_SOLID_YELLOW", "DOUBLE_SOLID_WHITE", "DOUBLE_DASH_YELLOW", "DOUBLE_DASH_WHITE",
+    "SOLID_YELLOW", "SOLID_WHITE", "SOLID_DASH_WHITE", "SOLID_DASH_YELLOW", "SOLID_BLUE", "NONE",
+    "UNKNOWN",
+)  # fmt: skip
+"""AV2's lane boundary mark types (``left_lane_mark_type`` / ``right_lane_mark_type``)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,6 +46,10 @@ class Av2Map:
     lanes: LaneTable
     lane_type: tuple[str, ...]
     """(L,) AV2 lane_type per lane, lane-id order."""
+    left_mark: tuple[str, ...]
+    """(L,) mark type of each lane's left boundary, lane-id order (UNKNOWN where absent)."""
+    right_mark: tuple[str, ...]
+    """(L,) mark type of each lane's right boundary."""
     crossing_edges: F64
     """(C, 2, 2, 2) float64: the two edges (2 points each, x/y) of each pedestrian crossing."""
     area_offsets: I32
@@ -70,13 +83,18 @@ class _Reader:
     def fail(self, where: str, message: str, key: str | None = None) -> MapError:
         return MapError(f"{where}: {message}", path=self.path, field=key)
 
-    def points(self, obj: dict[str, Any], key: str, where: str) -> F64:
+    def points(self, obj: dict[str, Any], key: str, where: str, *, with_z: bool = False) -> F64:
+        """(P, 2) x, y of a polyline, or (P, 3) x, y, z with ``with_z`` (z 0 where absent)."""
         pts = obj.get(key)
         if not isinstance(pts, list) or len(pts) < 2:
             n = len(pts) if isinstance(pts, list) else None
             raise self.fail(where, f"{key} has {n} point(s); expected a list of >= 2 points", key)
         try:
-            xy = np.array([(float(q["x"]), float(q["y"])) for q in pts], np.float64)
+            xy = np.array(
+                [(float(q["x"]), float(q["y"])) + ((float(q.get("z", 0.0)),) if with_z else ())
+                 for q in pts],
+                np.float64,
+            )  # fmt: skip
         except (KeyError, TypeError, ValueError):
             raise self.fail(
                 where, f"{key}: expected points {{x, y, z}} with numbers", key
@@ -114,8 +132,9 @@ class _Reader:
 
 
 def resample_polylines(polylines: list[F64], n: int) -> F64:
-    """(M, n, 2): each (P_i, 2) polyline resampled to ``n`` points equally spaced in arc length,
-    endpoints kept (``maps.resample_polyline`` for many polylines in one numpy pass)."""
+    """(M, n, D): each (P_i, D) polyline resampled to ``n`` points equally spaced in arc length
+    (measured in all D coordinates), endpoints kept (``maps.resample_polyline`` for many
+    polylines in one numpy pass)."""
     counts = np.array([q.shape[0] for q in polylines], np.int64)
     xy = np.concatenate(polylines)
     start = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -130,8 +149,8 @@ def resample_polylines(polylines: list[F64], n: int) -> F64:
     shift = np.arange(counts.shape[0]) * gap
     u = s + np.repeat(shift, counts)
     target = (np.linspace(0.0, 1.0, n)[None, :] * length[:, None] + shift[:, None]).reshape(-1)
-    out = np.stack([np.interp(target, u, xy[:, 0]), np.interp(target, u, xy[:, 1])], axis=1)
-    return out.reshape(-1, n, 2)
+    out = np.stack([np.interp(target, u, xy[:, d]) for d in range(xy.shape[1])], axis=1)
+    return out.reshape(-1, n, xy.shape[1])
 
 
 def _links(lists: list[list[int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -170,8 +189,8 @@ def read_map(path: str | Path, city: str, centerline_points: int = MAX_LANE_POIN
         if isinstance(lane_id, bool) or not isinstance(lane_id, int):
             raise r.fail("lane_segments", f"id={lane_id!r}; expected an integer", "id")
         where = f"lane {lane_id}"
-        left = r.points(seg, "left_lane_boundary", where)
-        right = r.points(seg, "right_lane_boundary", where)
+        left = r.points(seg, "left_lane_boundary", where, with_z=True)
+        right = r.points(seg, "right_lane_boundary", where, with_z=True)
         inter = seg.get("is_intersection", False)
         if not isinstance(inter, bool):
             raise r.fail(
@@ -182,11 +201,18 @@ def read_map(path: str | Path, city: str, centerline_points: int = MAX_LANE_POIN
             raise r.fail(
                 where, f"lane_type={lane_type!r}; expected one of {list(LANE_TYPES)}", "lane_type"
             )
+        marks = []
+        for key in ("left_lane_mark_type", "right_lane_mark_type"):
+            mark = seg.get(key, "UNKNOWN")
+            if mark not in MARK_TYPES:
+                raise r.fail(where, f"{key}={mark!r}; expected one of {list(MARK_TYPES)}", key)
+            marks.append(mark)
         lanes.append((
             lane_id, (left, right), inter, lane_type,
             r.optional_id(seg, "left_neighbor_id", where),
             r.optional_id(seg, "right_neighbor_id", where),
             r.id_list(seg, "predecessors", where), r.id_list(seg, "successors", where),
+            marks[0], marks[1],
         ))  # fmt: skip
     lanes.sort(key=lambda lane: lane[0])
     ids = np.array([lane[0] for lane in lanes], np.int64)
@@ -196,7 +222,7 @@ def read_map(path: str | Path, city: str, centerline_points: int = MAX_LANE_POIN
     n = len(lanes)
     offsets = np.arange(n + 1, dtype=np.int32) * centerline_points
     bounds = resample_polylines([b for lane in lanes for b in lane[1]], centerline_points)
-    centerlines = 0.5 * (bounds[0::2] + bounds[1::2])  # left and right alternate
+    centerlines = 0.5 * (bounds[0::2, :, :2] + bounds[1::2, :, :2])  # left and right alternate
     pred_off, preds = _links([lane[6] for lane in lanes])
     succ_off, succs = _links([lane[7] for lane in lanes])
     table = LaneTable(
@@ -228,6 +254,8 @@ def read_map(path: str | Path, city: str, centerline_points: int = MAX_LANE_POIN
     return Av2Map(
         lanes=table,
         lane_type=tuple(lane[3] for lane in lanes),
+        left_mark=tuple(lane[8] for lane in lanes),
+        right_mark=tuple(lane[9] for lane in lanes),
         crossing_edges=np.stack(crossings) if crossings else np.zeros((0, 2, 2, 2)),
         area_offsets=area_offsets,
         area_xy=np.concatenate(areas) if areas else np.zeros((0, 2)),

@@ -2,8 +2,8 @@
 
 Run from the repository root: ``.venv/bin/python tests/data/golden/make_golden.py [--inputs]``.
 ``--inputs`` also rewrites ``inputs.tar.xz`` from ``ftgn-prep synth`` (seed 5, 40 scenes: the 10
-densest train files, 2 val, 2 test and both maps). Only regenerate when a change of the outputs
-is intended, and say so in the commit.
+densest train files, 2 val, 2 test and both maps); ``--av2-only`` rewrites ``av2_digest.json``
+only. Only regenerate when a change of the outputs is intended, and say so in the commit.
 """
 
 from __future__ import annotations
@@ -61,7 +61,16 @@ def write_inputs() -> None:
         INPUTS_TAR.write_bytes(buf.getvalue())
 
 
+def write_av2_digest() -> None:
+    av2 = build_av2_scene(SHARED)
+    digest = {k: array_digest(v) for k, v in scene_arrays(av2).items()}
+    (GOLDEN / "av2_digest.json").write_text(json.dumps(digest, indent=1, sort_keys=True) + "\n")
+
+
 def main() -> None:
+    if "--av2-only" in sys.argv:
+        write_av2_digest()
+        return
     if "--inputs" in sys.argv:
         write_inputs()
     with tempfile.TemporaryDirectory() as tmp:
@@ -77,9 +86,7 @@ def main() -> None:
     }
     np.savez_compressed(GOLDEN / "model.npz", **model)
     if SHARED.is_dir():
-        av2 = build_av2_scene(SHARED)
-        digest = {k: array_digest(v) for k, v in scene_arrays(av2).items()}
-        (GOLDEN / "av2_digest.json").write_text(json.dumps(digest, indent=1, sort_keys=True) + "\n")
+        write_av2_digest()
     print(f"{len(scenes)} scenes, {len(samples)} samples, {len(MODEL_CONFIGS)} model configs")
 
 
