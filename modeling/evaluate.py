@@ -1,7 +1,10 @@
 """Evaluation, prediction and the constant-velocity baseline over a cache split.
 
-Metrics are argoverse-api's (``modeling.metrics``), computed in float64 on city-frame trajectories:
-predictions are mapped back with each scene's stored transform, the ground truth likewise.
+Metrics are computed in float64 on city-frame trajectories (predictions are mapped back with each
+scene's stored transform, the ground truth likewise), by the rules of the cache's dataset: for
+Argoverse 1 caches argoverse-api's (``modeling.metrics``: K = the model's modes, p- and brier-
+metrics), for Argoverse 2 caches the AV2 leaderboard's (``modeling.metrics_av2``: K = 1 and 6,
+miss at 2 m, brier-minFDE), at the cache's horizon.
 """
 
 from __future__ import annotations
@@ -18,11 +21,35 @@ from ftgn.errors import ConfigError
 from ftgn.modeling.baselines import constant_velocity_batch
 from ftgn.modeling.collate import Batch, collate
 from ftgn.modeling.data import ShardStream, StreamLoader, make_loader
-from ftgn.modeling.metrics import MetricAccumulator, batch_metrics
+from ftgn.modeling.metrics import METRIC_KEYS, MetricAccumulator, batch_metrics
+from ftgn.modeling.metrics_av2 import AV2_KEYS, av2_batch_metrics
 from ftgn.modeling.model import FTGN, ModelConfig
 from ftgn.modeling.steps import scene_steps
 from ftgn.pipeline.cache.reader import CacheSplit
 from ftgn.pipeline.records import scene_to_city
+
+METRIC_SETS: tuple[str, ...] = ("av1", "av2")
+"""The metric rules: argoverse-api's (``av1``) or the AV2 leaderboard's (``av2``)."""
+
+
+def metric_set_of(cache: CacheSplit) -> str:
+    """The metric rules of a cache: those of the dataset it was built from."""
+    return "av2" if cache.manifest.get("format") == "av2" else "av1"
+
+
+def metric_keys(metric_set: str) -> tuple[str, ...]:
+    return AV2_KEYS if metric_set == "av2" else METRIC_KEYS
+
+
+def scene_metrics(
+    metric_set: str, traj: np.ndarray, gt: np.ndarray, probs: np.ndarray | None, *,
+    max_guesses: int, horizon: int,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """Per-scene metrics of one batch under ``metric_set`` (``max_guesses`` is AV1's K; AV2
+    scores K = 1 and 6)."""
+    if metric_set == "av2":
+        return av2_batch_metrics(traj, gt, probs, horizon=horizon)
+    return batch_metrics(traj, gt, probs, max_guesses=max_guesses, horizon=horizon)
 
 
 @dataclass(frozen=True)
@@ -114,11 +141,12 @@ def predict(
 def evaluate(
     model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
     max_scenes: int | None = None, device: str = "cpu",
-    on_batch: Callable[[int], None] | None = None,
+    on_batch: Callable[[int], None] | None = None, metric_set: str | None = None,
 ) -> dict[str, float]:  # fmt: skip
-    """minADE/minFDE/MR/brier-minFDE (K = the model's modes) over a split with a future: every
-    scene, or exactly the first ``max_scenes``."""
-    acc = MetricAccumulator()
+    """minADE/minFDE/MR/brier-minFDE over a split with a future (every scene, or exactly the
+    first ``max_scenes``) by the rules of ``metric_set`` (default: the cache's dataset's)."""
+    rules = metric_set or metric_set_of(cache)
+    acc = MetricAccumulator(metric_keys(rules))
     cfg = model.config
     for p in predict(model, cache, batch_size=batch_size, num_workers=num_workers,
                      max_scenes=max_scenes, device=device):  # fmt: skip
@@ -127,7 +155,7 @@ def evaluate(
                 f"split {cache.split!r} has no ground truth to evaluate against", field="split"
             )
         acc.update(
-            batch_metrics(p.trajectories, p.ground_truth, p.probabilities,
+            scene_metrics(rules, p.trajectories, p.ground_truth, p.probabilities,
                           max_guesses=cfg.num_modes, horizon=cfg.future_steps)
         )  # fmt: skip
         if on_batch:
@@ -136,13 +164,14 @@ def evaluate(
 
 
 def constant_velocity_metrics(
-    cache: CacheSplit, *, max_scenes: int | None = None
+    cache: CacheSplit, *, max_scenes: int | None = None, metric_set: str | None = None
 ) -> dict[str, float]:
     """The constant-velocity baseline (K = 1) on the same scenes as :func:`evaluate` (exactly the
     first ``max_scenes``), in the city frame, at the split's own horizon and frame rate
     (:func:`~ftgn.modeling.steps.scene_steps`)."""
     steps = scene_steps(cache)
-    acc = MetricAccumulator()
+    rules = metric_set or metric_set_of(cache)
+    acc = MetricAccumulator(metric_keys(rules))
     n = scene_count(cache, max_scenes)
     for lo in range(0, n, 256):
         scenes = [cache.scene(i) for i in range(lo, min(lo + 256, n))]
@@ -151,6 +180,6 @@ def constant_velocity_metrics(
         pred = constant_velocity_batch(obs, steps.future_steps, steps.dt_s, obs_time_s=times)
         city_pred = np.stack([s.to_city(p) for s, p in zip(scenes, pred, strict=True)])
         city_gt = np.stack([s.to_city(s.future_xy) for s in scenes])
-        acc.update(batch_metrics(city_pred[:, None], city_gt, None, max_guesses=1,
+        acc.update(scene_metrics(rules, city_pred[:, None], city_gt, None, max_guesses=1,
                                  horizon=steps.future_steps))  # fmt: skip
     return acc.compute()

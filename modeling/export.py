@@ -54,8 +54,8 @@ def _seq_id(key: int | str) -> int:
     except (TypeError, ValueError):
         raise SequenceIdError(
             f"sequence id {key!r} is not an integer: the Argoverse 1 forecasting h5 stores "
-            "integer sequence ids (an Argoverse 2 scenario id is a UUID; there is no Argoverse 2 "
-            "submission writer yet)"
+            "integer sequence ids (an Argoverse 2 scenario id is a UUID: write the Argoverse 2 "
+            "challenge parquet instead, ftgn predict --format av2 --out FILE.parquet)"
         ) from None
     if isinstance(key, float) or not (0 <= sid < _MAX_EXACT_ID):
         raise ValueError(f"sequence id {key!r} is not an integer in [0, 2**53)")

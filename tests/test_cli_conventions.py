@@ -437,11 +437,11 @@ def test_a_bad_checkpoint_is_refused_in_ftgns_own_words(ckpt: Path, tmp_path: Pa
         assert r.exit_code == 1 and stderr_lines(r) == [f"error: {message}"]
 
 
-def test_predict_refuses_an_av2_cache_by_name(
+def test_predict_refuses_an_h5_for_an_av2_cache_by_name(
     ckpt: Path, shared_data: Path, tmp_path: Path
 ) -> None:
-    """The Argoverse 1 h5 holds integer sequence ids; an AV2 cache (UUID scenario ids) is refused
-    in one line naming the format, before any model runs (an AV2 writer comes later)."""
+    """An AV2 cache's submission is the AV2 challenge parquet: ``--out *.h5`` is refused in one
+    line naming the format, before any model runs; the h5 writer refuses UUID ids alike."""
     from av2_sample import SCENARIO_ID, copy_scenario, sample_dir
 
     copy_scenario(sample_dir(shared_data), tmp_path / "raw" / "val")
@@ -451,7 +451,7 @@ def test_predict_refuses_an_av2_cache_by_name(
                         "val", "--out", tmp_path / "p.h5"])  # fmt: skip
     assert r.exit_code == 2, r.output
     (line,) = stderr_lines(r)
-    assert "Argoverse 2" in line and "format 'av2'" in line and "integer sequence ids" in line
+    assert "Argoverse 2 challenge parquet" in line and "must end in .parquet" in line, line
     assert not (tmp_path / "p.h5").exists()
     # The writer itself refuses such an id alike, as an FtgnError that is still a ValueError.
     with pytest.raises(SequenceIdError, match="Argoverse 1 forecasting h5 stores integer"):

@@ -229,7 +229,10 @@ CASES = [
     case(F, "eval", *CK, "--cache", "{cache}", "--max-scenes", "-1", code=USAGE, id="eval negative max scenes"),
     case(F, "eval", *CK, "--cache", "{cache}", "--batch-size", "0", code=USAGE, id="eval zero batch size"),
     # ftgn predict
-    case(F, "predict", *CK, "--cache", "{av2}", "--out", "{tmp}/p.h5", code=USAGE, id="predict an AV2 cache"),
+    case(F, "predict", *CK, "--cache", "{av2}", "--out", "{tmp}/p.h5", code=USAGE, id="predict an AV2 cache to h5"),
+    case(F, "predict", *CK, "--cache", "{cache}", "--out", "{tmp}/p.parquet", code=USAGE, id="predict an AV1 cache to parquet"),
+    case(F, "predict", *CK, "--cache", "{cache}", "--out", "{tmp}/p.h5", "--format", "av3", code=USAGE, id="predict unknown format"),
+    case(F, "predict", *CK, "--cache", "{cache}", "--out", "{tmp}/p.parquet", "--format", "av2", code=USAGE, id="predict av2 with 30-step model"),
     case(F, "predict", *CK, "--cache", "{cache}", "--out", "{tmp}/p.csv", code=USAGE, id="predict not an h5"),
     case(F, "predict", *CK, "--cache", "{missing}", "--out", "{tmp}/p.h5", code=USAGE, id="predict missing cache"),
     case(F, "predict", *CK, "--cache", "{cache}", "--out", "{tmp}/p.h5", "--split", "nope", code=USAGE, id="predict unknown split"),

@@ -9,8 +9,8 @@ from typing import Annotated
 import typer
 
 from ftgn.cli.common import cli_errors, console
-from ftgn.cli.ftgn.shared import AllowOtherVersion, metrics_table, open_trained
-from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
+from ftgn.cli.ftgn.shared import SHOWN, SHOWN_AV2, AllowOtherVersion, metrics_table, open_trained
+from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate, metric_set_of
 
 
 @cli_errors
@@ -31,8 +31,9 @@ def eval_command(
     ] = False,
     allow_other_version: AllowOtherVersion = False,
 ) -> None:
-    """Score a checkpoint with minADE/minFDE/MR/brier-minFDE (K = 6, 2 m)."""
+    """Score a checkpoint with minADE/minFDE/MR/brier-minFDE (K = 6, 2 m; AV2 caches: AV2's rules, K = 1 too)."""
     run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
+    av2 = metric_set_of(run.data) == "av2"
     rows = {"FTGN": evaluate(run.model, run.data, batch_size=batch_size, max_scenes=max_scenes)}
     if baseline:
         rows["constant velocity (K=1)"] = constant_velocity_metrics(run.data, max_scenes=max_scenes)
@@ -40,4 +41,6 @@ def eval_command(
         typer.echo(json.dumps(rows, indent=1))
     else:
         scenes = min(len(run.data), max_scenes or len(run.data))
-        console.print(metrics_table(f"{split}: {scenes} scenes", rows))
+        rules = " (Argoverse 2 rules: 6 s, K = 6 and 1, miss > 2 m)" if av2 else ""
+        title = f"{split}: {scenes} scenes{rules}"
+        console.print(metrics_table(title, rows, SHOWN_AV2 if av2 else SHOWN))

@@ -1,4 +1,9 @@
-"""``ftgn predict``: K city-frame trajectories per sequence in the competition's h5 layout."""
+"""``ftgn predict``: K city-frame trajectories per scene in the benchmark's submission file.
+
+The file follows the dataset: the Argoverse 1 forecasting-competition h5 (``--out *.h5``) for AV1
+caches, the Argoverse 2 single-agent challenge parquet (``--out *.parquet``) for AV2 caches, with
+the scenario id and focal track id each scene keeps in the shard. ``--format`` overrides.
+"""
 
 from __future__ import annotations
 
@@ -14,24 +19,34 @@ from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
 from ftgn.errors import ConfigError
 from ftgn.modeling.evaluate import predict
 from ftgn.modeling.export import write_forecasting_h5
+from ftgn.modeling.export_av2 import FUTURE_STEPS as AV2_STEPS
+from ftgn.modeling.export_av2 import write_av2_submission
 from ftgn.pipeline.cache.reader import open_manifest
 
-H5_FORMATS = ("av1",)
-"""Cache formats whose scene ids the Argoverse 1 h5 can hold (integer sequence ids)."""
+SUBMISSION_SUFFIX = {"av1": ".h5", "av2": ".parquet"}
+"""Submission format → the suffix its file must have."""
+FORMATS = ("auto", *SUBMISSION_SUFFIX)
 
 
-def check_h5_format(cache: str) -> None:
-    """The h5 stores integer sequence ids: an Argoverse 2 cache (UUID scenario ids) is refused,
-    by name, before any model runs."""
-    version, manifest = open_manifest(cache_to_read(cache))
-    fmt = str(manifest.get("format", "av1"))
-    if fmt not in H5_FORMATS:
+def submission_format(cache: str, wanted: str) -> str:
+    """``wanted``, or for ``auto`` the format of the cache (read before any model runs)."""
+    if wanted not in FORMATS:
+        raise ConfigError(f"--format {wanted!r}; expected one of {list(FORMATS)}", field="format")
+    if wanted != "auto":
+        return wanted
+    _, manifest = open_manifest(cache_to_read(cache))
+    return "av2" if manifest.get("format") == "av2" else "av1"
+
+
+def check_out(out: Path, fmt: str) -> None:
+    suffix = SUBMISSION_SUFFIX[fmt]
+    if out.suffix != suffix:
+        what = "Argoverse 2 challenge parquet" if fmt == "av2" else "Argoverse 1 forecasting h5"
         raise ConfigError(
-            f"this cache is Argoverse 2 (format {fmt!r}, UUID scenario ids); predict writes the "
-            "Argoverse 1 forecasting h5, which needs integer sequence ids: there is no Argoverse "
-            "2 submission writer yet",
-            path=version.where(),
+            f"the {fmt} submission is the {what}: --out must end in {suffix}", path=out
         )
+    if out.is_dir():
+        raise ConfigError(f"is a folder; expected the {suffix} file to write", path=out)
 
 
 @cli_errors
@@ -40,8 +55,15 @@ def predict_command(
     cache: Annotated[
         str, typer.Option(metavar="ROOT", help="Cache root or version folder: a path or a URL.")
     ],
-    out: Annotated[Path, typer.Option(help="Output .h5 file.")],
+    out: Annotated[Path, typer.Option(help="Output file: .h5 (AV1) or .parquet (AV2).")],
     split: Annotated[str, typer.Option(help="Split to predict (test included).")] = "test",
+    format: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="Submission format: av1 (forecasting h5), av2 (challenge parquet), or auto: the cache's dataset.",
+        ),
+    ] = "auto",
     batch_size: Annotated[int, typer.Option(min=1, help="Scenes per batch.")] = 64,
     max_scenes: Annotated[
         int | None,
@@ -49,13 +71,17 @@ def predict_command(
     ] = None,
     allow_other_version: AllowOtherVersion = False,
 ) -> None:
-    """Write the Argoverse 1 forecasting-competition h5 file for a split."""
-    if out.suffix != ".h5":
-        raise ConfigError("output must end in .h5", path=out)
-    if out.is_dir():
-        raise ConfigError("is a folder; expected the .h5 file to write", path=out)
-    check_h5_format(cache)
+    """Write the benchmark submission file for a split (AV1 h5 or AV2 parquet)."""
+    fmt = submission_format(cache, format)
+    check_out(out, fmt)
     run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
+    steps = run.model.config.future_steps
+    if fmt == "av2" and steps != AV2_STEPS:
+        raise ConfigError(
+            f"the model predicts {steps} future steps; the Argoverse 2 challenge scores "
+            f"{AV2_STEPS}",
+            path=checkpoint,
+        )
     trajectories: dict[int | str, npt.NDArray[np.float64]] = {}
     probabilities: dict[int | str, npt.NDArray[np.float64]] = {}
     for p in predict(run.model, run.data, batch_size=batch_size, max_scenes=max_scenes):
@@ -64,7 +90,19 @@ def predict_command(
                 break
             trajectories[sid] = p.trajectories[i]
             probabilities[sid] = p.probabilities[i]
-    path = write_forecasting_h5(out.parent, trajectories, probabilities, filename=out.stem)
+    if fmt == "av2":
+        # Predictions come in cache order: scene i's focal track is its first agent's track.
+        focal = {
+            str(sid): run.data.scene(i).agent_track_id[0] for i, sid in enumerate(trajectories)
+        }
+        path = write_av2_submission(
+            out,
+            {str(k): v for k, v in trajectories.items()},
+            {str(k): v for k, v in probabilities.items()},
+            focal,
+        )
+    else:
+        path = write_forecasting_h5(out.parent, trajectories, probabilities, filename=out.stem)
     console.print(
-        f"[green]wrote[/] {len(trajectories)} sequences × {run.model.config.num_modes} trajectories to {path}"
+        f"[green]wrote[/] {len(trajectories)} scenes × {run.model.config.num_modes} trajectories to {path} ({fmt})"
     )

@@ -31,6 +31,8 @@ from ftgn.pipeline.cache.reader import CacheSplit, open_manifest
 
 SHOWN = ("minADE", "minFDE", "MR", "brier-minFDE")
 """The metrics every table shows (K = 6, 2 m), in this order."""
+SHOWN_AV2 = (*SHOWN, "minADE1", "minFDE1", "MR1")
+"""An Argoverse 2 table adds the leaderboard's K = 1 metrics."""
 
 AllowOtherVersion = Annotated[
     bool,
@@ -46,14 +48,17 @@ def metric_cells(metrics: Mapping[str, float], keys: tuple[str, ...] = SHOWN) ->
     return [f"{metrics[k]:.3f}" if k in metrics else "—" for k in keys]
 
 
-def metrics_table(title: str, rows: Mapping[str, Mapping[str, float]]) -> Table:
-    """One row of :data:`SHOWN` metrics per model."""
+def metrics_table(
+    title: str, rows: Mapping[str, Mapping[str, float]], keys: tuple[str, ...] = SHOWN
+) -> Table:
+    """One row of ``keys`` metrics per model (K = 6 unless the key ends in 1)."""
     table = Table(title=title)
     table.add_column("model")
-    for k in SHOWN:
-        table.add_column(f"{k}₆" if k != "MR" else "MR₆", justify="right")
+    for k in keys:
+        label = f"{k[:-1]}₁" if k.endswith("1") else f"{k}₆"
+        table.add_column(label, justify="right")
     for name, m in rows.items():
-        table.add_row(name, *metric_cells(m))
+        table.add_row(name, *metric_cells(m, keys))
     return table
 
 

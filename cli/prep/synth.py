@@ -1,7 +1,8 @@
-"""``ftgn-prep synth``: realistic demo data in the exact Argoverse 1 release layout."""
+"""``ftgn-prep synth``: realistic demo data in the exact Argoverse 1 (or 2) release layout."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -9,6 +10,7 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
 from ftgn.cli.common import PlainLog, cli_errors, console, interactive
+from ftgn.errors import ConfigError
 
 
 def counts(values: dict[str, int]) -> str:
@@ -20,7 +22,7 @@ def synth(
     raw: Annotated[
         Path,
         typer.Argument(
-            help="Folder to write the release into (map_files/, train/, val/, test_obs/): new or empty, or holding this same synth (then nothing is written).",
+            help="Folder to write the release into (AV1: map_files/, train/, val/, test_obs/; AV2: train/, val/, test/): new or empty, or holding this same synth (then nothing is written).",
         ),
     ],
     scenes: Annotated[int, typer.Option(min=1, help="Number of sequences over all splits.")] = 1000,
@@ -30,11 +32,20 @@ def synth(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace the dataset RAW holds.")
     ] = False,
+    format: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="av1: forecasting CSVs + city vector maps; av2: scenario parquets + local map JSONs.",
+        ),
+    ] = "av1",
 ) -> None:
-    """Write synthetic Argoverse 1 forecasting CSVs and vector maps."""
+    """Write synthetic Argoverse 1 forecasting CSVs and vector maps (or Argoverse 2 scenarios)."""
     from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
 
-    config = SynthConfig(scenes=scenes, seed=seed)
+    if format not in ("av1", "av2"):
+        raise ConfigError(f"--format {format!r}; expected one of ['av1', 'av2']", field="format")
+
     log = None if interactive(console) else PlainLog(console, scenes, unit="scenes")
     done = 0
 
@@ -50,6 +61,10 @@ def synth(
         TimeRemainingColumn(), console=console, transient=True, disable=log is not None,
     ) as bar:  # fmt: skip
         task = bar.add_task("synth", total=scenes)
+        if format == "av2":
+            av2_summary(raw, scenes, seed, advance, overwrite)
+            return
+        config = SynthConfig(scenes=scenes, seed=seed)
         summary = write_dataset(raw, config, progress=advance, overwrite=overwrite)
     if summary.unchanged:
         console.print(
@@ -67,5 +82,28 @@ def synth(
         ("cities", counts(summary.scenes_per_city)),
         ("maps", f"{lanes} in {raw / 'map_files'}"),
         ("rows", f"{summary.rows:,} CSV rows"),
+    ):
+        console.print(f"  {label:<7}{text}", highlight=False, soft_wrap=True)
+
+
+def av2_summary(
+    raw: Path, scenes: int, seed: int, advance: Callable[[int], None], overwrite: bool
+) -> None:
+    """Write (or find) an Argoverse 2 synth and print what it holds."""
+    from ftgn.pipeline.av2.synth import Av2SynthConfig, write_av2_dataset
+
+    summary = write_av2_dataset(
+        raw, Av2SynthConfig(scenes=scenes, seed=seed), progress=advance, overwrite=overwrite
+    )
+    verb = "unchanged" if summary.unchanged else "wrote"
+    console.print(
+        f"[green]{verb}[/] {scenes:,} Argoverse 2 scenarios in {raw} (seed {seed})",
+        highlight=False,
+    )
+    for label, text in (
+        ("splits", counts(summary.scenes_per_split)),
+        ("cities", counts(summary.scenes_per_city)),
+        ("maps", f"{summary.lanes:,} lane segments in {scenes:,} local maps"),
+        ("rows", f"{summary.rows:,} parquet rows"),
     ):
         console.print(f"  {label:<7}{text}", highlight=False, soft_wrap=True)
