@@ -1,7 +1,10 @@
 """Evaluation, prediction and the constant-velocity baseline over a cache split.
 
-Metrics are argoverse-api's (``modeling.metrics``), computed in float64 on city-frame trajectories:
-predictions are mapped back with each scene's stored transform, the ground truth likewise.
+Metrics are computed in float64 on city-frame trajectories (predictions are mapped back with each
+scene's stored transform, the ground truth likewise), by the rules of the cache's dataset: for
+Argoverse 1 caches argoverse-api's (``modeling.metrics``: K = the model's modes, p- and brier-
+metrics), for Argoverse 2 caches the AV2 leaderboard's (``modeling.metrics_av2``: K = 1 and 6,
+miss at 2 m, brier-minFDE), at the cache's horizon.
 """
 
 from __future__ import annotations
@@ -18,11 +21,35 @@ from ftgn.errors import ConfigError
 from ftgn.modeling.baselines import constant_velocity_batch
 from ftgn.modeling.collate import Batch, collate
 from ftgn.modeling.data import ShardStream, StreamLoader, make_loader
-from ftgn.modeling.metrics import F64, MetricAccumulator, batch_metrics
+from ftgn.modeling.metrics import F64, METRIC_KEYS, MetricAccumulator, batch_metrics
+from ftgn.modeling.metrics_av2 import AV2_KEYS, av2_batch_metrics
 from ftgn.modeling.model import FTGN, ModelConfig
 from ftgn.modeling.steps import SceneSteps, scene_steps
 from ftgn.pipeline.cache.reader import CacheSplit
 from ftgn.pipeline.records import SceneRecord, scene_to_city
+
+METRIC_SETS: tuple[str, ...] = ("av1", "av2")
+"""The metric rules: argoverse-api's (``av1``) or the AV2 leaderboard's (``av2``)."""
+
+
+def metric_set_of(cache: CacheSplit) -> str:
+    """The metric rules of a cache: those of the dataset it was built from."""
+    return "av2" if cache.manifest.get("format") == "av2" else "av1"
+
+
+def metric_keys(metric_set: str) -> tuple[str, ...]:
+    return AV2_KEYS if metric_set == "av2" else METRIC_KEYS
+
+
+def scene_metrics(
+    metric_set: str, traj: np.ndarray, gt: np.ndarray, probs: np.ndarray | None, *,
+    max_guesses: int, horizon: int,
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """Per-scene metrics of one batch under ``metric_set`` (``max_guesses`` is AV1's K; AV2
+    scores K = 1 and 6)."""
+    if metric_set == "av2":
+        return av2_batch_metrics(traj, gt, probs, horizon=horizon)
+    return batch_metrics(traj, gt, probs, max_guesses=max_guesses, horizon=horizon)
 
 
 @dataclass(frozen=True)
@@ -113,60 +140,65 @@ def predict(
 
 def scored_batches(
     model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
-    max_scenes: int | None = None, device: str = "cpu",
+    max_scenes: int | None = None, device: str = "cpu", metric_set: str | None = None,
 ) -> Iterator[tuple[Predictions, dict[str, np.ndarray]]]:  # fmt: skip
-    """Each batch of :func:`predict` with its per-scene metrics (:func:`batch_metrics`, K = the
-    model's modes): the one pass that :func:`evaluate` averages and a report slices."""
-    cfg = model.config
+    """Each batch of :func:`predict` with its per-scene metrics (:func:`scene_metrics` by the rules
+    of ``metric_set``, default the cache's; K = the model's modes): the one pass that
+    :func:`evaluate` averages and a report slices."""
+    cfg, rules = model.config, metric_set or metric_set_of(cache)
     for p in predict(model, cache, batch_size=batch_size, num_workers=num_workers,
                      max_scenes=max_scenes, device=device):  # fmt: skip
         if p.ground_truth is None:
             raise ConfigError(
                 f"split {cache.split!r} has no ground truth to evaluate against", field="split"
             )
-        yield p, batch_metrics(p.trajectories, p.ground_truth, p.probabilities,
+        yield p, scene_metrics(rules, p.trajectories, p.ground_truth, p.probabilities,
                                max_guesses=cfg.num_modes, horizon=cfg.future_steps)  # fmt: skip
 
 
 def evaluate(
     model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
     max_scenes: int | None = None, device: str = "cpu",
-    on_batch: Callable[[int], None] | None = None,
+    on_batch: Callable[[int], None] | None = None, metric_set: str | None = None,
 ) -> dict[str, float]:  # fmt: skip
-    """minADE/minFDE/MR/brier-minFDE (K = the model's modes) over a split with a future: every
-    scene, or exactly the first ``max_scenes``."""
-    acc = MetricAccumulator()
+    """minADE/minFDE/MR/brier-minFDE over a split with a future (every scene, or exactly the
+    first ``max_scenes``) by the rules of ``metric_set`` (default: the cache's dataset's)."""
+    rules = metric_set or metric_set_of(cache)
+    acc = MetricAccumulator(metric_keys(rules))
     for p, metrics in scored_batches(model, cache, batch_size=batch_size,
                                      num_workers=num_workers, max_scenes=max_scenes,
-                                     device=device):  # fmt: skip
+                                     device=device, metric_set=rules):  # fmt: skip
         acc.update(metrics)
         if on_batch:
             on_batch(len(p.scene_ids))
     return acc.compute()
 
 
-def constant_velocity_scenes(scenes: Sequence[SceneRecord], steps: SceneSteps) -> dict[str, F64]:
+def constant_velocity_scenes(
+    scenes: Sequence[SceneRecord], steps: SceneSteps, metric_set: str = "av1"
+) -> dict[str, F64]:
     """Per-scene metrics of the constant-velocity baseline (K = 1) on ``scenes``, in the city
-    frame, at the split's own horizon and frame rate."""
+    frame, at the split's own horizon and frame rate, by the rules of ``metric_set``."""
     obs = np.stack([s.agent_points(0).astype(np.float64) for s in scenes])
     times = np.stack([s.obs_time_s.astype(np.float64) for s in scenes])
     pred = constant_velocity_batch(obs, steps.future_steps, steps.dt_s, obs_time_s=times)
     city_pred = np.stack([s.to_city(p) for s, p in zip(scenes, pred, strict=True)])
     city_gt = np.stack([s.to_city(s.future_xy) for s in scenes])
-    return batch_metrics(city_pred[:, None], city_gt, None, max_guesses=1,
+    return scene_metrics(metric_set, city_pred[:, None], city_gt, None, max_guesses=1,
                          horizon=steps.future_steps)  # fmt: skip
 
 
 def constant_velocity_metrics(
-    cache: CacheSplit, *, max_scenes: int | None = None
+    cache: CacheSplit, *, max_scenes: int | None = None, metric_set: str | None = None
 ) -> dict[str, float]:
     """The constant-velocity baseline (K = 1) on the same scenes as :func:`evaluate` (exactly the
     first ``max_scenes``), in the city frame, at the split's own horizon and frame rate
     (:func:`~ftgn.modeling.steps.scene_steps`)."""
     steps = scene_steps(cache)
-    acc = MetricAccumulator()
+    rules = metric_set or metric_set_of(cache)
+    acc = MetricAccumulator(metric_keys(rules))
     n = scene_count(cache, max_scenes)
     for lo in range(0, n, 256):
         scenes = [cache.scene(i) for i in range(lo, min(lo + 256, n))]
-        acc.update(constant_velocity_scenes(scenes, steps))
+        acc.update(constant_velocity_scenes(scenes, steps, rules))
     return acc.compute()

@@ -10,8 +10,15 @@ from typing import Annotated
 import typer
 
 from ftgn.cli.common import cli_errors, console
-from ftgn.cli.ftgn.shared import AllowOtherVersion, Trained, metrics_table, open_trained
-from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
+from ftgn.cli.ftgn.shared import (
+    SHOWN,
+    SHOWN_AV2,
+    AllowOtherVersion,
+    Trained,
+    metrics_table,
+    open_trained,
+)
+from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate, metric_set_of
 from ftgn.modeling.report.build import BASELINE, report_data
 from ftgn.modeling.report.collect import scene_set, score_model
 from ftgn.modeling.report.write import check_report_dir, write_report
@@ -83,10 +90,11 @@ def eval_command(
     ] = 24,
     allow_other_version: AllowOtherVersion = False,
 ) -> None:
-    """Score a checkpoint with minADE/minFDE/MR/brier-minFDE (K = 6, 2 m)."""
+    """Score a checkpoint with minADE/minFDE/MR/brier-minFDE (K = 6, 2 m; AV2 caches: AV2's rules, K = 1 too)."""
     if report_dir is not None:
         check_report_dir(report_dir)
     run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
+    av2 = metric_set_of(run.data) == "av2"
     name_a, name_b = model_names(checkpoint, compare)
     runs = [(name_a, checkpoint, run)]
     if compare is not None:
@@ -108,4 +116,6 @@ def eval_command(
         typer.echo(json.dumps(rows, indent=1))
     else:
         scenes = min(len(run.data), max_scenes or len(run.data))
-        console.print(metrics_table(f"{split}: {scenes} scenes", rows))
+        rules = " (Argoverse 2 rules: 6 s, K = 6 and 1, miss > 2 m)" if av2 else ""
+        title = f"{split}: {scenes} scenes{rules}"
+        console.print(metrics_table(title, rows, SHOWN_AV2 if av2 else SHOWN))

@@ -22,6 +22,10 @@ from ftgn.pipeline.records import city_to_scene
 
 CHUNK = 256
 """Scenes read at a time for the facts and the baseline."""
+REPORT_RULES = "av1"
+"""The report's metric rules: argoverse-api's (K = 6, miss > 2 m) for every cache. On an AV2
+cache ``ftgn eval`` scores by AV2's rules, so there its table and the report's overall row differ.
+"""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -61,7 +65,7 @@ def scene_set(cache: CacheSplit, max_scenes: int | None = None) -> SceneSet:
         records = [cache.scene(i) for i in range(lo, min(lo + CHUNK, n))]
         ids += [r.scene_id for r in records]
         facts.append(scene_facts(records, steps.dt_s))
-        base.append(constant_velocity_scenes(records, steps))
+        base.append(constant_velocity_scenes(records, steps, REPORT_RULES))
     if not ids:
         raise ValueError("no scenes to report on")
     return SceneSet(scene_ids=ids, facts=Facts.concat(facts), baseline=_cat(base))
@@ -77,7 +81,9 @@ def score_model(
     pm: list[npt.NDArray[np.int8]] = []
     kept: dict[int, tuple[float, F64, F64]] = {}
     start = 0
-    for p, metrics in scored_batches(model, cache, batch_size=batch_size, max_scenes=max_scenes):
+    for p, metrics in scored_batches(
+        model, cache, batch_size=batch_size, max_scenes=max_scenes, metric_set=REPORT_RULES
+    ):
         b = len(p.scene_ids)
         records = [cache.scene(i) for i in range(start, start + b)]
         scene_pred = np.stack([
