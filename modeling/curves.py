@@ -27,7 +27,8 @@ def running_mean(values: np.ndarray, window: int) -> np.ndarray:
     sums = np.cumsum(np.concatenate([[0.0], values]))
     idx = np.arange(1, values.shape[0] + 1)
     lo = np.maximum(idx - window, 0)
-    return (sums[idx] - sums[lo]) / (idx - lo)
+    means: np.ndarray = (sums[idx] - sums[lo]) / (idx - lo)
+    return means
 
 
 def curves_figure(records: list[dict[str, Any]], title: str) -> Figure:
