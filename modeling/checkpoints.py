@@ -3,7 +3,8 @@
 A checkpoint (written by :mod:`.train`) is a dict of tensors and plain data: ``format``,
 ``ftgn_version``, ``model_config`` and ``train_config`` (as dicts), ``epoch``, ``step``,
 ``data_state`` (the loader's position), ``dataset_version`` (the cache's version id), ``history``
-(validation metrics), ``model`` and ``optimizer`` (state dicts).
+(validation metrics), ``model`` and ``optimizer`` (state dicts), ``params_hash`` and
+``data_order_hash`` (:mod:`.hashes`: what ``ftgn repro`` checks a replay against).
 
 Dataset versions: a checkpoint is used with a cache of the version it was trained on. Every
 command that pairs the two (train's resume, eval, predict, render) asks

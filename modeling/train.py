@@ -6,9 +6,11 @@ loader; :func:`restore` of the checkpoint's state; then per epoch :func:`train_s
 :func:`train_step` (a :func:`log` line every ``log_every`` steps, :func:`should_stop` after each),
 then :func:`validate` when due and :func:`save` of ``last.pt``.
 
-A checkpoint records both configs, the epoch, the step, the loader's position and the dataset
-version (:mod:`.checkpoints`, whose helpers this module re-exports); resuming from it continues the
-same run. A cache of another version is refused unless ``allow_other_version`` is set; then the
+A checkpoint records both configs, the epoch, the step, the loader's position, the dataset
+version and the parameter and data-order hashes (:mod:`.checkpoints`, whose helpers this module
+re-exports); resuming from it continues the same run, bit for bit. Each step and validation is
+logged as it happens (:mod:`.runlog`: ``metrics.jsonl``, ``hashes.jsonl``, TensorBoard).
+A cache of another version is refused unless ``allow_other_version`` is set; then the
 run goes on at the next epoch boundary, since the saved position is one of the other version.
 """
 
@@ -217,10 +219,16 @@ def write_run_config(
     run.run_dir.mkdir(parents=True, exist_ok=True)
     if run.dist.is_main:
         config = {"model": to_dict(run.model_config), "train": to_dict(run.tc),
-                  "dataset_version": run.cache.version_id, "cache": str(cache_root),
+                  "dataset_version": run.cache.version_id, "cache": _location(cache_root),
                   "split": split, "val_split": val_split, "world_size": run.dist.world_size,
                   "threads_used": torch.get_num_threads()}  # fmt: skip
         (run.run_dir / "config.json").write_text(json.dumps(config, indent=1))
+
+
+def _location(cache_root: str | Path) -> str:
+    """A local cache as an absolute path (so ``ftgn repro`` finds it from anywhere), a URL as is."""
+    text = str(cache_root)
+    return text if "://" in text else str(Path(text).resolve())
 
 
 def planned_steps(run: Run) -> int:
