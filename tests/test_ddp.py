@@ -25,6 +25,7 @@ import torch
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model
+from ftgn.modeling.runlog import tensorboard_available
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import open_cache
@@ -158,7 +159,16 @@ def test_parameters_equal_one_process_on_the_same_global_batches(ddp_run, cache_
 def test_rank0_alone_writes_checkpoints_and_logs(ddp_run) -> None:  # type: ignore[no-untyped-def]
     run, _ = ddp_run
     names = sorted(p.name for p in run.iterdir() if not p.name.startswith(("batches-", "losses-")))
-    assert names == ["config.json", "epoch-000.pt", "history.json", "last.pt"]
+    events = [n for n in names if n.startswith("events.out.tfevents.")]
+    assert len(events) == (1 if tensorboard_available() else 0)  # rank 0's alone
+    assert [n for n in names if n not in events] == [
+        "config.json",
+        "epoch-000.pt",
+        "hashes.jsonl",
+        "history.json",
+        "last.pt",
+        "metrics.jsonl",
+    ]
     state = load_checkpoint(run / "last.pt")["data_state"]
     assert state["world_size"] == WORLD and state["rank"] == 0
 

@@ -69,8 +69,8 @@ def test_resume_continues_the_same_run(cache_root, tmp_path) -> None:
     assert resumed.step == straight.step and resumed.finished
     a = load_checkpoint(tmp_path / "a" / "last.pt")["model"]
     b = load_checkpoint(tmp_path / "b" / "last.pt")["model"]
-    for k in a:
-        assert torch.allclose(a[k], b[k], atol=1e-6), k
+    for k in a:  # bit for bit (issue #19; tests/test_repro.py covers every schedule)
+        assert torch.equal(a[k], b[k]), k
 
 
 def test_refuses_other_dataset_version(cache_root, tmp_path, other_version) -> None:
