@@ -27,7 +27,7 @@ import torch
 from torch import Tensor, nn
 
 import ftgn
-from ftgn.errors import ConfigError
+from ftgn.errors import CheckpointError, ConfigError
 from ftgn.modeling.checkpoints import (
     CHECKPOINT_FORMAT,
     check_dataset_version,
@@ -101,6 +101,9 @@ def train(
     claim_run_dir(run_dir, info, resuming=resume is not None, overwrite=overwrite)
     cache = open_cache(cache_root, split)
     ckpt = load_checkpoint(resume) if resume is not None else None
+    if ckpt is not None and "optimizer" not in ckpt:
+        raise CheckpointError("holds weights only (ftgn import-official): it starts a new run "
+                              "with --init-from, and is not resumed", path=resume)  # fmt: skip
     same_version = ckpt is None or check_dataset_version(
         ckpt, cache, allow_other_version=allow_other_version
     )

@@ -184,3 +184,25 @@ def test_ablate_two_stage(cache: Path, tmp_path: Path) -> None:
         "row 1",
         "row 7",
     }
+
+
+@pytest.mark.slow  # trains a step
+def test_official_weights_start_a_run_but_are_not_resumed(cache: Path, tmp_path: Path) -> None:
+    """An import-official checkpoint (weights only) fine-tunes through --init-from with every
+    module; --resume refuses it in one line."""
+    from ftgn.modeling.official import imported_checkpoint, official_payload
+
+    cfg = ModelConfig(**{**ROW7.__dict__, "hidden": H})
+    src = tmp_path / "epoch3.pt"
+    torch.save({"epoch": 3, "state_dict": official_payload(build_model(cfg).state_dict(),
+                                                           module_prefix=True)}, src)  # fmt: skip
+    imported = tmp_path / "imported.pt"
+    torch.save(imported_checkpoint(src, cfg), imported)
+    every = "vectornet,memory,temporal,context,head"
+    _cli_train(cache, tmp_path / "ft", "--max-steps", "1", "--init-from", str(imported),
+               "--init-modules", every)  # fmt: skip
+    assert load_checkpoint(tmp_path / "ft" / "last.pt")["init_from"]["tensors"] == 164
+    result = CliRunner().invoke(app, ["train", "--cache", str(cache), "--out", str(tmp_path / "r"),
+                                      "--workers", "0", "--resume", str(imported)])  # fmt: skip
+    assert result.exit_code == 1 and "not resumed" in result.output, result.output
+    assert "Traceback" not in result.output
