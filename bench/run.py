@@ -1,6 +1,6 @@
 """``make bench``: speed, size and memory of ftgn on generated demo data; prints tables.
 
-Usage: ``python -m bench.run [--scenes N] [--only pipeline,loader,model,scale,views]``. Data and scratch
+Usage: ``python -m bench.run [--scenes N] [--only pipeline,loader,model,scale,views,av2]``. Data and scratch
 caches live in ``.bench/`` (reused between runs). Numbers are for this machine; nothing here is
 asserted: targets are printed beside the measurements.
 """
@@ -38,6 +38,9 @@ def main() -> None:
         "--only", default="pipeline,loader,model,scale,views", help="sections to run"
     )
     parser.add_argument("--work", type=Path, default=Path(".bench"))
+    parser.add_argument(
+        "--av2-scenes", type=int, default=200, help="scenes of each dataset in the av2 section"
+    )
     args = parser.parse_args()
     sections = set(args.only.split(","))
     args.work.mkdir(exist_ok=True)
@@ -77,6 +80,11 @@ def main() -> None:
 
         results["views"] = views_bench.bench_views(raw, args.work)
         show("dataset versions and views", results["views"])
+    if "av2" in sections:
+        from bench import av2_bench
+
+        results["av2"] = av2_bench.bench_av2_build(args.work, args.av2_scenes)
+        show("Argoverse 2 build-cache next to Argoverse 1", results["av2"])
     (args.work / "results.json").write_text(json.dumps(results, indent=1))
     console.print(f"results saved to {args.work / 'results.json'}")
 

@@ -76,6 +76,35 @@ class TurnDirection(IntEnum):
     RIGHT = 1
 
 
+class LaneType(IntEnum):
+    """AV2 ``lane_type``; Argoverse 1 lanes are all VEHICLE."""
+
+    VEHICLE = 0
+    BIKE = 1
+    BUS = 2
+
+
+class LaneMark(IntEnum):
+    """AV2 lane boundary mark types (``left_lane_mark_type`` / ``right_lane_mark_type``);
+    Argoverse 1 maps have none: UNKNOWN."""
+
+    DASH_SOLID_YELLOW = 0
+    DASH_SOLID_WHITE = 1
+    DASHED_WHITE = 2
+    DASHED_YELLOW = 3
+    DOUBLE_SOLID_YELLOW = 4
+    DOUBLE_SOLID_WHITE = 5
+    DOUBLE_DASH_YELLOW = 6
+    DOUBLE_DASH_WHITE = 7
+    SOLID_YELLOW = 8
+    SOLID_WHITE = 9
+    SOLID_DASH_WHITE = 10
+    SOLID_DASH_YELLOW = 11
+    SOLID_BLUE = 12
+    NONE = 13
+    UNKNOWN = 14
+
+
 @dataclass(frozen=True, eq=False)
 class RawSequence:
     """One validated Argoverse forecasting sequence (AV1 CSV or AV2 scenario), city coordinates.
@@ -138,9 +167,24 @@ class LaneTable:
     predecessors: I64
     successor_offsets: I32
     successors: I64
+    lane_type: I8 | None = None
+    """(L,) LaneType code; None: the format has none (all VEHICLE)."""
+    left_mark: I8 | None = None
+    """(L,) LaneMark code of the left boundary; None: the format has none (all UNKNOWN)."""
+    right_mark: I8 | None = None
+    """(L,) LaneMark code of the right boundary; None: as ``left_mark``."""
 
     def __len__(self) -> int:
         return int(self.lane_id.shape[0])
+
+    def lane_labels(self) -> tuple[I8, I8, I8]:
+        """(L,) lane type, left and right mark codes, Argoverse 1 defaults where absent."""
+        n = len(self)
+        return (
+            np.full(n, LaneType.VEHICLE, np.int8) if self.lane_type is None else self.lane_type,
+            np.full(n, LaneMark.UNKNOWN, np.int8) if self.left_mark is None else self.left_mark,
+            np.full(n, LaneMark.UNKNOWN, np.int8) if self.right_mark is None else self.right_mark,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,6 +244,26 @@ class SceneRecord:
     agent_category: I8
     """(A,) TrackCategory code per agent node (Argoverse 1: AGENT → FOCAL_TRACK, others
     UNSCORED_TRACK)."""
+    lane_type: I8 | None = None
+    """(L,) LaneType code per lane node (Argoverse 1: VEHICLE); None: not given (read as the
+    Argoverse 1 defaults by :meth:`lane_labels`)."""
+    lane_left_mark: I8 | None = None
+    """(L,) LaneMark code of each lane's left boundary (Argoverse 1: UNKNOWN)."""
+    lane_right_mark: I8 | None = None
+    """(L,) LaneMark code of each lane's right boundary (Argoverse 1: UNKNOWN)."""
+
+    def lane_labels(self) -> tuple[I8, I8, I8]:
+        """(L,) lane type, left and right mark codes (Argoverse 1 defaults where not given)."""
+        n = self.num_lanes
+        return (
+            np.full(n, LaneType.VEHICLE, np.int8) if self.lane_type is None else self.lane_type,
+            np.full(n, LaneMark.UNKNOWN, np.int8)
+            if self.lane_left_mark is None
+            else self.lane_left_mark,
+            np.full(n, LaneMark.UNKNOWN, np.int8)
+            if self.lane_right_mark is None
+            else self.lane_right_mark,
+        )
 
     @property
     def num_agents(self) -> int:

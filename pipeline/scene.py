@@ -68,6 +68,9 @@ class SelectedLanes:
     turn: I8
     intersection: I8
     traffic_control: I8
+    lane_type: I8
+    left_mark: I8
+    right_mark: I8
 
 
 def heading_rotation(agent_obs_xy: F64, heading_points: int) -> float:
@@ -134,6 +137,7 @@ def select_lanes(seq: NormalizedSequence, index: LaneIndex, config: SceneConfig)
     np.cumsum(counts, out=offsets[1:])
     point_rows = np.repeat(starts - offsets[:-1], counts) + np.arange(int(counts.sum()))
     city_xy = t.centerline_xy[point_rows]
+    lane_type, left_mark, right_mark = t.lane_labels()
     return SelectedLanes(
         lane_id=t.lane_id[rows],
         offsets=offsets,
@@ -141,6 +145,9 @@ def select_lanes(seq: NormalizedSequence, index: LaneIndex, config: SceneConfig)
         turn=t.turn_direction[rows],
         intersection=np.where(t.is_intersection[rows], 1, -1).astype(np.int8),
         traffic_control=np.where(t.has_traffic_control[rows], 1, -1).astype(np.int8),
+        lane_type=lane_type[rows],
+        left_mark=left_mark[rows],
+        right_mark=right_mark[rows],
     )
 
 
@@ -177,4 +184,7 @@ def build_scene(raw: RawSequence, index: LaneIndex, split: str, config: SceneCon
         edge_dst=dst,
         agent_object_type=seq.agent_object_type,
         agent_category=seq.agent_category,
+        lane_type=lanes.lane_type,
+        lane_left_mark=lanes.left_mark,
+        lane_right_mark=lanes.right_mark,
     )

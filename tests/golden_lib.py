@@ -76,10 +76,18 @@ def build_av2_scene(shared: Path) -> SceneRecord:
     return fmt.read_scene(path, "train", av2_scene_config(), fmt.open_maps({}))
 
 
-def scene_arrays(scene: SceneRecord) -> dict[str, np.ndarray]:
-    """Every field of a record and of its vectors as arrays (strings joined by newlines)."""
+LANE_LABEL_FIELDS = ("lane_type", "lane_left_mark", "lane_right_mark")
+"""Record fields added with shard schema v2, after the AV1 goldens were frozen: AV1 lanes hold
+constants there (VEHICLE, UNKNOWN; test_golden checks them), so the AV1 fixtures leave them out."""
+
+
+def scene_arrays(scene: SceneRecord, *, lane_labels: bool = True) -> dict[str, np.ndarray]:
+    """Every field of a record and of its vectors as arrays (strings joined by newlines);
+    without the :data:`LANE_LABEL_FIELDS` unless ``lane_labels``."""
     out: dict[str, np.ndarray] = {}
     for f in dataclasses.fields(scene):
+        if f.name in LANE_LABEL_FIELDS and not lane_labels:
+            continue
         v = getattr(scene, f.name)
         if isinstance(v, np.ndarray):
             out[f.name] = v

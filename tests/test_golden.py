@@ -24,7 +24,7 @@ from golden_lib import (
     unpack_inputs,
 )
 
-from ftgn.pipeline.records import SceneRecord
+from ftgn.pipeline.records import LaneMark, LaneType, SceneRecord
 
 POSITION_ATOL_M = 1e-5
 """Scene coordinates: float32 of a float64 computation; a faithful change keeps them to 1e-5 m."""
@@ -57,7 +57,12 @@ def test_scene_records_and_vectors(
     count = len({k.split("/")[0] for k in golden_scenes})
     assert len(scenes) == count == 17
     for i, scene in enumerate(scenes):
-        got = scene_arrays(scene)
+        got = scene_arrays(scene, lane_labels=False)
+        # Added with shard schema v2: Argoverse 1 lanes are VEHICLE with UNKNOWN marks.
+        assert all((v == w).all() for v, w in zip(
+            scene.lane_labels(), (LaneType.VEHICLE, LaneMark.UNKNOWN, LaneMark.UNKNOWN),
+            strict=True,
+        )), f"scene {i}: AV1 lane labels"  # fmt: skip
         want = {
             k.split("/", 1)[1]: v for k, v in golden_scenes.items() if k.startswith(f"{i:02d}/")
         }

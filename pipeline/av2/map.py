@@ -26,16 +26,11 @@ import numpy as np
 
 from ftgn.errors import MapError
 from ftgn.pipeline.config import MAX_LANE_POINTS
-from ftgn.pipeline.records import F64, I32, LaneTable, TurnDirection
+from ftgn.pipeline.records import F64, I32, LaneMark, LaneTable, LaneType, TurnDirection
 
 MAP_FILE = re.compile(r"^log_map_archive_(?P<id>.+)\.json$")
-LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BIKE", "BUS")
-MARK_TYPES: tuple[str, ...] = (
-    "DASH_SOLID_YELLOW", "DASH_SOLID_WHITE", "DASHED_WHITE", "DASHED_YELLOW",
-    "DOUBLE_SOLID_YELLOW", "DOUBLE_SOLID_WHITE", "DOUBLE_DASH_YELLOW", "DOUBLE_DASH_WHITE",
-    "SOLID_YELLOW", "SOLID_WHITE", "SOLID_DASH_WHITE", "SOLID_DASH_YELLOW", "SOLID_BLUE", "NONE",
-    "UNKNOWN",
-)  # fmt: skip
+LANE_TYPES: tuple[str, ...] = tuple(t.name for t in LaneType)
+MARK_TYPES: tuple[str, ...] = tuple(m.name for m in LaneMark)
 """AV2's lane boundary mark types (``left_lane_mark_type`` / ``right_lane_mark_type``)."""
 
 
@@ -239,6 +234,9 @@ def read_map(path: str | Path, city: str, centerline_points: int = MAX_LANE_POIN
         predecessors=preds,
         successor_offsets=succ_off,
         successors=succs,
+        lane_type=np.array([LaneType[lane[3]] for lane in lanes], np.int8),
+        left_mark=np.array([LaneMark[lane[8]] for lane in lanes], np.int8),
+        right_mark=np.array([LaneMark[lane[9]] for lane in lanes], np.int8),
     )
     crossings = [
         np.stack([r.points(c, "edge1", f"crossing {c.get('id')}")[[0, -1]],

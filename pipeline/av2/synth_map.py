@@ -23,6 +23,7 @@ release; z follows a gentle per-city slope.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -43,6 +44,7 @@ LOCAL_RADIUS_M = 80.0
 """Lanes with a point within this distance of a scenario's tracks make up its local map."""
 
 
+@lru_cache(maxsize=1 << 16)
 def _hash(lane_id: int, salt: int) -> float:
     """A fixed number in [0, 1) per lane id: decides bus and bike lanes, map-wide."""
     return float(np.random.default_rng([int(lane_id), salt]).random())
@@ -110,11 +112,8 @@ def _bike_lane(city: CityMap, k: int) -> _Lane:
 
 
 def _points(xy: F64, slope: tuple[float, float]) -> list[dict[str, float]]:
-    z = 20.0 + xy @ np.asarray(slope)
-    return [
-        {"x": round(x, 2), "y": round(y, 2), "z": round(h, 2)}
-        for (x, y), h in zip(xy.tolist(), z.tolist(), strict=True)
-    ]
+    xyz = np.round(np.column_stack([xy, 20.0 + xy @ np.asarray(slope)]), 2).tolist()
+    return [{"x": x, "y": y, "z": z} for x, y, z in xyz]
 
 
 def _crossings(city: CityMap, lanes: list[int]) -> list[tuple[int, tuple[F64, F64]]]:
@@ -154,7 +153,7 @@ def local_map(city: CityMap, around: F64, map_seed: int = 0) -> dict[str, Any]:
     for lane in sorted(lanes, key=lambda q: q.lane_id):
         off = _normal(lane.centerline) * (0.5 * lane.width)
         left, right = lane.centerline + off, lane.centerline - off
-        polygons.append(shapely.Polygon(np.concatenate([left, right[::-1]])).buffer(0.05))
+        polygons.append(shapely.Polygon(np.concatenate([left, right[::-1]])))
         segments[str(lane.lane_id)] = {
             "centerline": _points(lane.centerline, slope),
             "id": lane.lane_id,
@@ -174,7 +173,7 @@ def local_map(city: CityMap, around: F64, map_seed: int = 0) -> dict[str, Any]:
         cid = int(city.lane_id[k]) + CROSSING_ID_OFFSET
         crossings[str(cid)] = {"edge1": _points(e1, slope), "edge2": _points(e2, slope), "id": cid}
     areas: dict[str, Any] = {}
-    union = shapely.union_all(polygons).simplify(0.1)
+    union = shapely.union_all(shapely.buffer(np.array(polygons), 0.05)).simplify(0.1)
     parts = list(getattr(union, "geoms", [union]))
     for i, part in enumerate(sorted(parts, key=lambda g: g.bounds)):
         aid = AREA_ID_BASE + i

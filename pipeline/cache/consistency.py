@@ -82,7 +82,8 @@ def _check_values(label: str, c: dict[str, np.ndarray], obs: int, max_lane: int)
     out += _bad(label, "scene_num_agents", n_agents < 1, "scenes without an AGENT", n_agents)
     kind = c["agent_kind"]
     out += _bad(label, "agent_kind", ~np.isin(kind, [0, 1, 2]), "unknown kind codes", kind)
-    for name in ("agent_object_type", "agent_category"):
+    for name in ("agent_object_type", "agent_category", "lane_type", "lane_left_mark",
+                 "lane_right_mark"):  # fmt: skip
         codes = list(SHARD_SCHEMA["enums"][ARRAYS[name]["enum"]].values())
         out += _bad(label, name, ~np.isin(c[name], codes), "unknown codes", c[name])
     first = np.zeros(kind.shape[0], bool)

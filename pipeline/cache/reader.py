@@ -37,7 +37,8 @@ class CacheSplit:
         if manifest.get("shard_schema_version") != SCHEMA_VERSION:
             raise CacheError(
                 f"shard schema version {manifest.get('shard_schema_version')!r}; this ftgn reads "
-                f"version {SCHEMA_VERSION}",
+                f"version {SCHEMA_VERSION}: rebuild the cache from its raw data with "
+                "ftgn-prep build-cache",
                 path=store.where(mf.MANIFEST),
                 field="shard_schema_version",
             )

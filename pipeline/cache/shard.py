@@ -1,6 +1,6 @@
 """The shard format: scene records → one Zarr v3 group (arrays and attributes), and back.
 
-Layout and dtypes come from ``schemas/shard_v1.json``. Ragged levels are flat arrays whose
+Layout and dtypes come from ``schemas/shard_v2.json``. Ragged levels are flat arrays whose
 per-item counts live in the parent level; every array is a single chunk so a reader decodes a
 whole shard with one call per array and slices in numpy. :func:`decode_arrays` is the one
 decoder: the reader, ``verify`` and ``stats`` all decode through it (``stats`` asks for the few
@@ -23,7 +23,7 @@ from ftgn.pipeline.cache.store import StoreLike, as_store
 from ftgn.pipeline.records import SceneRecord
 from ftgn.schemas import load_schema
 
-SHARD_SCHEMA = load_schema("shard_v1")
+SHARD_SCHEMA = load_schema("shard_v2")
 SCHEMA_VERSION: int = SHARD_SCHEMA["version"]
 ARRAYS: dict[str, dict[str, Any]] = SHARD_SCHEMA["arrays"]
 CITY_CODES: dict[str, int] = SHARD_SCHEMA["enums"]["city"]
@@ -106,6 +106,7 @@ def scene_columns(
         "lane_turn": cat("lane_turn", "int8"),
         "lane_intersection": cat("lane_intersection", "int8"),
         "lane_traffic_control": cat("lane_traffic_control", "int8"),
+        **lane_label_columns(scenes),
         "lane_xy": cat("lane_xy", "float32").reshape(-1, 2),
         "edge_src": cat("edge_src", "int16"),
         "edge_dst": cat("edge_dst", "int16"),
@@ -113,6 +114,15 @@ def scene_columns(
         "aug_offset": aug_offset.astype(np.float32),
     }
     return cols
+
+
+def lane_label_columns(scenes: Sequence[SceneRecord]) -> dict[str, np.ndarray]:
+    """``lane_type``, ``lane_left_mark``, ``lane_right_mark`` over the scenes' lanes."""
+    labels = [s.lane_labels() for s in scenes]
+    return {
+        name: np.concatenate([np.zeros(0, np.int8)] + [lab[k] for lab in labels]).astype(np.int8)
+        for k, name in enumerate(("lane_type", "lane_left_mark", "lane_right_mark"))
+    }
 
 
 def _codec(dtype: np.dtype, level: int) -> BloscCodec:
@@ -200,6 +210,9 @@ class ShardData:
             lane_turn=c["lane_turn"][l0:l1],
             lane_intersection=c["lane_intersection"][l0:l1],
             lane_traffic_control=c["lane_traffic_control"][l0:l1],
+            lane_type=c["lane_type"][l0:l1],
+            lane_left_mark=c["lane_left_mark"][l0:l1],
+            lane_right_mark=c["lane_right_mark"][l0:l1],
             future_xy=c["future_xy"][i].copy(),
             edge_offsets=e_off,
             edge_src=c["edge_src"][e0:e1],

@@ -76,7 +76,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         raw = unpack_inputs(Path(tmp))
         scenes = build_av1_scenes(raw)
-    arrays = {f"{i:02d}/{k}": v for i, s in enumerate(scenes) for k, v in scene_arrays(s).items()}
+    arrays = {
+        f"{i:02d}/{k}": v
+        for i, s in enumerate(scenes)
+        for k, v in scene_arrays(s, lane_labels=False).items()
+    }
     np.savez_compressed(GOLDEN / "scenes.npz", **arrays)
     samples = golden_samples(scenes)
     batch = batch_arrays(samples, MODEL_CONFIGS["row7"])
