@@ -18,7 +18,7 @@ from torch import Tensor
 from ftgn.errors import DataError
 from ftgn.modeling.model.config import ModelConfig
 from ftgn.pipeline.records import F32, SceneRecord
-from ftgn.pipeline.vectors import VectorSet
+from ftgn.pipeline.vectors import VectorSet, lane_attribute_values
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,15 +123,24 @@ class Batch:
         )
 
 
-def _vectors(samples: list[Sample], max_vectors: int) -> tuple[np.ndarray, ...]:
-    """(P, V, C) values, (P, V) mask, (P,) scene, (P,) node."""
+def _vectors(
+    samples: list[Sample], max_vectors: int, lane_attributes: bool = False
+) -> tuple[np.ndarray, ...]:
+    """(P, V, C) values, (P, V) mask, (P,) scene, (P,) node; with ``lane_attributes`` the
+    values carry the lane attribute columns after the compact ones."""
     counts = np.concatenate([np.diff(s.vectors.polyline_offsets) for s in samples])
     if counts.size and (counts.min() < 1 or counts.max() > max_vectors):
         raise DataError(
             f"every polyline needs 1..{max_vectors} vectors (obs_steps - 1), "
             f"got {counts.min()}..{counts.max()}"
         )
-    values = np.concatenate([s.vectors.values for s in samples])
+    if lane_attributes:
+        values = np.concatenate([
+            np.concatenate([s.vectors.values, lane_attribute_values(s.scene, s.vectors)], axis=1)
+            for s in samples
+        ])  # fmt: skip
+    else:
+        values = np.concatenate([s.vectors.values for s in samples])
     p = counts.shape[0]
     poly = np.repeat(np.arange(p), counts)
     slot = np.arange(values.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
@@ -185,7 +194,9 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         raise DataError("cannot collate an empty batch")
     for s in samples:
         _check(s, config)
-    vectors, vector_mask, poly_scene, poly_node = _vectors(samples, config.max_vectors)
+    vectors, vector_mask, poly_scene, poly_node = _vectors(
+        samples, config.max_vectors, config.lane_attributes
+    )
     num_agents = np.array([s.scene.num_agents for s in samples], np.int64)
     num_nodes = np.array([s.scene.num_nodes for s in samples], np.int64)
     n = int(num_nodes.max())

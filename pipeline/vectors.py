@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ftgn.pipeline.records import F32, I32, AgentKind, SceneRecord
+from ftgn.pipeline.records import F32, I32, AgentKind, LaneMark, LaneType, SceneRecord
 
 VECTOR_WIDTH = 128
 """Width of DenseTNT's vector row."""
@@ -42,6 +42,33 @@ AGENT_COL = {name: _COL[c] for name, c in AGENT_LAYOUT.items()}
 """agent feature name -> compact column."""
 LANE_COL = {name: _COL[c] for name, c in LANE_LAYOUT.items()}
 """lane feature name -> compact column."""
+
+
+LANE_ATTRIBUTE_LAYOUT: dict[str, int] = {
+    "is_bike": 112, "is_bus": 113, "left_solid": 114, "left_yellow": 115, "right_solid": 116,
+    "right_yellow": 117,
+}  # fmt: skip
+"""Opt-in lane attributes (``ModelConfig.lane_attributes``) -> their column of the 128-wide row:
+columns that are zero in DenseTNT's layout, so the default model's inputs stay the official ones.
+A mark is *solid* when its type has a solid line, *yellow* when it is yellow (AV2's mark names)."""
+LANE_ATTRIBUTE_COLUMNS: tuple[int, ...] = tuple(LANE_ATTRIBUTE_LAYOUT.values())
+_SOLID = np.array(["SOLID" in m.name for m in LaneMark], np.float32)
+_YELLOW = np.array(["YELLOW" in m.name for m in LaneMark], np.float32)
+
+
+def lane_attribute_values(scene: SceneRecord, vectors: VectorSet) -> F32:
+    """(V, 6) float32 :data:`LANE_ATTRIBUTE_LAYOUT` columns for every vector of ``vectors``
+    (zero for agent vectors): appended to ``vectors.values`` when the model opts in."""
+    lane_type, left, right = scene.lane_labels()
+    per_lane = np.stack([
+        lane_type == LaneType.BIKE, lane_type == LaneType.BUS,
+        _SOLID[left], _YELLOW[left], _SOLID[right], _YELLOW[right],
+    ], axis=1).astype(np.float32)  # fmt: skip
+    out = np.zeros((vectors.values.shape[0], len(LANE_ATTRIBUTE_COLUMNS)), np.float32)
+    first = int(vectors.polyline_offsets[vectors.num_agents])
+    nvec = np.diff(scene.lane_offsets) - 1
+    out[first:] = np.repeat(per_lane, nvec, axis=0)
+    return out
 
 
 @dataclass(frozen=True, eq=False)

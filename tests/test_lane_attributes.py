@@ -76,3 +76,36 @@ def test_a_version_1_cache_is_refused_with_the_fix(av2_cache: tuple[Path, Path])
             open_cache(cache, "val")
     finally:
         path.write_text(json.dumps(manifest))
+
+
+def test_the_model_reads_lane_attributes_only_when_opted_in(av2_cache: tuple[Path, Path]) -> None:
+    import torch
+
+    from ftgn.modeling.collate import Sample, collate
+    from ftgn.modeling.model import FTGN, ModelConfig
+    from ftgn.pipeline.vectors import LANE_ATTRIBUTE_LAYOUT, VECTOR_COLUMNS, vectorize
+
+    cache, _ = av2_cache
+    scene = open_cache(cache, "val").scene(0)
+    sample = Sample(scene, vectorize(scene), scene.future_xy)
+    off = ModelConfig(obs_steps=50, future_steps=60, hidden=16)
+    on = ModelConfig(obs_steps=50, future_steps=60, hidden=16, lane_attributes=True)
+    plain, extra = collate([sample], off), collate([sample], on)
+    c = len(VECTOR_COLUMNS)
+    assert plain.vectors.shape[-1] == c and extra.vectors.shape[-1] == c + 6
+    torch.testing.assert_close(extra.vectors[..., :c], plain.vectors, rtol=0, atol=0)
+    # Bike-lane vectors are flagged; agent vectors carry no attributes.
+    lane_type = scene.lane_labels()[0]
+    bike = np.flatnonzero(lane_type == LaneType.BIKE)
+    assert bike.size and not extra.vectors[: scene.num_agents, :, c:].any()
+    is_bike = c + list(LANE_ATTRIBUTE_LAYOUT).index("is_bike")
+    valid = extra.vector_mask[scene.num_agents + bike]
+    assert bool((extra.vectors[scene.num_agents + bike, :, is_bike][valid] == 1).all())
+    torch.manual_seed(0)
+    m_off = FTGN(off).eval()
+    torch.manual_seed(0)
+    m_on = FTGN(on).eval()
+    assert sum(p.numel() for p in m_on.parameters()) == sum(p.numel() for p in m_off.parameters())
+    with torch.no_grad():
+        a, b = m_off(plain).trajectories, m_on(extra).trajectories
+    assert torch.isfinite(b).all() and not torch.equal(a, b)  # the attributes reach the output

@@ -57,6 +57,10 @@ class ModelConfig:
     size_buckets: int = 4
     """Performance only: run a batch as up to this many sub-batches of similar node counts
     (outputs unchanged under canonical padding, up to float rounding); 1 = one padded batch."""
+    lane_attributes: bool = False
+    """Also feed each lane vector its Argoverse 2 lane attributes (bike / bus lane, solid /
+    yellow left and right marks) in 6 columns that are zero in the official 128-wide row
+    (``pipeline.vectors.LANE_ATTRIBUTE_LAYOUT``); same parameters. Off: the official inputs."""
     key_bias: bool = True
     """Hold the self-attention key biases that the official code creates but never uses (640
     parameters); keeps the parameter count (1,859,587) and state-dict layout of the spec."""

@@ -34,7 +34,9 @@ class FTGN(nn.Module):
         super().__init__()
         h = config.hidden
         self.config = config
-        self.vectornet = VectorNet(h, key_bias=config.key_bias)
+        self.vectornet = VectorNet(
+            h, key_bias=config.key_bias, lane_attributes=config.lane_attributes
+        )
         self.memory = SceneMemoryEncoder(h, key_bias=config.key_bias)
         self.temporal = TemporalGraph(config)
         self.context = AgentContext(config)

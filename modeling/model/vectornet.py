@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ftgn.modeling.model.layers import DualAttn, MLPBlock
-from ftgn.pipeline.vectors import VECTOR_COLUMNS, VECTOR_WIDTH
+from ftgn.pipeline.vectors import LANE_ATTRIBUTE_COLUMNS, VECTOR_COLUMNS, VECTOR_WIDTH
 
 SHORT_WIDTH = 10
 """Slots used for polylines with fewer than this many vectors (9 vectors + 1 virtual slot)."""
@@ -54,13 +54,14 @@ class SubGraph(nn.Module):
     columns: Tensor
     """(C,) int64 columns of the 128-wide vector row that the compact layout keeps (a buffer)."""
 
-    def __init__(self, hidden: int, *, layers: int = 3) -> None:
+    def __init__(self, hidden: int, *, layers: int = 3, lane_attributes: bool = False) -> None:
         super().__init__()
         half = hidden // 2
         self.layers = nn.ModuleList(
             [MLPBlock(VECTOR_WIDTH, half)] + [MLPBlock(hidden, half) for _ in range(layers - 1)]
         )
-        self.register_buffer("columns", torch.tensor(VECTOR_COLUMNS), persistent=False)
+        columns = VECTOR_COLUMNS + (LANE_ATTRIBUTE_COLUMNS if lane_attributes else ())
+        self.register_buffer("columns", torch.tensor(columns), persistent=False)
 
     def _encode(self, vectors: Tensor, valid: Tensor) -> Tensor:
         """vectors: (P, W, C) compact, valid: (P, W) bool -> (P, H)."""
@@ -95,9 +96,11 @@ class SubGraph(nn.Module):
 class VectorNet(nn.Module):
     """Subgraph per polyline, then L2-normalized node features and one DualAttn over valid nodes."""
 
-    def __init__(self, hidden: int, *, key_bias: bool = True) -> None:
+    def __init__(
+        self, hidden: int, *, key_bias: bool = True, lane_attributes: bool = False
+    ) -> None:
         super().__init__()
-        self.subgraph = SubGraph(hidden)
+        self.subgraph = SubGraph(hidden, lane_attributes=lane_attributes)
         self.global_graph = DualAttn(hidden, key_bias=key_bias)
 
     def forward(
