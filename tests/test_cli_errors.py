@@ -113,6 +113,8 @@ CASES = [
     case(P, "synth", "{tmp}/new", "--seed", "-1", code=USAGE, id="synth negative seed"),
     case(P, "synth", "{file}", "--scenes", "3", code=USAGE, id="synth into a file"),
     case(P, "synth", "{raw}", "--scenes", "5", "--seed", "4", code=USAGE, id="synth into another synth"),
+    case(P, "synth", "{tmp}/new", "--format", "av3", code=USAGE, id="synth unknown format"),
+    case(P, "synth", "{raw}", "--format", "av2", "--scenes", "3", code=USAGE, id="synth av2 into an av1 synth"),
     case(P, "synth", "{cache}", "--scenes", "3", code=USAGE, id="synth into a cache"),
     # ftgn-prep build-cache
     case(P, "build-cache", "{missing}", "--maps", "{maps}", "--cache", "{tmp}/c", code=USAGE, id="build-cache missing raw"),
