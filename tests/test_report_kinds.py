@@ -201,6 +201,9 @@ def test_slice_rows_average_in_scene_order_and_difference() -> None:
     assert got["models"]["A"] == acc.compute()  # the same sums as eval's accumulator
     assert got["difference"]["minFDE"] == pytest.approx(-0.5)
     assert got["difference"]["MR"] == 0.0
+    d = (b["minFDE"] - a["minFDE"])[mask]
+    assert got["difference_se"]["minFDE"] == pytest.approx(d.std(ddof=1) / np.sqrt(d.size))
+    assert got["difference_se"]["MR"] == 0.0  # the same MR on every scene: no noise
     assert mean_metrics(a, np.ones(50, bool))["minFDE"] == sum(a["minFDE"].tolist()) / 50
     assert difference({"m": 1.0}, {"m": 3.0, "n": 1.0}) == {"m": 2.0}
 

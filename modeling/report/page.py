@@ -48,11 +48,15 @@ document.querySelectorAll('table.sortable').forEach(function (table) {
 """
 
 
-def num(x: float | None, cls: str = "n") -> str:
-    """A numeric cell; its ``data-v`` sorts (a missing value sorts as +inf)."""
+def num(x: float | None, cls: str = "n", se: float | None = None, signed: bool = False) -> str:
+    """A numeric cell, signed for a difference, with "± se" when given; its ``data-v`` sorts (a
+    missing value sorts as +inf)."""
     if x is None:
         return f'<td class="{cls}" data-v="Infinity">—</td>'
-    return f'<td class="{cls}" data-v="{x!r}">{x:.3f}</td>'
+    text = f"{x:+.3f}" if signed else f"{x:.3f}"
+    if se is not None:
+        text += f" <small>± {se:.3f}</small>"
+    return f'<td class="{cls}" data-v="{x!r}">{text}</td>'
 
 
 def columns(data: Mapping[str, Any]) -> list[tuple[str, str, str | None]]:
@@ -77,9 +81,9 @@ def metric_table(data: Mapping[str, Any], rows: list[dict[str, Any]], first: str
                  f'<td class="n" data-v="{r["scenes"]}">{r["scenes"]}</td>']  # fmt: skip
         for _, model, k in cols:
             if model == "difference":
-                d = r["difference"].get(k)
+                d, se = r["difference"].get(k), r["difference_se"].get(k)
                 cls = "n" if d is None or d == 0 else ("n better" if d < 0 else "n worse")
-                cells.append(num(d, cls))
+                cells.append(num(d, cls, se, signed=True))
             else:
                 cells.append(num(r["models"][model].get(k)))
         body.append("<tr>" + "".join(cells) + "</tr>")
@@ -155,7 +159,11 @@ def render_page(data: Mapping[str, Any]) -> str:
         f"<li><b>{chr(ord('A') + i)}</b>: {escape(m)} (<code>{escape(data['sources'][m])}</code>)"
         "</li>" for i, m in enumerate(models)
     ) + f"<li><b>CV</b>: {escape(data['baseline'])}</li>"  # fmt: skip
-    diff = "<p class='def'>B−A: B's value minus A's (negative, green: B is better).</p>"
+    diff = (
+        "<p class='def'>B−A: B's mean minus A's (negative, green: B is better) ± the paired "
+        "standard error of the per-scene differences; a difference within about twice it is "
+        "noise.</p>"
+    )
     parts = [
         f"<h1>FTGN evaluation report: {escape(data['split'])}, {data['scenes']} scenes</h1>",
         f"<ul>{who}</ul>", diff if data["compare"] else "",

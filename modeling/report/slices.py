@@ -3,7 +3,8 @@
 A slice assigns each scene one label; each row is a label's scene count and every model's mean
 of every metric over those scenes, in scene order (:class:`MetricAccumulator`), so the row that
 holds every scene equals ``ftgn eval``'s numbers bit for bit. With two models a row also holds
-their difference (second minus first: negative is better for every shown metric).
+their difference (second minus first: negative is better for every shown metric) and its paired
+standard error.
 """
 
 from __future__ import annotations
@@ -113,6 +114,21 @@ def row(label: str, mask: npt.NDArray[np.bool_], per_scene: PerScene,
     out: dict[str, Any] = {"slice": label, "scenes": int(mask.sum()), "models": models}
     if compare is not None:
         out["difference"] = difference(models[compare[0]], models[compare[1]])
+        out["difference_se"] = paired_se(per_scene[compare[0]], per_scene[compare[1]], mask)
+    return out
+
+
+def paired_se(a: Mapping[str, F64], b: Mapping[str, F64],
+              mask: npt.NDArray[np.bool_]) -> dict[str, float]:  # fmt: skip
+    """Standard error of the mean per-scene difference ``b - a`` over the scenes ``mask``
+    selects (both models score the same scenes, so the pairs cancel the scenes' own spread):
+    a difference within about twice this is noise. NaN for fewer than two scenes."""
+    out = {}
+    for k in a:
+        if k not in b:
+            continue
+        d = (b[k] - a[k])[mask]
+        out[k] = float(np.std(d, ddof=1) / np.sqrt(d.size)) if d.size > 1 else math.nan
     return out
 
 
@@ -122,8 +138,3 @@ def slice_table(s: Slice, per_scene: PerScene,
     rows = [row(label, s.codes == i, per_scene, compare) for i, label in enumerate(s.labels)
             if bool((s.codes == i).any())]  # fmt: skip
     return {"name": s.name, "title": s.title, "definition": s.definition, "rows": rows}
-
-
-def finite(x: float) -> float | None:
-    """JSON has no NaN or inf: None instead."""
-    return x if math.isfinite(x) else None
