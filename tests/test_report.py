@@ -127,10 +127,12 @@ def split_is(name: str) -> Any:
 
 
 class Tables(HTMLParser):
-    """Every table's rows (the cells' data-v or text) and every image source of a page."""
+    """Every table's column names (the sortable headers' ``data-name``), its body rows (the
+    cells' ``data-v`` or text) and every image source of a page."""
 
     def __init__(self) -> None:
         super().__init__()
+        self.heads: list[list[str]] = []
         self.tables: list[list[list[str]]] = []
         self.images: list[str] = []
         self._cell: list[str] | None = None
@@ -138,10 +140,13 @@ class Tables(HTMLParser):
     def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
         a = dict(attrs)
         if tag == "table":
+            self.heads.append([])
             self.tables.append([])
+        elif tag == "th" and a.get("data-name") is not None:
+            self.heads[-1].append(str(a["data-name"]))
         elif tag == "tr" and self.tables:
             self.tables[-1].append([])
-        elif tag in ("td", "th"):
+        elif tag == "td":
             self._cell = [a["data-v"]] if a.get("data-v") is not None else []
         elif tag == "img":
             self.images.append(str(a["src"]))
@@ -151,9 +156,13 @@ class Tables(HTMLParser):
             self._cell.append(text)
 
     def handle_endtag(self, tag: str) -> None:
-        if tag in ("td", "th") and self._cell is not None:
+        if tag == "td" and self._cell is not None:
             self.tables[-1][-1].append("".join(self._cell))
             self._cell = None
+
+    def rows(self, t: int) -> list[dict[str, str]]:
+        """Table ``t``'s body rows as {column name: cell}."""
+        return [dict(zip(self.heads[t], r, strict=True)) for r in self.tables[t] if r]
 
 
 def test_page_holds_the_json_numbers_and_images(world: dict[str, Path]) -> None:
@@ -161,21 +170,20 @@ def test_page_holds_the_json_numbers_and_images(world: dict[str, Path]) -> None:
     page = Tables()
     page.feed((world["report"] / "index.html").read_text())
     assert len(page.tables) == 1 + len(d["slices"]) + 1  # overall, slices, failures
-    head, *rows = page.tables[0]
     a, b = d["models"]
-    cells = dict(zip(head, rows[0], strict=True))
+    (cells,) = page.rows(0)
     assert float(cells["minFDE₆ A"]) == d["overall"]["models"][a]["minFDE"]
     assert float(cells["brier-minFDE₆ B"]) == d["overall"]["models"][b]["brier-minFDE"]
     assert float(cells["MR₆ B−A"]) == d["overall"]["difference"]["MR"]
     assert float(cells["minADE₆ CV"]) == d["overall"]["models"][BASELINE]["minADE"]
-    for table, t in zip(page.tables[1:-1], d["slices"], strict=True):
-        head, *rows = table
-        assert [r[0] for r in rows] == [r["slice"] for r in t["rows"]]
-        for cells_, r in zip(rows, t["rows"], strict=True):
-            c = dict(zip(head, cells_, strict=True))
+    for t, s in enumerate(d["slices"], start=1):
+        rows = page.rows(t)
+        assert [r[s["name"]] for r in rows] == [r["slice"] for r in s["rows"]]
+        for c, r in zip(rows, s["rows"], strict=True):
             assert int(c["scenes"]) == r["scenes"]
             assert float(c["minFDE₆ B"]) == r["models"][b]["minFDE"]
-    counts = {r[0]: int(r[1]) for r in page.tables[-1][1:]}
+            assert float(c["minFDE₆ B−A"]) == r["difference"]["minFDE"]
+    counts = {r["kind"]: int(r[f"{a} scenes"]) for r in page.rows(len(page.tables) - 1)}
     assert counts == d["failures"]["counts"][a]
     assert sum(counts.values()) == d["scenes"]
     worst = d["failures"]["worst"]

@@ -17,7 +17,8 @@ h1{font-size:1.5em}h2{margin-top:1.6em;border-bottom:1px solid #ccc}h3{margin:1.
 table{border-collapse:collapse;margin:.4em 0}td,th{padding:2px 8px;border-bottom:1px solid #e4e4e4}
 th{background:#f3f3f3;cursor:pointer;user-select:none;white-space:nowrap}
 th.sorted-asc::after{content:" ▲"}th.sorted-desc::after{content:" ▼"}
-td.n{text-align:right;font-variant-numeric:tabular-nums}
+td.n{text-align:right;font-variant-numeric:tabular-nums;white-space:nowrap}
+th.group{cursor:default;text-align:center;border-left:2px solid #ccc}
 td.better{color:#1a7f37}td.worse{color:#b42318}
 .def{color:#555;font-size:.92em;margin:0}
 .gallery{display:grid;grid-template-columns:repeat(auto-fill,minmax(360px,1fr));gap:12px}
@@ -28,7 +29,8 @@ code{background:#f3f3f3;padding:0 3px}
 
 SCRIPT = """
 document.querySelectorAll('table.sortable').forEach(function (table) {
-  table.querySelectorAll('th').forEach(function (th, col) {
+  table.querySelectorAll('th[data-col]').forEach(function (th) {
+    var col = parseInt(th.getAttribute('data-col'), 10);
     th.addEventListener('click', function () {
       var body = table.tBodies[0], rows = Array.from(body.rows);
       var asc = !th.classList.contains('sorted-asc');
@@ -59,22 +61,33 @@ def num(x: float | None, cls: str = "n", se: float | None = None, signed: bool =
     return f'<td class="{cls}" data-v="{x!r}">{text}</td>'
 
 
-def columns(data: Mapping[str, Any]) -> list[tuple[str, str, str | None]]:
-    """(header, model, metric) per metric column: each model's, the difference, the baseline."""
+def columns(data: Mapping[str, Any]) -> list[tuple[str, str, str]]:
+    """(short header, model, metric) per metric column, grouped by metric: each model's, the
+    difference, the baseline."""
     models, base, cols = data["models"], data["baseline"], []
     short = {m: chr(ord("A") + i) for i, m in enumerate(models)}
     for k in data["shown_metrics"]:
         for m in models:
-            cols.append((f"{LABELS[k]} {short[m]}", m, k))
+            cols.append((short[m], m, k))
         if data["compare"]:
-            cols.append((f"{LABELS[k]} B−A", "difference", k))
-        cols.append((f"{LABELS[k]} CV", base, k))
+            cols.append(("B−A", "difference", k))
+        cols.append(("CV", base, k))
     return cols
+
+
+def sort_head(col: int, text: str, name: str, extra: str = "") -> str:
+    """A header cell that sorts its column on a click; ``data-name`` is its full name."""
+    return f'<th data-col="{col}" data-name="{escape(name)}"{extra}>{escape(text)}</th>'
 
 
 def metric_table(data: Mapping[str, Any], rows: list[dict[str, Any]], first: str) -> str:
     cols = columns(data)
-    head = "".join(f"<th>{escape(h)}</th>" for h in [first, "scenes"] + [c[0] for c in cols])
+    per = len(cols) // len(data["shown_metrics"])
+    top = sort_head(0, first, first, ' rowspan="2"') + sort_head(1, "scenes", "scenes",
+                                                                 ' rowspan="2"')  # fmt: skip
+    top += "".join(f'<th class="group" colspan="{per}">{escape(LABELS[k])}</th>'
+                   for k in data["shown_metrics"])  # fmt: skip
+    sub = "".join(sort_head(2 + i, h, f"{LABELS[k]} {h}") for i, (h, _, k) in enumerate(cols))
     body = []
     for r in rows:
         cells = [f"<td>{escape(str(r['slice']))}</td>",
@@ -87,15 +100,14 @@ def metric_table(data: Mapping[str, Any], rows: list[dict[str, Any]], first: str
             else:
                 cells.append(num(r["models"][model].get(k)))
         body.append("<tr>" + "".join(cells) + "</tr>")
-    return (f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>'
+    return (f'<table class="sortable"><thead><tr>{top}</tr><tr>{sub}</tr></thead><tbody>'
             + "".join(body) + "</tbody></table>")  # fmt: skip
 
 
 def failure_table(data: Mapping[str, Any]) -> str:
     counts, n = data["failures"]["counts"], data["scenes"]
-    head = "<th>kind</th>" + "".join(
-        f"<th>{escape(m)} scenes</th><th>{escape(m)} share</th>" for m in counts
-    )
+    names = ["kind"] + [f"{m} {w}" for m in counts for w in ("scenes", "share")]
+    head = "".join(sort_head(i, t, t) for i, t in enumerate(names))
     defs = data["definitions"]["failure_kinds"]
     body = []
     for kind in [*FAILURE_KINDS, HIT_LABEL]:
@@ -105,7 +117,7 @@ def failure_table(data: Mapping[str, Any]) -> str:
             cells.append(f'<td class="n" data-v="{c}">{c}</td>')
             cells.append(f'<td class="n" data-v="{c / n!r}">{100 * c / n:.1f} %</td>')
         body.append("<tr>" + "".join(cells) + "</tr>")
-    items = "".join(f"<li><b>{escape(k)}</b>: {escape(v)}</li>" for k, v in defs.items())
+    items = "".join(f"<li><b>{escape(k)}</b>: {escape(defs[k])}</li>" for k in FAILURE_KINDS)
     with_ = data["failures"]["scenes_with"]
     note = ", ".join(f"{k}: {v} of {n} scenes" for k, v in with_.items())
     return (f'<table class="sortable"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}'
@@ -175,7 +187,7 @@ def render_page(data: Mapping[str, Any]) -> str:
     for t in data["slices"]:
         parts.append(f"<h3 id='slice-{escape(t['name'])}'>{escape(t['title'])}</h3>"
                      f"<p class='def'>{escape(t['definition'])}</p>")  # fmt: skip
-        parts.append(metric_table(data, t["rows"], t["title"]))
+        parts.append(metric_table(data, t["rows"], t["name"]))
     parts += [
         "<h2>Failures over the whole split</h2>", failure_table(data),
         f"<h2>The {len(data['failures']['worst'])} worst scenes of A by minFDE₆</h2>",
