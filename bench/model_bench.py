@@ -16,7 +16,7 @@ OFFICIAL_RSS_GB = 9.4
 
 def ensure_cache(raw: Path, work: Path) -> Path:
     """A train+val cache with 4 augmentation variants (built once, then reused)."""
-    root = work / "model-cache"
+    root = work / f"model-cache-{raw.name}"
     if not (root / "LATEST").is_file():
         from ftgn.pipeline.cache.build import build_cache
         from ftgn.pipeline.config import AugmentConfig, CacheConfig
@@ -44,12 +44,13 @@ root, workers, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 stream = ShardStream(open_cache(root, "train"), seed=0, augment=True)
 loader = make_loader(stream, 64, workers, collate_fn=partial(collate, config=ModelConfig()))
 it = iter(loader); next(it)
-t0 = time.perf_counter(); seen = 0
+t0 = time.perf_counter(); seen = 0; nodes = []
 for batch in it:
     seen += batch.batch_size
+    nodes.append(int(batch.max_nodes))
     if seen >= n: break
 dt = time.perf_counter() - t0
-print(json.dumps({"rate": seen / dt, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+print(json.dumps({"rate": seen / dt, "nodes": nodes, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "child_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
 """
 
@@ -90,6 +91,13 @@ print(json.dumps({"median_s": q(0.5), "p25_s": q(0.25), "p75_s": q(0.75), "first
 """
 
 
+def _nodes(nodes: list[int]) -> str:
+    """The padded node count N per batch, as the rows print it next to a timing."""
+    return (
+        f"N = {min(nodes)}–{max(nodes)} nodes per batch (median {sorted(nodes)[len(nodes) // 2]})"
+    )
+
+
 def bench_loader(raw: Path, work: Path) -> list[Row]:
     root = ensure_cache(raw, work)
     rows: list[Row] = []
@@ -97,7 +105,8 @@ def bench_loader(raw: Path, work: Path) -> list[Row]:
         r = _child(LOADER, str(root), str(workers), "2048")
         rss = r["rss_mb"] + (r["child_rss_mb"] * workers if workers else 0)
         rows.append((f"loader, {workers} worker(s)", f"{r['rate']:,.0f} scenes/s",
-                     f"vectorize + augment + collate at batch 64; RSS {rss:,.0f} MB"))  # fmt: skip
+                     f"vectorize + augment + collate at batch 64; RSS {rss:,.0f} MB; "
+                     f"{_nodes(r['nodes'])}"))  # fmt: skip
     return rows
 
 
@@ -116,11 +125,11 @@ def bench_training_step(raw: Path, work: Path, steps: int = 20) -> list[Row]:
         ("training step, batch 64, H=128, full model", f"{r['median_s']:.2f} s",
          f"fwd+bwd+Adam, 2 threads, median of {steps} (middle half {r['p25_s']:.2f}–{r['p75_s']:.2f} s); "
          f"{OFFICIAL_STEP_S / r['median_s']:.1f}× faster than the official {OFFICIAL_STEP_S} s "
-         f"(target ≥ 5×); first step {r['first_s']:.1f} s"),
+         f"(target ≥ 5×); first step {r['first_s']:.1f} s; {_nodes(r['nodes'])}"),
         ("peak RSS of that training process", f"{r['rss_mb'] / 1024:.2f} GB",
-         f"official {OFFICIAL_RSS_GB} GB (target ≤ {OFFICIAL_RSS_GB / 3:.1f} GB); N = {min(r['nodes'])}–{max(r['nodes'])} nodes"),
+         f"official {OFFICIAL_RSS_GB} GB (target ≤ {OFFICIAL_RSS_GB / 3:.1f} GB); {_nodes(r['nodes'])}"),
         ("the same step under bf16 autocast (CPU)", f"{bf16['median_s']:.2f} s",
-         f"median of {steps}; fp32 weights and Adam; for GPUs, not a CPU speed-up here"),
+         f"median of {steps}; fp32 weights and Adam; {_nodes(bf16['nodes'])}"),
         ("parameters", f"{r['params']:,}", "official 1,859,587"),
         ("scenes consumed per second by training", f"{consumed:,.0f}", "64 / step time"),
     ]  # fmt: skip
@@ -142,5 +151,5 @@ def bench_gpu_step(root: Path, steps: int) -> list[Row]:
         r = _child(STEP, str(root), str(steps), precision, "cuda")
         rows.append((f"training step on {name}, {precision}", f"{r['median_s'] * 1e3:.0f} ms",
                      f"batch 64, full model, median of {steps}; {OFFICIAL_STEP_S / r['median_s']:.0f}× "
-                     "the official CPU step"))  # fmt: skip
+                     f"the official CPU step; {_nodes(r['nodes'])}"))  # fmt: skip
     return rows

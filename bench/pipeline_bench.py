@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -15,23 +16,26 @@ import polars as pl
 from ftgn.pipeline.av1.csv import POLARS_SCHEMA, read_sequence
 from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.map_cache import CACHE_ENV
 from ftgn.pipeline.scene import build_scene
 
 Row = tuple[str, str, str]
 """(measurement, value, note)."""
 
 
-def ensure_data(root: Path, scenes: int, seed: int = 0) -> Path:
-    """Synthetic raw data under ``root/raw-<scenes>`` (generated once, then reused)."""
-    raw = root / f"raw-{scenes}"
+def ensure_data(root: Path, scenes: int, seed: int = 0, profile: str = "demo") -> Path:
+    """Synthetic raw data of a synth profile under ``root/raw-[<profile>-]<scenes>`` (generated
+    once, then reused; the demo profile keeps its old folder name)."""
+    raw = root / (f"raw-{scenes}" if profile == "demo" else f"raw-{profile}-{scenes}")
     if not (raw / "map_files").is_dir():
         from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
 
-        tmp = root / f".raw-{scenes}.tmp"
+        tmp = root / f".{raw.name}.tmp"
         shutil.rmtree(tmp, ignore_errors=True)
         t0 = time.perf_counter()
-        write_dataset(tmp, SynthConfig(scenes=scenes, seed=seed))
-        print(f"  synthesized {scenes} scenes in {time.perf_counter() - t0:.1f} s", flush=True)
+        write_dataset(tmp, SynthConfig.of_profile(profile, scenes=scenes, seed=seed))
+        print(f"  synthesized {scenes} {profile} scenes in {time.perf_counter() - t0:.1f} s",
+              flush=True)  # fmt: skip
         tmp.rename(raw)
     return raw
 
@@ -51,11 +55,20 @@ def bench_parse_and_build(raw: Path, n: int) -> list[Row]:
     parse = len(blobs) / (time.perf_counter() - t0)
     cfg = SceneConfig()
     av1 = get_format("av1")
-    maps = av1.open_maps(av1.map_files(raw / "map_files"))
-    t0 = time.perf_counter()
-    for city in maps:
-        maps[city]
-    map_s = time.perf_counter() - t0
+    map_s = {}
+    for label, cache in (("parse", "off"), ("cached", os.environ.get(CACHE_ENV, "off"))):
+        os.environ[CACHE_ENV], previous = cache, os.environ.get(CACHE_ENV)
+        for _ in range(2 if label == "cached" else 1):  # the first cached load may write it
+            maps = av1.open_maps(av1.map_files(raw / "map_files"))
+            t0 = time.perf_counter()
+            for city in maps:
+                maps[city]
+            map_s[label] = time.perf_counter() - t0
+        if previous is None:
+            del os.environ[CACHE_ENV]
+        else:
+            os.environ[CACHE_ENV] = previous
+    lanes_per_city = "/".join(f"{len(maps[c].table):,}" for c in maps)
     t0 = time.perf_counter()
     raws = [read_sequence(f, "train", cfg) for f in files]
     read = len(files) / (time.perf_counter() - t0)
@@ -65,12 +78,14 @@ def bench_parse_and_build(raw: Path, n: int) -> list[Row]:
     end_to_end = 1.0 / (1.0 / read + 1.0 / stages)
     lanes = sorted(s.num_lanes for s in scenes)[len(scenes) // 2]
     agents = sorted(s.num_agents for s in scenes)[len(scenes) // 2]
+    nodes = [s.num_lanes + s.num_agents for s in scenes]
     return [
         ("bare polars parse (1 core)", f"{parse:,.0f} files/s", f"{len(files)} train CSVs from memory"),
         ("read + validate (1 core)", f"{read:,.0f} scenes/s", "read_sequence from disk"),
-        ("normalize/lanes/edges (1 core)", f"{stages:,.0f} scenes/s", f"median {agents} agents, {lanes} lanes"),
+        ("normalize/lanes/edges (1 core)", f"{stages:,.0f} scenes/s", f"median {agents} agents, {lanes} lanes; {sorted(nodes)[len(nodes) // 2]} (max {max(nodes)}) nodes a scene"),
         ("scene building, CSV → record (1 core)", f"{end_to_end:,.0f} scenes/s", "target ≥ 250; official FTGN ~12"),
-        ("map parse + index, both cities", f"{map_s:.2f} s", "once per process"),
+        ("map parse + index, both cities", f"{map_s['parse']:.2f} s", f"{lanes_per_city} lane segments; XML parsed (no map cache)"),
+        ("map load + index from the map cache", f"{map_s['cached']:.2f} s", f"{CACHE_ENV}={os.environ.get(CACHE_ENV)}"),
     ]  # fmt: skip
 
 

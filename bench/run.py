@@ -1,6 +1,8 @@
-"""``make bench``: speed, size and memory of ftgn on generated demo data; prints tables.
+"""``make bench``: speed, size and memory of ftgn on generated data of both profiles; prints tables.
 
-Usage: ``python -m bench.run [--scenes N] [--only pipeline,loader,model,scale,views]``. Data and scratch
+Usage: ``python -m bench.run [--scenes N] [--dense-scenes N] [--profiles demo,dense]
+[--only pipeline,loader,model,scale,views]``. Every section runs on each synth profile (``ftgn-prep
+synth --profile``); each printed row names its profile and each table the load average. Data and scratch
 caches live in ``.bench/`` (reused between runs). Numbers are for this machine; nothing here is
 asserted: targets are printed beside the measurements.
 """
@@ -31,27 +33,26 @@ def show(title: str, rows: list[tuple[str, str, str]]) -> None:
     console.print(table)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--scenes", type=int, default=10_000, help="demo dataset size")
-    parser.add_argument(
-        "--only", default="pipeline,loader,model,scale,views", help="sections to run"
-    )
-    parser.add_argument("--work", type=Path, default=Path(".bench"))
-    args = parser.parse_args()
-    sections = set(args.only.split(","))
-    args.work.mkdir(exist_ok=True)
-    console.print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}"
-    )
-    results: dict[str, list[tuple[str, str, str]]] = {}
-    raw = pipeline_bench.ensure_data(args.work, args.scenes)
+def _load() -> str:
+    """The 1/5/15-minute load averages: every figure is printed next to how busy the machine was."""
+    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+
+
+Rows = list[tuple[str, str, str]]
+
+
+def run_profile(
+    profile: str, scenes: int, sections: set[str], work: Path
+) -> list[tuple[str, Rows]]:
+    """Every section's rows on one synth profile's data (``demo`` or ``dense``)."""
+    out: list[tuple[str, Rows]] = []
+    raw = pipeline_bench.ensure_data(work, scenes, profile=profile)
     if "pipeline" in sections:
-        small = pipeline_bench.ensure_data(args.work, max(args.scenes // 10, 100), seed=1)
-        results["scene building"] = pipeline_bench.bench_parse_and_build(raw, 2000)
-        show("scene building (single core)", results["scene building"])
-        results["build-cache"] = pipeline_bench.bench_build_cache(raw, small, args.work)
-        show("build-cache", results["build-cache"])
+        small = pipeline_bench.ensure_data(work, max(scenes // 10, 100), seed=1, profile=profile)
+        out.append(
+            ("scene building (single core)", pipeline_bench.bench_parse_and_build(raw, 2000))
+        )
+        out.append(("build-cache", pipeline_bench.bench_build_cache(raw, small, work)))
     if sections & {"loader", "model"}:
         try:
             from bench import model_bench
@@ -59,24 +60,50 @@ def main() -> None:
             console.print(f"[yellow]skipping model benchmarks: {exc}[/]")
         else:
             if "loader" in sections:
-                results["loader"] = model_bench.bench_loader(raw, args.work)
-                show("streaming loader", results["loader"])
+                out.append(("streaming loader", model_bench.bench_loader(raw, work)))
             if "model" in sections:
-                results["training step"] = model_bench.bench_training_step(raw, args.work)
-                show("training step (CPU)", results["training step"])
+                out.append(("training step (CPU)", model_bench.bench_training_step(raw, work)))
     if "scale" in sections:
         from bench import scale_bench
 
         # Local 1 → 2 worker scaling is in the build-cache table above.
-        rows = scale_bench.bench_ray_vs_local(raw, args.work)
-        rows += scale_bench.bench_ddp(raw, args.work)
-        results["scaling"] = rows
-        show("scaling out (this machine)", rows)
+        rows = scale_bench.bench_ray_vs_local(raw, work)
+        rows += scale_bench.bench_ddp(raw, work)
+        out.append(("scaling out (this machine)", rows))
     if "views" in sections:
         from bench import views_bench
 
-        results["views"] = views_bench.bench_views(raw, args.work)
-        show("dataset versions and views", results["views"])
+        out.append(("dataset versions and views", views_bench.bench_views(raw, work)))
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--scenes", type=int, default=10_000, help="demo dataset size")
+    parser.add_argument("--dense-scenes", type=int, default=2_000, help="dense dataset size")
+    parser.add_argument(
+        "--profiles", default="demo,dense", help="synth profiles to run every section on"
+    )
+    parser.add_argument(
+        "--only", default="pipeline,loader,model,scale,views", help="sections to run"
+    )
+    parser.add_argument("--work", type=Path, default=Path(".bench"))
+    args = parser.parse_args()
+    sections = set(args.only.split(","))
+    args.work.mkdir(exist_ok=True)
+    # Parsed maps go to a cache of the benchmark's own (kept between runs, like its data).
+    os.environ.setdefault("FTGN_MAP_CACHE", str((args.work / "map-cache").resolve()))
+    console.print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}"
+    )
+    results: dict[str, list[tuple[str, str, str]]] = {}
+    for profile in args.profiles.split(","):
+        scenes = args.scenes if profile == "demo" else args.dense_scenes
+        console.print(f"[bold]profile {profile}[/] ({scenes:,} scenes; load {_load()})")
+        for title, rows in run_profile(profile, scenes, sections, args.work):
+            labelled = [(f"[{profile}] {m}", v, n) for m, v, n in rows]
+            results[f"{profile}: {title}"] = labelled
+            show(f"{title} — profile {profile} (load {_load()})", labelled)
     (args.work / "results.json").write_text(json.dumps(results, indent=1))
     console.print(f"results saved to {args.work / 'results.json'}")
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -11,6 +12,13 @@ from ftgn.pipeline.config import SceneConfig
 TESTS = Path(__file__).parent
 TINY = TESTS / "data" / "av1_tiny"
 SHARED_DATA = TESTS.parent.parent / "shared" / "data"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _map_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """Tests (and the processes they start) keep parsed maps in a scratch folder, never in the
+    user's cache."""
+    os.environ["FTGN_MAP_CACHE"] = str(tmp_path_factory.mktemp("map-cache"))
 
 
 @pytest.fixture(scope="session")

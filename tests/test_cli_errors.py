@@ -114,6 +114,7 @@ CASES = [
     case(P, "synth", "{file}", "--scenes", "3", code=USAGE, id="synth into a file"),
     case(P, "synth", "{raw}", "--scenes", "5", "--seed", "4", code=USAGE, id="synth into another synth"),
     case(P, "synth", "{cache}", "--scenes", "3", code=USAGE, id="synth into a cache"),
+    case(P, "synth", "{tmp}/new", "--profile", "huge", code=USAGE, id="synth unknown profile"),
     # ftgn-prep build-cache
     case(P, "build-cache", "{missing}", "--maps", "{maps}", "--cache", "{tmp}/c", code=USAGE, id="build-cache missing raw"),
     case(P, "build-cache", "{file}", "--cache", "{tmp}/c", code=USAGE, id="build-cache raw is a file"),

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
-from ftgn.cli.common import add_commands, make_app
-from ftgn.cli.ftgn import ablate, evaluate, info, predict, render, train
+from ftgn.cli.ftgn.openmp import apply_thread_defaults
+
+apply_thread_defaults()  # before any command module imports torch (cli/ftgn/openmp.py says why)
+
+from ftgn.cli.common import add_commands, make_app  # noqa: E402
+from ftgn.cli.ftgn import ablate, evaluate, info, predict, render, train  # noqa: E402
 
 app = make_app("ftgn", "Train, evaluate, export and ablate FTGN on ftgn-prep shard caches.")
 add_commands(

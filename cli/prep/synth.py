@@ -30,11 +30,18 @@ def synth(
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace the dataset RAW holds.")
     ] = False,
+    profile: Annotated[
+        str,
+        typer.Option(
+            help="Scene density: demo (about 15 agents and 72 lanes a scene, a few thousand lane "
+            "segments a city) or dense (about 23 agents and 105 lanes, over 10,000 segments a city).",
+        ),
+    ] = "demo",
 ) -> None:
     """Write synthetic Argoverse 1 forecasting CSVs and vector maps."""
     from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
 
-    config = SynthConfig(scenes=scenes, seed=seed)
+    config = SynthConfig.of_profile(profile, scenes=scenes, seed=seed)
     log = None if interactive(console) else PlainLog(console, scenes, unit="scenes")
     done = 0
 
@@ -58,7 +65,10 @@ def synth(
             highlight=False,
         )
         return
-    console.print(f"[green]wrote[/] {scenes:,} sequences to {raw} (seed {seed})", highlight=False)
+    console.print(
+        f"[green]wrote[/] {scenes:,} sequences to {raw} (seed {seed}, profile {profile})",
+        highlight=False,
+    )
     lanes = ", ".join(
         f"{c} {n:,} lanes ({summary.map_files[c].name})" for c, n in summary.lanes_per_city.items()
     )

@@ -64,8 +64,25 @@ class SynthConfig:
     max_pedestrians: int = 6
     max_clutter: int = 8
     """Short OTHERS tracks (1–5 points): objects seen only briefly."""
+    profile: str = "demo"
+    """The city maps: ``demo`` (a few thousand lane segments a city) or ``dense`` (over 10,000).
+    :meth:`of_profile` also sets the traffic of each profile."""
+
+    @classmethod
+    def of_profile(cls, profile: str, **fields: Any) -> SynthConfig:
+        """A config with ``profile``'s maps and traffic (:data:`PROFILES`); ``fields`` win."""
+        if profile not in PROFILES:
+            raise ConfigError(
+                f"unknown profile {profile!r}; expected one of {sorted(PROFILES)}", field="profile"
+            )
+        return cls(**{**PROFILES[profile], "profile": profile, **fields})
 
     def __post_init__(self) -> None:
+        if self.profile not in PROFILES:
+            raise ConfigError(
+                f"unknown profile {self.profile!r}; expected one of {sorted(PROFILES)}",
+                field="profile",
+            )
         if self.scenes < 0:
             raise ConfigError("scenes must be >= 0", field="scenes")
         if self.seed < 0 or self.map_seed < 0:
@@ -90,6 +107,23 @@ class SynthConfig:
         if train < 1:
             train, val, test = 1, max(1, (n - 1) // 2), n - 1 - max(1, (n - 1) // 2)
         return {"train": train, "val": val, "test_obs": test}
+
+
+PROFILES: dict[str, dict[str, Any]] = {
+    "demo": {},
+    "dense": {"max_vehicles": 46, "max_parked": 12, "max_pedestrians": 8, "max_clutter": 10},
+}
+"""Traffic of each profile, over the :class:`SynthConfig` defaults (which are the demo's). The
+dense profile is the held-out distribution of issue #15: about 23 agents and 107 lanes a scene."""
+
+
+def config_json(config: SynthConfig) -> dict[str, Any]:
+    """The config as the synth record holds it; the demo profile is left out, so a demo synth's
+    record is the same as before profiles existed."""
+    out: dict[str, Any] = json.loads(json.dumps(asdict(config)))
+    if out["profile"] == "demo":
+        del out["profile"]
+    return out
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -338,13 +372,13 @@ def write_map(city: CityMap, map_dir: Path) -> Path:
 
 
 @lru_cache(maxsize=4)
-def _contexts(map_seed: int) -> dict[str, _Context]:
-    """Both cities' networks; cached because building them costs about a second."""
-    return {name: _Context(build_city(name, map_seed)) for name in AV1_CITIES}
+def _contexts(map_seed: int, profile: str = "demo") -> dict[str, _Context]:
+    """Both cities' networks; cached because building them costs seconds."""
+    return {name: _Context(build_city(name, map_seed, profile)) for name in AV1_CITIES}
 
 
 def city_maps(config: SynthConfig) -> dict[str, CityMap]:
-    return {name: ctx.city for name, ctx in _contexts(config.map_seed).items()}
+    return {name: ctx.city for name, ctx in _contexts(config.map_seed, config.profile).items()}
 
 
 def scene_text(config: SynthConfig, index: int, steps: int | None = None) -> tuple[str, str]:
@@ -354,7 +388,7 @@ def scene_text(config: SynthConfig, index: int, steps: int | None = None) -> tup
     """
     steps = config.steps if steps is None else steps
     pick = np.random.default_rng([config.seed, index, 17]).random()
-    ctx = _contexts(config.map_seed)["MIA" if pick < config.mia_fraction else "PIT"]
+    ctx = _contexts(config.map_seed, config.profile)["MIA" if pick < config.mia_fraction else "PIT"]
     rng = np.random.default_rng([config.seed, index])
     tracks = _scene_tracks(ctx, config, rng)
     t0 = rng.uniform(315_966_000.0, 315_985_000.0)
@@ -382,7 +416,7 @@ def synth_record(config: SynthConfig, summary: SynthSummary) -> dict[str, Any]:
     made; no time stamps, so the same synth writes the same record."""
     return {
         "generator": "ftgn-prep synth",
-        "config": json.loads(json.dumps(asdict(config))),
+        "config": config_json(config),
         "scenes_per_split": summary.scenes_per_split,
         "scenes_per_city": summary.scenes_per_city,
         "lanes_per_city": summary.lanes_per_city,
@@ -401,7 +435,9 @@ def read_synth_record(out: Path) -> dict[str, Any] | None:
 
 
 def describe(config: dict[str, Any]) -> str:
-    return f"{config.get('scenes')} scenes, seed {config.get('seed')}"
+    profile = config.get("profile", "demo")
+    text = f"{config.get('scenes')} scenes, seed {config.get('seed')}"
+    return text if profile == "demo" else f"{text}, profile {profile}"
 
 
 def claim_output(out: Path, config: SynthConfig, *, overwrite: bool) -> SynthSummary | None:
@@ -413,7 +449,7 @@ def claim_output(out: Path, config: SynthConfig, *, overwrite: bool) -> SynthSum
     if not out.is_dir() or not any(out.iterdir()):
         return None
     record = read_synth_record(out)
-    wanted = json.loads(json.dumps(asdict(config)))
+    wanted = config_json(config)
     if overwrite:
         for name in (*SPLITS, "map_files", SYNTH_RECORD):
             target = out / name

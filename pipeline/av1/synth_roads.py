@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -41,6 +41,8 @@ class CityStyle:
     """Probability of 1, 2, 3 lanes per direction."""
     controlled: float
     lane_id_base: int
+    segment_m: tuple[float, float] = (24.0, 36.0)
+    """Range of a road lane segment's length (m)."""
 
 
 # fmt: off
@@ -55,6 +57,15 @@ CITY_STYLES: dict[str, CityStyle] = {
                      controlled=0.55, lane_id_base=2_100_000),
 }
 # fmt: on
+
+DENSE_STYLES: dict[str, CityStyle] = {
+    name: replace(style, rows=style.rows + 5, cols=style.cols + 5, segment_m=(15.0, 23.0))
+    for name, style in CITY_STYLES.items()
+}
+"""The dense profile's cities: a bigger grid of roads cut into shorter segments (over 10,000 lane
+segments a city; about 1.5× the lanes near a scene)."""
+STYLES = {"demo": CITY_STYLES, "dense": DENSE_STYLES}
+"""City styles by synth profile."""
 
 
 @dataclass(eq=False)
@@ -217,7 +228,7 @@ def _road(
         else:
             p, c, t, r0, r1, a, b = pts[::-1], length - cum[::-1], -tan[::-1], *radius[::-1], j, i
         usable = length - r0 - r1
-        n_seg = max(1, round(usable / rng.uniform(24.0, 36.0)))
+        n_seg = max(1, round(usable / rng.uniform(*style.segment_m)))
         cuts = np.linspace(r0, length - r1, n_seg + 1)
         cuts[1:-1] += rng.uniform(-0.15, 0.15, n_seg - 1) * usable / n_seg
         prev: list[int] = []
@@ -333,9 +344,9 @@ def _conflicts(city: CityMap, made: list[tuple[int, int]]) -> None:
                 city.conflicts.setdefault(c2, []).append((c1, in2, out2, in1, out1))
 
 
-def build_city(name: str, map_seed: int = 0) -> CityMap:
+def build_city(name: str, map_seed: int = 0, profile: str = "demo") -> CityMap:
     """The deterministic road network of one city (independent of the scene seed)."""
-    style = CITY_STYLES[name]
+    style = STYLES[profile][name]
     rng = np.random.default_rng([map_seed, style.map_id])
     rows, cols = style.rows, style.cols
     xs = np.concatenate(([0.0], np.cumsum(rng.uniform(*style.spacing, cols - 1))))

@@ -160,7 +160,8 @@ def curve_limit(route: Route, a_lat: float, b_comf: float, v_des: float) -> F64:
     v_curve = np.minimum(np.sqrt(a_lat / np.maximum(kappa, 1e-6)), v_des)
     # min over m' >= m of v(m')^2 + 2b(cum[m'] - cum[m]): a reversed running minimum
     reach = np.minimum.accumulate((v_curve**2 + 2 * b_comf * route.cum)[::-1])[::-1]
-    return np.sqrt(np.maximum(reach - 2 * b_comf * route.cum, 0.0))
+    limit: F64 = np.sqrt(np.maximum(reach - 2 * b_comf * route.cum, 0.0))
+    return limit
 
 
 def _pairs(city: CityMap, vehicles: list[Vehicle]) -> tuple[F64, F64, F64]:
@@ -381,8 +382,8 @@ def roadside(
         else:
             p = p + right * (0.5 * city.width[lane] + rng.uniform(2.0, 4.5))
             speed = rng.uniform(0.9, 1.8) if rng.random() < 0.8 else rng.uniform(0.0, 0.3)
-            ang = math.atan2(d[1], d[0]) + (math.pi if rng.random() < 0.5 else 0.0)
-            ang = ang + rng.normal(0, 0.08) + 0.05 * np.sin(t * rng.uniform(0.5, 2.0))
+            ang0 = math.atan2(d[1], d[0]) + (math.pi if rng.random() < 0.5 else 0.0)
+            ang = ang0 + rng.normal(0, 0.08) + 0.05 * np.sin(t * rng.uniform(0.5, 2.0))
             step = np.stack([np.cos(ang), np.sin(ang)], axis=1) * speed * dt
             xy = p + np.cumsum(step, axis=0) + rng.normal(0, 0.08, (steps, 2))
         tracks.append((xy, visibility(rng, np.hypot(*(xy - av).T), steps)))

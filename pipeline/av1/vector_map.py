@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ftgn.errors import MapError
+from ftgn.pipeline.map_cache import cached_table
 from ftgn.pipeline.records import LaneTable, TurnDirection
 
 MAP_FILE_PATTERN = re.compile(r"pruned_argoverse_(?P<city>[A-Z]+)_(?P<map_id>\d+)_vector_map\.xml$")
@@ -73,7 +74,7 @@ class VectorMaps:
                 f"pruned_argoverse_{city}_<ID>_vector_map.xml in the maps folder",
                 field="CITY_NAME",
             )
-        return read_vector_map(files[city], city)
+        return cached_table(files[city], city, read_vector_map)
 
 
 def _int64(value: str) -> int:
