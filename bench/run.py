@@ -1,7 +1,7 @@
 """``make bench``: speed, size and memory of ftgn on generated data of both profiles; prints tables.
 
 Usage: ``python -m bench.run [--scenes N] [--dense-scenes N] [--profiles demo,dense]
-[--only pipeline,loader,model,scale,views]``. Every section runs on each synth profile (``ftgn-prep
+[--only pipeline,loader,model,busy,scale,views]``. Every section runs on each synth profile (``ftgn-prep
 synth --profile``); each printed row names its profile and each table the load average. Data and scratch
 caches live in ``.bench/`` (reused between runs). Numbers are for this machine; nothing here is
 asserted: targets are printed beside the measurements.
@@ -63,6 +63,11 @@ def run_profile(
                 out.append(("streaming loader", model_bench.bench_loader(raw, work)))
             if "model" in sections:
                 out.append(("training step (CPU)", model_bench.bench_training_step(raw, work)))
+    if "busy" in sections:
+        from bench import busy_bench, model_bench
+
+        root = model_bench.ensure_cache(raw, work)
+        out.append(("training step on a busy machine", busy_bench.bench_busy(root)))
     if "scale" in sections:
         from bench import scale_bench
 
@@ -85,7 +90,7 @@ def main() -> None:
         "--profiles", default="demo,dense", help="synth profiles to run every section on"
     )
     parser.add_argument(
-        "--only", default="pipeline,loader,model,scale,views", help="sections to run"
+        "--only", default="pipeline,loader,model,busy,scale,views", help="sections to run"
     )
     parser.add_argument("--work", type=Path, default=Path(".bench"))
     args = parser.parse_args()
@@ -101,7 +106,7 @@ def main() -> None:
         scenes = args.scenes if profile == "demo" else args.dense_scenes
         console.print(f"[bold]profile {profile}[/] ({scenes:,} scenes; load {_load()})")
         for title, rows in run_profile(profile, scenes, sections, args.work):
-            labelled = [(f"[{profile}] {m}", v, n) for m, v, n in rows]
+            labelled = [(f"{profile}: {m}", v, n) for m, v, n in rows]
             results[f"{profile}: {title}"] = labelled
             show(f"{title} — profile {profile} (load {_load()})", labelled)
     (args.work / "results.json").write_text(json.dumps(results, indent=1))
