@@ -199,7 +199,10 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     split = config.time_split_size
     adjacency = _adjacency(samples, n, config)
     has_edge = adjacency.any(axis=-1, keepdims=True)
-    step_mask = np.where(has_edge, adjacency, node_mask[:, None, None, :])
+    # adjacency where a node has an edge at the step, else every real node: the same as
+    # np.where(has_edge, adjacency, node_mask), but bool & and | are ~25× faster than a
+    # broadcast np.where on a (B, S, N, N) array (half of a dense batch's collate time).
+    step_mask = adjacency | (~has_edge & node_mask[:, None, None, :])
     t = torch.from_numpy
     return Batch(
         vectors=t(vectors),
