@@ -119,6 +119,7 @@ CASES = [
     case(P, "synth", "{tmp}/new", "--format", "av3", code=USAGE, id="synth unknown format"),
     case(P, "synth", "{raw}", "--format", "av2", "--scenes", "3", code=USAGE, id="synth av2 into an av1 synth"),
     case(P, "synth", "{cache}", "--scenes", "3", code=USAGE, id="synth into a cache"),
+    case(P, "synth", "{tmp}/new", "--profile", "huge", code=USAGE, id="synth unknown profile"),
     # ftgn-prep build-cache
     case(P, "build-cache", "{missing}", "--maps", "{maps}", "--cache", "{tmp}/c", code=USAGE, id="build-cache missing raw"),
     case(P, "build-cache", "{file}", "--cache", "{tmp}/c", code=USAGE, id="build-cache raw is a file"),

@@ -39,6 +39,13 @@ def synth(
             help="av1: forecasting CSVs + city vector maps; av2: scenario parquets + local map JSONs.",
         ),
     ] = "av1",
+    profile: Annotated[
+        str,
+        typer.Option(
+            help="Scene density: demo (about 15 agents and 72 lanes a scene, a few thousand lane "
+            "segments a city) or dense (about 23 agents and 105 lanes, over 10,000 segments a city).",
+        ),
+    ] = "demo",
 ) -> None:
     """Write synthetic Argoverse 1 forecasting CSVs and vector maps (or Argoverse 2 scenarios)."""
     from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
@@ -46,6 +53,10 @@ def synth(
     if format not in ("av1", "av2"):
         raise ConfigError(f"--format {format!r}; expected one of ['av1', 'av2']", field="format")
 
+    if format == "av2" and profile != "demo":
+        raise ConfigError("--profile is for --format av1 (the AV2 generator has one density)",
+                          field="profile")  # fmt: skip
+    config = SynthConfig.of_profile(profile, scenes=scenes, seed=seed)
     log = None if interactive(console) else PlainLog(console, scenes, unit="scenes")
     done = 0
 
@@ -64,7 +75,6 @@ def synth(
         if format == "av2":
             av2_summary(raw, scenes, seed, advance, overwrite)
             return
-        config = SynthConfig(scenes=scenes, seed=seed)
         summary = write_dataset(raw, config, progress=advance, overwrite=overwrite)
     if summary.unchanged:
         console.print(
@@ -73,7 +83,10 @@ def synth(
             highlight=False,
         )
         return
-    console.print(f"[green]wrote[/] {scenes:,} sequences to {raw} (seed {seed})", highlight=False)
+    console.print(
+        f"[green]wrote[/] {scenes:,} sequences to {raw} (seed {seed}, profile {profile})",
+        highlight=False,
+    )
     lanes = ", ".join(
         f"{c} {n:,} lanes ({summary.map_files[c].name})" for c, n in summary.lanes_per_city.items()
     )

@@ -160,8 +160,8 @@ def curve_limit(route: Route, a_lat: float, b_comf: float, v_des: float) -> F64:
     v_curve = np.minimum(np.sqrt(a_lat / np.maximum(kappa, 1e-6)), v_des)
     # min over m' >= m of v(m')^2 + 2b(cum[m'] - cum[m]): a reversed running minimum
     reach = np.minimum.accumulate((v_curve**2 + 2 * b_comf * route.cum)[::-1])[::-1]
-    speeds: F64 = np.sqrt(np.maximum(reach - 2 * b_comf * route.cum, 0.0))
-    return speeds
+    limit: F64 = np.sqrt(np.maximum(reach - 2 * b_comf * route.cum, 0.0))
+    return limit
 
 
 def _pairs(city: CityMap, vehicles: list[Vehicle]) -> tuple[F64, F64, F64]:
