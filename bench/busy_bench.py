@@ -78,7 +78,10 @@ def step_time(
     return out
 
 
-def bench_busy(root: Path, batch: int = 64, steps: int = 4, threads: int = 2) -> list[Row]:
+def bench_busy(
+    root: Path, batch: int = 64, steps: int = 4, threads: int = 2, echo: bool = False
+) -> list[Row]:
+    """The six rows; ``echo`` prints each as it is measured (a slow machine may not finish)."""
     rows: list[Row] = []
     for mode in ("before", "after"):
         quiet = None
@@ -95,6 +98,8 @@ def bench_busy(root: Path, batch: int = 64, steps: int = 4, threads: int = 2) ->
                 f"(range {r['min_s']:.2f}–{r['max_s']:.2f}) of {steps}; {ratio:.1f}× the quiet step"
                 f"{target}; N = {min(r['nodes'])}–{max(r['nodes'])} nodes; load {r['load']}",
             ))  # fmt: skip
+            if echo:
+                print(" | ".join(rows[-1]), flush=True)
     return rows
 
 
@@ -107,6 +112,6 @@ if __name__ == "__main__":
     for col in ("measurement", "value", "note"):
         table.add_column(col)
     kw = {"batch": int(args[1]), "steps": int(args[2])} if len(args) > 2 else {}
-    for row in bench_busy(Path(args[0]), **kw):
+    for row in bench_busy(Path(args[0]), echo=True, **kw):
         table.add_row(*row)
     Console().print(table)
