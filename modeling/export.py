@@ -22,7 +22,6 @@ never leaves a partial submission behind.
 from __future__ import annotations
 
 import os
-import uuid
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ftgn.errors import DataError
+from ftgn.pipeline.cache.atomic import write_file_atomic
 from ftgn.pipeline.config import AV1_FUTURE_STEPS
 
 F64 = npt.NDArray[np.float64]
@@ -115,18 +115,12 @@ def write_forecasting_h5(
     out_dir = Path(output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / f"{filename}.h5"
-    # Own temp name (not mkstemp) so the file gets the umask's permissions, not 0600.
-    tmp = out_dir / f".{filename}.h5.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-    try:
+
+    def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as hf:
             hf.create_dataset(DATASET_NAME, data=data, compression="gzip", compression_opts=9)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, final)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return final
+
+    return write_file_atomic(final, write)
 
 
 def read_forecasting_h5(

@@ -17,7 +17,6 @@ file is written to a temporary sibling and renamed into place: a crash leaves no
 from __future__ import annotations
 
 import os
-import uuid
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -28,6 +27,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ftgn.errors import DataError
+from ftgn.pipeline.cache.atomic import write_file_atomic
 from ftgn.pipeline.config import AV2_FUTURE_STEPS
 
 F64 = npt.NDArray[np.float64]
@@ -98,16 +98,7 @@ def write_av2_submission(
     table = _table(trajectories, probabilities, track_ids, future_steps)
     final = Path(path)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.parent / f".{final.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-    try:
-        pq.write_table(table, tmp)
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, final)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return final
+    return write_file_atomic(final, lambda tmp: pq.write_table(table, tmp))
 
 
 def read_av2_submission(

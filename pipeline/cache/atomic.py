@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import os
+import uuid
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,3 +35,19 @@ def write_text_atomic(path: Path, text: str, *, tmp: Path) -> None:
     """Write ``text`` to ``tmp``, then rename it over ``path``."""
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_file_atomic(final: Path, write: Callable[[Path], None]) -> Path:
+    """``write(tmp)`` a temporary sibling of ``final`` (any library's writer), fsync it, then
+    rename it over ``final``; on any failure the temporary goes and ``final`` is untouched. The
+    name is our own (not mkstemp) so the file gets the umask's permissions, not 0600."""
+    tmp = final.parent / f".{final.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
+    try:
+        write(tmp)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, final)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return final
