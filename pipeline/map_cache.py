@@ -31,7 +31,7 @@ from ftgn.pipeline.records import LaneTable
 
 CACHE_ENV = "FTGN_MAP_CACHE"
 """Environment variable naming the map cache folder; ``off`` (or ``0``, empty) disables it."""
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 """Bumped whenever the stored arrays or :class:`LaneTable` change meaning."""
 _ARRAYS = tuple(f.name for f in fields(LaneTable) if f.name != "city")
 
@@ -52,14 +52,16 @@ def entry_key(map_bytes: bytes, city: str) -> str:
 
 
 def _encode(table: LaneTable) -> bytes:
+    """The table's arrays; an optional one that is None (a format without it) is left out."""
     buf = io.BytesIO()
-    np.savez(buf, **{name: getattr(table, name) for name in _ARRAYS})
+    arrays = {name: getattr(table, name) for name in _ARRAYS}
+    np.savez(buf, **{name: a for name, a in arrays.items() if a is not None})
     return buf.getvalue()
 
 
 def _decode(payload: bytes, city: str) -> LaneTable:
     with np.load(io.BytesIO(payload), allow_pickle=False) as npz:
-        return LaneTable(city=city, **{name: npz[name] for name in _ARRAYS})
+        return LaneTable(city=city, **{name: npz[name] for name in _ARRAYS if name in npz.files})
 
 
 def read_entry(folder: Path, key: str, city: str) -> LaneTable | None:

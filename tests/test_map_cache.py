@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import shutil
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +21,9 @@ MIA = "pruned_argoverse_MIA_10316_vector_map.xml"
 def same_table(a: LaneTable, b: LaneTable) -> bool:
     for f in fields(LaneTable):
         x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray):
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            if not isinstance(x, np.ndarray) or not isinstance(y, np.ndarray):
+                return False
             if x.dtype != y.dtype or not np.array_equal(x, y):
                 return False
         elif x != y:
@@ -118,3 +120,16 @@ def test_unwritable_cache_still_parses(maps: Path, tmp_path: Path, monkeypatch) 
     monkeypatch.setenv(map_cache.CACHE_ENV, str(blocker / "cache"))
     table = map_cache.cached_table(maps / MIA, "MIA", read_vector_map)
     assert same_table(table, read_vector_map(maps / MIA, "MIA"))
+
+
+def test_optional_lane_attributes_round_trip() -> None:
+    """AV1 tables have no lane types or marks (None) and AV2's have them: both come back as
+    they went in (a None stored as an object array could not be read without pickle)."""
+    plain = read_vector_map(TINY_MAPS / MIA, "MIA")
+    assert plain.lane_type is None
+    n = len(plain)
+    typed = replace(plain, lane_type=np.ones(n, np.int8), left_mark=np.full(n, 2, np.int8),
+                    right_mark=np.full(n, 3, np.int8))  # fmt: skip
+    for table in (plain, typed):
+        back = map_cache._decode(map_cache._encode(table), "MIA")
+        assert same_table(back, table)
