@@ -27,7 +27,9 @@ def runs_command(
     for name, justify in (("run", "left"), ("row", "right"), ("config", "left"),
                           ("dataset version", "left"), ("steps", "right"),
                           ("best val minFDE (m)", "right"), ("at step", "right")):  # fmt: skip
-        table.add_column(name, justify=justify)  # type: ignore[arg-type]
+        # ids are never cut: a narrow terminal wraps the other columns instead
+        ids = name in ("config", "dataset version")
+        table.add_column(name, justify=justify, no_wrap=ids, min_width=16 if ids else None)  # type: ignore[arg-type]
     for r in found:
         rel = r.path.relative_to(folder).as_posix() if r.path != folder else r.path.name
         best = "-" if r.best_min_fde is None else f"{r.best_min_fde:.3f}"
