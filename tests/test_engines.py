@@ -189,7 +189,9 @@ def test_cli_ray_engine_on_a_running_cluster(
     cmd = [str(exe), "build-cache", str(raw), "--maps", str(raw / "map_files"), "--out", str(tmp_path),
            "--scenes-per-shard", "6", "--augment-variants", "2", "--engine", "ray",
            "--address", ray_session]  # fmt: skip
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    res = subprocess.run(
+        cmd, capture_output=True, text=True, timeout=600
+    )  # a guard, not a speed target: slow under load
     assert res.returncode == 0, res.stdout + res.stderr
     assert "built" in res.stdout and "1 file(s) quarantined" in res.stdout
     built = tmp_path / reference.version_root.name
