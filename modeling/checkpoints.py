@@ -36,6 +36,24 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def load_tensors(path: Path, *, kind: str, expected: str) -> Any:
+    """``torch.load`` of tensors and plain data only (``weights_only``), for any checkpoint file
+    (ftgn's, the official code's): an empty or unloadable file is a one-line CheckpointError
+    naming ``kind`` / ``expected``, never torch's advice to load it unsafely."""
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"empty file; expected {expected}", path=path)
+    try:
+        with warnings.catch_warnings():  # torch warns about pickle protocols of foreign files
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:
+        raise CheckpointError(
+            f"not {kind}, or a corrupt or truncated one: it does not load as tensors and plain "
+            "data (ftgn loads nothing else, so that a file never runs code)",
+            path=path,
+        ) from None
+
+
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """Tensors and plain data only (``weights_only``): loading never executes code. A file that
     holds anything else is refused as not a checkpoint of ftgn's, in ftgn's own words: torch's
@@ -45,18 +63,9 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         raise ConfigError("checkpoint not found", path=path)
     if path.is_dir():
         raise ConfigError("is a folder; expected a checkpoint file (.pt)", path=path)
-    if path.stat().st_size == 0:
-        raise CheckpointError("empty file; expected a checkpoint written by ftgn train", path=path)
-    try:
-        with warnings.catch_warnings():  # torch warns about pickle protocols of foreign files
-            warnings.simplefilter("ignore")
-            ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:
-        raise CheckpointError(
-            "not an ftgn checkpoint, or a corrupt or truncated one: it does not load as tensors "
-            "and plain data (ftgn loads nothing else, so that a file never runs code)",
-            path=path,
-        ) from None
+    ckpt = load_tensors(
+        path, kind="an ftgn checkpoint", expected="a checkpoint written by ftgn train"
+    )
     if not isinstance(ckpt, dict):
         raise CheckpointError(f"not an ftgn checkpoint (a {type(ckpt).__name__})", path=path)
     return ckpt

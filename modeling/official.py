@@ -15,17 +15,15 @@ three are read, with ``weights_only=True``: loading never runs code.
 from __future__ import annotations
 
 import re
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import torch
 from torch import Tensor
 
 import ftgn
 from ftgn.errors import CheckpointError, ConfigError
-from ftgn.modeling.checkpoints import CHECKPOINT_FORMAT
+from ftgn.modeling.checkpoints import CHECKPOINT_FORMAT, load_tensors
 from ftgn.modeling.init_from import file_sha256
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.pipeline.config import to_dict
@@ -120,18 +118,8 @@ def read_official(path: Path) -> tuple[dict[str, Tensor], int | None, bool]:
     if not path.is_file():
         raise ConfigError("checkpoint not found" if not path.exists() else "is a folder",
                           path=path)  # fmt: skip
-    if path.stat().st_size == 0:
-        raise CheckpointError("empty file; expected an official FTGN checkpoint", path=path)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:
-        raise CheckpointError(
-            "not an official FTGN checkpoint, or a corrupt or truncated one: it does not load "
-            "as tensors and plain data (nothing else is loaded, so that a file never runs code)",
-            path=path,
-        ) from None
+    data = load_tensors(path, kind="an official FTGN checkpoint",
+                        expected="an official FTGN checkpoint")  # fmt: skip
     epoch = None
     if isinstance(data, dict) and data.get("format") == CHECKPOINT_FORMAT:
         raise CheckpointError("is an ftgn checkpoint already: use it as it is", path=path)
