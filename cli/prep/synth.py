@@ -90,12 +90,17 @@ def synth(
     lanes = ", ".join(
         f"{c} {n:,} lanes ({summary.map_files[c].name})" for c, n in summary.lanes_per_city.items()
     )
-    for label, text in (
+    print_rows(
         ("splits", counts(summary.scenes_per_split)),
         ("cities", counts(summary.scenes_per_city)),
         ("maps", f"{lanes} in {raw / 'map_files'}"),
         ("rows", f"{summary.rows:,} CSV rows"),
-    ):
+    )
+
+
+def print_rows(*rows: tuple[str, str]) -> None:
+    """The summary's labelled lines, aligned."""
+    for label, text in rows:
         console.print(f"  {label:<7}{text}", highlight=False, soft_wrap=True)
 
 
@@ -113,10 +118,9 @@ def av2_summary(
         f"[green]{verb}[/] {scenes:,} Argoverse 2 scenarios in {raw} (seed {seed})",
         highlight=False,
     )
-    for label, text in (
+    print_rows(
         ("splits", counts(summary.scenes_per_split)),
         ("cities", counts(summary.scenes_per_city)),
         ("maps", f"{summary.lanes:,} lane segments in {scenes:,} local maps"),
         ("rows", f"{summary.rows:,} parquet rows"),
-    ):
-        console.print(f"  {label:<7}{text}", highlight=False, soft_wrap=True)
+    )
