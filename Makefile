@@ -34,7 +34,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP) ## Create .venv and install ftgn with its dev tools.
 
 $(DEMO)/raw/.complete: | $(STAMP)
-	$(BIN)/ftgn-prep synth $(DEMO)/raw --scenes $(DEMO_SCENES) --seed 0
+	$(BIN)/ftgn-prep synth $(DEMO)/raw --scenes $(DEMO_SCENES) --seed 0 --workers $(DEMO_WORKERS)
 	@touch $@
 
 demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the cache, train FTGN (tg_residual) 200 steps on CPU, evaluate, render.

@@ -160,11 +160,12 @@ def test_av2_end_to_end_from_the_cli(synth_raw: Path, tmp_path: Path) -> None:
     assert png.stat().st_size > MIN_PNG_BYTES
 
 
-def test_synth_av2_is_deterministic(tmp_path: Path) -> None:
-    cfg = Av2SynthConfig(scenes=4, seed=9)
+@pytest.mark.slow  # the second write spawns two worker processes
+def test_synth_av2_is_deterministic_for_any_worker_count(tmp_path: Path) -> None:
+    cfg = Av2SynthConfig(scenes=6, seed=9)
     a, b = tmp_path / "a", tmp_path / "b"
     write_av2_dataset(a, cfg)
-    write_av2_dataset(b, cfg)
+    write_av2_dataset(b, cfg, workers=2)
     files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
     for f in files:

@@ -151,6 +151,18 @@ def test_deterministic_and_order_free(
     assert scene_text(SynthConfig(scenes=30, seed=8), 5)[1] != scene_text(CFG, 5)[1]
 
 
+@pytest.mark.slow  # spawns two worker processes, each building both city maps
+def test_the_same_bytes_for_any_worker_count(
+    dataset: tuple[Path, SynthSummary, list[int]], tmp_path: Path
+) -> None:
+    out, summary, _ = dataset
+    again = write_dataset(tmp_path, CFG, workers=2)
+    first = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    second = {p.relative_to(tmp_path): p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    assert first == second
+    assert again.rows == summary.rows and again.scenes_per_city == summary.scenes_per_city
+
+
 def test_test_split_is_the_observed_prefix() -> None:
     full = scene_text(CFG, 3)[1].splitlines()
     obs = scene_text(CFG, 3, steps=20)[1].splitlines()

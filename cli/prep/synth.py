@@ -46,6 +46,12 @@ def synth(
             "segments a city) or dense (about 23 agents and 105 lanes, over 10,000 segments a city).",
         ),
     ] = "demo",
+    workers: Annotated[
+        int,
+        typer.Option(
+            min=1, help="Processes generating scenes; the files are the same bytes for any number."
+        ),
+    ] = 1,
 ) -> None:
     """Write synthetic Argoverse 1 forecasting CSVs and vector maps (or Argoverse 2 scenarios)."""
     from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
@@ -73,9 +79,9 @@ def synth(
     ) as bar:  # fmt: skip
         task = bar.add_task("synth", total=scenes)
         if format == "av2":
-            av2_summary(raw, scenes, seed, advance, overwrite)
+            av2_summary(raw, scenes, seed, advance, overwrite, workers)
             return
-        summary = write_dataset(raw, config, progress=advance, overwrite=overwrite)
+        summary = write_dataset(raw, config, progress=advance, overwrite=overwrite, workers=workers)
     if summary.unchanged:
         console.print(
             f"[green]unchanged[/] {raw} holds this synth already ({scenes:,} sequences, seed "
@@ -105,14 +111,16 @@ def print_rows(*rows: tuple[str, str]) -> None:
 
 
 def av2_summary(
-    raw: Path, scenes: int, seed: int, advance: Callable[[int], None], overwrite: bool
-) -> None:
+    raw: Path, scenes: int, seed: int, advance: Callable[[int], None], overwrite: bool,
+    workers: int,
+) -> None:  # fmt: skip
     """Write (or find) an Argoverse 2 synth and print what it holds."""
     from ftgn.pipeline.av2.synth import Av2SynthConfig, write_av2_dataset
 
     summary = write_av2_dataset(
-        raw, Av2SynthConfig(scenes=scenes, seed=seed), progress=advance, overwrite=overwrite
-    )
+        raw, Av2SynthConfig(scenes=scenes, seed=seed), progress=advance, overwrite=overwrite,
+        workers=workers,
+    )  # fmt: skip
     verb = "unchanged" if summary.unchanged else "wrote"
     console.print(
         f"[green]{verb}[/] {scenes:,} Argoverse 2 scenarios in {raw} (seed {seed})",

@@ -15,7 +15,7 @@ import os
 import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +33,7 @@ from ftgn.pipeline.av1.synth_traffic import (
     visibility,
 )
 from ftgn.pipeline.config import AV1_CITIES, AV1_FUTURE_STEPS, AV1_OBS_STEPS, FRAME_RATE_HZ
+from ftgn.pipeline.parallel import ordered_map
 
 HEADER = "TIMESTAMP,TRACK_ID,OBJECT_TYPE,X,Y,CITY_NAME\n"
 AV_TRACK_ID = "00000000-0000-0000-0000-000000000000"
@@ -479,13 +480,18 @@ def claim_output(out: Path, config: SynthConfig, *, overwrite: bool) -> SynthSum
     )
 
 
+def _scene_job(config: SynthConfig, job: tuple[int, int]) -> tuple[str, str]:
+    return scene_text(config, *job)
+
+
 def write_dataset(
     out: Path, config: SynthConfig, progress: Callable[[int], None] | None = None, *,
-    overwrite: bool = False,
+    overwrite: bool = False, workers: int = 1,
 ) -> SynthSummary:  # fmt: skip
     """Write the maps and every split; ``progress(n)`` after each batch of ``n`` scenes. A
     folder that holds other data is refused unless ``overwrite`` (:func:`claim_output`); the
-    same synth again writes nothing (the summary says ``unchanged``)."""
+    same synth again writes nothing (the summary says ``unchanged``). ``workers`` processes
+    generate the scenes; the files are the same bytes for any number."""
     out = Path(out)
     existing = claim_output(out, config, overwrite=overwrite)
     if existing is not None:
@@ -495,21 +501,24 @@ def write_dataset(
     counts = config.split_counts()
     ids = sequence_ids(config)
     per_city = dict.fromkeys(cities, 0)
-    rows, index, pending = 0, 0, 0
+    jobs: list[tuple[int, int]] = []
+    folders: list[Path] = []
     for split in SPLITS:
         data = out / split / "data"
         data.mkdir(parents=True, exist_ok=True)
         steps = config.obs_steps if split.startswith("test") else config.steps
-        for _ in range(counts[split]):
-            city, text = scene_text(config, index, steps)
-            (data / f"{ids[index]}.csv").write_text(text, encoding="ascii", newline="\n")
-            per_city[city] += 1
-            rows += text.count("\n") - 1
-            index += 1
-            pending += 1
-            if progress is not None and pending >= 16:
-                progress(pending)
-                pending = 0
+        jobs += [(len(jobs) + k, steps) for k in range(counts[split])]
+        folders += [data] * counts[split]
+    rows, pending = 0, 0
+    scenes = ordered_map(partial(_scene_job, config), jobs, workers)
+    for (index, _), data, (city, text) in zip(jobs, folders, scenes, strict=True):
+        (data / f"{ids[index]}.csv").write_text(text, encoding="ascii", newline="\n")
+        per_city[city] += 1
+        rows += text.count("\n") - 1
+        pending += 1
+        if progress is not None and pending >= 16:
+            progress(pending)
+            pending = 0
     if progress is not None and pending:
         progress(pending)
     summary = SynthSummary(

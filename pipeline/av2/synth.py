@@ -23,6 +23,7 @@ import shutil
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,7 @@ from ftgn.pipeline.av1.synth import DT, SynthConfig, _contexts, _scene_tracks, _
 from ftgn.pipeline.av1.synth_traffic import roadside
 from ftgn.pipeline.av2.synth_map import local_map
 from ftgn.pipeline.config import AV2_FUTURE_STEPS, AV2_OBS_STEPS
+from ftgn.pipeline.parallel import ordered_map
 from ftgn.pipeline.records import TrackCategory
 
 SPLITS = ("train", "val", "test")
@@ -232,33 +234,39 @@ def _claim(out: Path, cfg: Av2SynthConfig, overwrite: bool) -> Av2SynthSummary |
     )
 
 
+def _scenario_job(cfg: Av2SynthConfig, job: tuple[int, str]) -> tuple[str, str, pa.Table, Any]:
+    return scenario(cfg, *job)
+
+
 def write_av2_dataset(
     out: Path, cfg: Av2SynthConfig, progress: Callable[[int], None] | None = None, *,
-    overwrite: bool = False,
+    overwrite: bool = False, workers: int = 1,
 ) -> Av2SynthSummary:  # fmt: skip
-    """Write every split; ``progress(n)`` after each batch of ``n`` scenes."""
+    """Write every split; ``progress(n)`` after each batch of ``n`` scenes. ``workers``
+    processes generate the scenarios; the files are the same bytes for any number."""
     out = Path(out)
     existing = _claim(out, cfg, overwrite)
     if existing is not None:
         return existing
     counts = cfg.split_counts()
     per_city = dict.fromkeys(CITIES, 0)
-    rows = lanes = index = pending = 0
+    jobs: list[tuple[int, str]] = []
     for split in SPLITS:
-        for _ in range(counts[split]):
-            sid, city, table, doc = scenario(cfg, index, split)
-            folder = out / split / sid
-            folder.mkdir(parents=True, exist_ok=True)
-            pq.write_table(table, folder / f"scenario_{sid}.parquet")
-            (folder / f"log_map_archive_{sid}.json").write_text(json.dumps(doc), encoding="utf-8")
-            per_city[city] += 1
-            rows += table.num_rows
-            lanes += len(doc["lane_segments"])
-            index += 1
-            pending += 1
-            if progress is not None and pending >= 16:
-                progress(pending)
-                pending = 0
+        jobs += [(len(jobs) + k, split) for k in range(counts[split])]
+    rows = lanes = pending = 0
+    made = ordered_map(partial(_scenario_job, cfg), jobs, workers)
+    for (_, split), (sid, city, table, doc) in zip(jobs, made, strict=True):
+        folder = out / split / sid
+        folder.mkdir(parents=True, exist_ok=True)
+        pq.write_table(table, folder / f"scenario_{sid}.parquet")
+        (folder / f"log_map_archive_{sid}.json").write_text(json.dumps(doc), encoding="utf-8")
+        per_city[city] += 1
+        rows += table.num_rows
+        lanes += len(doc["lane_segments"])
+        pending += 1
+        if progress is not None and pending >= 16:
+            progress(pending)
+            pending = 0
     if progress is not None and pending:
         progress(pending)
     summary = Av2SynthSummary(out=out, scenes_per_split=counts, scenes_per_city=per_city,
