@@ -1,5 +1,6 @@
 """A training step on a busy machine: steps/s quiet and beside 1 and 2 CPU-bound competitors,
-with torch's default OpenMP settings ("before") and with ftgn's (``cli/ftgn/openmp.py``, "after").
+with torch's default OpenMP wait (spin), a passive wait, and ftgn's choice by load at start-up
+(``cli/ftgn/openmp.py``).
 
 Each competitor is a single-threaded pure-Python loop. Every figure is printed with the load
 average at its end: on a machine shared with other work, "quiet" is only as quiet as that.
@@ -15,10 +16,15 @@ from pathlib import Path
 
 Row = tuple[str, str, str]
 OMP_VARS = ("OMP_WAIT_POLICY", "KMP_BLOCKTIME", "GOMP_SPINCOUNT", "OMP_NUM_THREADS")
+MODES: dict[str, dict[str, str]] = {
+    "spin": {},  # torch's default
+    "passive": {"OMP_WAIT_POLICY": "PASSIVE", "KMP_BLOCKTIME": "0"},
+    "ftgn": {},  # apply_thread_defaults() in the step process: passive only when busy
+}
 
 STEP = """
 import json, sys, time
-if sys.argv[5] == "after":
+if sys.argv[5] == "ftgn":
     from ftgn.cli.ftgn.openmp import apply_thread_defaults
     apply_thread_defaults()
 from functools import partial
@@ -57,8 +63,8 @@ def _load() -> str:
 def step_time(
     root: Path, mode: str, competitors: int, batch: int, steps: int, threads: int
 ) -> dict:
-    """Median step of a fresh process (``mode`` before/after) beside ``competitors`` loops."""
-    env = {k: v for k, v in os.environ.items() if k not in OMP_VARS}
+    """Median step of a fresh process (one of :data:`MODES`) beside ``competitors`` loops."""
+    env = {k: v for k, v in os.environ.items() if k not in OMP_VARS} | MODES[mode]
     loops = [
         subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(competitors)
     ]
@@ -81,16 +87,24 @@ def step_time(
 def bench_busy(
     root: Path, batch: int = 64, steps: int = 4, threads: int = 2, echo: bool = False
 ) -> list[Row]:
-    """The six rows; ``echo`` prints each as it is measured (a slow machine may not finish)."""
+    """Nine rows, each wait policy quiet and beside one and two competitors; each ratio is to
+    the fastest quiet step. ``echo`` prints each as it is measured (a slow machine may not
+    finish)."""
     rows: list[Row] = []
-    for mode in ("before", "after"):
-        quiet = None
+    results: dict[tuple[str, int], dict] = {}
+    for competitors in (0, 1, 2):
+        for mode in MODES:
+            r = results[mode, competitors] = step_time(root, mode, competitors, batch, steps,
+                                                       threads)  # fmt: skip
+            if echo:
+                print(f"{mode}, {competitors} competitor(s): median {r['median_s']:.2f} s, "
+                      f"load {r['load']}", flush=True)  # fmt: skip
+    quiet = min(results[m, 0]["median_s"] for m in MODES)
+    for mode in MODES:
         for competitors in (0, 1, 2):
-            r = step_time(root, mode, competitors, batch, steps, threads)
-            quiet = r["median_s"] if competitors == 0 else quiet
-            assert quiet is not None
+            r = results[mode, competitors]
             ratio = r["median_s"] / quiet
-            target = "; target ≤ 2× quiet" if competitors == 1 else ""
+            target = "; target ≤ 2× the quiet step" if competitors == 1 else ""
             rows.append((
                 f"step beside {competitors} competitor(s), {mode}",
                 f"{1 / r['median_s']:.2f} steps/s",
@@ -98,8 +112,6 @@ def bench_busy(
                 f"(range {r['min_s']:.2f}–{r['max_s']:.2f}) of {steps}; {ratio:.1f}× the quiet step"
                 f"{target}; N = {min(r['nodes'])}–{max(r['nodes'])} nodes; load {r['load']}",
             ))  # fmt: skip
-            if echo:
-                print(" | ".join(rows[-1]), flush=True)
     return rows
 
 

@@ -1,47 +1,74 @@
-"""The ftgn CLI sets its OpenMP defaults before torch loads, and never overrides the user's."""
+"""The ftgn CLI picks its OpenMP wait policy before torch loads, by how busy the machine is, and
+never overrides the user's."""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 
-from ftgn.cli.ftgn.openmp import DEFAULTS, apply_thread_defaults
+import pytest
+
+from ftgn.cli.ftgn.openmp import PASSIVE, apply_thread_defaults, busy_cores
 
 PROBE = (
-    "import sys\n"
-    "import ftgn.cli.ftgn.openmp as o\n"
-    "before = dict(o.DEFAULTS)\n"
     "import ftgn.cli.ftgn, os\n"
     "import torch\n"
     "print(os.environ.get('OMP_WAIT_POLICY'), os.environ.get('KMP_BLOCKTIME'))\n"
 )
+CLEAN = {k: v for k, v in os.environ.items() if k not in (*PASSIVE, "GOMP_SPINCOUNT")}
+
+needs_proc = pytest.mark.skipif(not os.path.exists("/proc/stat"), reason="no /proc/stat here")
 
 
-def _run(env: dict[str, str]) -> str:
-    clean = {k: v for k, v in os.environ.items() if k not in DEFAULTS}
-    res = subprocess.run([sys.executable, "-c", PROBE], env={**clean, **env},
+@contextmanager
+def competitor() -> Iterator[None]:
+    """One pure-Python CPU loop running beside the test."""
+    loop = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.3)
+        yield
+    finally:
+        loop.kill()
+        loop.wait()
+
+
+def _run(code: str, env: dict[str, str]) -> str:
+    res = subprocess.run([sys.executable, "-c", code], env={**CLEAN, **env},
                          capture_output=True, text=True, check=True)  # fmt: skip
     return res.stdout.strip()
 
 
-def test_cli_sets_passive_wait_before_torch() -> None:
-    assert _run({}) == "PASSIVE 0"
+def test_quiet_machine_keeps_torch_spin_wait() -> None:
+    env: dict[str, str] = {}
+    assert apply_thread_defaults(env, busy=0.1) == {} and env == {}
 
 
-def test_user_settings_win() -> None:
-    assert _run({"OMP_WAIT_POLICY": "ACTIVE"}) == "ACTIVE 0"
-
-
-def test_apply_sets_only_what_is_unset() -> None:
+def test_busy_machine_gets_a_passive_wait() -> None:
     env = {"KMP_BLOCKTIME": "200"}
-    assert apply_thread_defaults(env) == {"OMP_WAIT_POLICY": "PASSIVE"}
+    assert apply_thread_defaults(env, busy=1.0) == {"OMP_WAIT_POLICY": "PASSIVE"}
     assert env == {"KMP_BLOCKTIME": "200", "OMP_WAIT_POLICY": "PASSIVE"}
 
 
-def test_defaults_are_set_when_torch_is_first_imported() -> None:
+@pytest.mark.parametrize("key", ["OMP_WAIT_POLICY", "GOMP_SPINCOUNT"])
+def test_user_settings_win(key: str) -> None:
+    env = {key: "ACTIVE" if key == "OMP_WAIT_POLICY" else "1000"}
+    assert apply_thread_defaults(env, busy=2.0) == {} and list(env) == [key]
+
+
+@needs_proc
+def test_busy_cores_sees_a_competitor() -> None:
+    with competitor():
+        assert (busy_cores(0.3) or 0.0) >= 0.5
+
+
+@needs_proc
+def test_cli_chooses_before_torch_loads() -> None:
     """OpenMP reads its settings when torch loads it: the entry must set them before that."""
-    code = (
+    spy = (
         "import os, sys\n"
         "seen = []\n"
         "class Spy:\n"
@@ -52,7 +79,7 @@ def test_defaults_are_set_when_torch_is_first_imported() -> None:
         "import ftgn.cli.ftgn\n"
         "print(seen)\n"
     )
-    clean = {k: v for k, v in os.environ.items() if k not in DEFAULTS}
-    res = subprocess.run([sys.executable, "-c", code], env=clean, capture_output=True, text=True,
-                         check=True)  # fmt: skip
-    assert res.stdout.strip() == "['PASSIVE']"
+    with competitor():
+        assert _run(spy, {}) == "['PASSIVE']"
+        assert _run(PROBE, {}) == "PASSIVE 0"
+        assert _run(PROBE, {"OMP_WAIT_POLICY": "ACTIVE"}) == "ACTIVE None"
