@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 import pytest
@@ -171,12 +172,14 @@ def test_cli_plot_and_runs(validated: Path, base: Path, tmp_path: Path) -> None:
 # -- the demo: a fixed number of steps, the same table every time (issue #13 §4) ------------
 
 ROOT = Path(__file__).resolve().parents[1]
+DEMO_GOLDEN = ROOT / "tests" / "data" / "golden" / "demo_small.json"
+"""What the small demo prints (``FTGN_UPDATE_GOLDEN=1 pytest -k demo_table`` rewrites it)."""
 
 
 def test_demo_trains_steps_not_minutes() -> None:
     """The demo's model must not depend on the machine's speed: steps and threads, no clock."""
     cfg = json.loads((ROOT / "configs" / "demo.json").read_text())
-    assert cfg["model"] == {"tg_residual": True}
+    assert cfg["model"]["tg_residual"] is True
     assert cfg["train"]["max_steps"] >= 100 and cfg["train"]["threads"] >= 1
     assert "max_minutes" not in cfg["train"]
     recipe = (ROOT / "Makefile").read_text().split("\ndemo:", 1)[1].split("\n\n", 1)[0]
@@ -206,3 +209,15 @@ def test_demo_table_is_the_same_twice(cache_root: Path, tmp_path: Path) -> None:
         hashes.append(load_checkpoint(run / "last.pt")["params_hash"])
     assert "FTGN" in tables[0] and "constant velocity" in tables[0]
     assert tables[0] == tables[1] and hashes[0] == hashes[1]
+    res = runner.invoke(app, ["eval", "--checkpoint", str(tmp_path / "a" / "last.pt"),
+                              "--cache", str(cache_root), "--split", "val", "--json"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    got = json.loads(res.output)
+    if os.environ.get("FTGN_UPDATE_GOLDEN"):
+        DEMO_GOLDEN.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
+    want = json.loads(DEMO_GOLDEN.read_text())
+    # The expected numbers, as the README prints the full demo's: another CPU kind rounds float32
+    # sums differently (tests/data/golden/model_cpu.json), hence the 1e-3 m, not equality.
+    assert set(got) == set(want)
+    for model, metrics in want.items():
+        assert got[model] == pytest.approx(metrics, abs=1e-3), model
