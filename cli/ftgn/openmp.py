@@ -1,13 +1,14 @@
 """OpenMP settings chosen by how busy the machine is; applied before torch is imported.
 
 torch's CPU kernels run on an OpenMP team whose threads, by default, spin-wait at every barrier
-(libgomp spins ~300,000 iterations before it sleeps). On a quiet machine that is the fast choice:
-a training step issues thousands of small parallel regions, and a sleeping thread costs a wake-up
-at each (measured here: a passive wait made the quiet step 1.7-1.9× slower). Beside another
-CPU-bound process it is the slow one: a team thread is preempted now and then and the others spin
-on it, burning the very core it needs (issue #15 §5: 3× slower beside one pure-Python loop, where
-a passive wait cost 1.2×). So the ``ftgn`` command samples the machine for a moment before torch
-loads and asks for a passive wait only when other work holds at least half a core. Values the user
+(libgomp spins ~300,000 iterations before it sleeps). On a quiet machine that is usually the fast
+choice: a training step issues thousands of small parallel regions, and a sleeping thread costs a
+wake-up at each (a passive wait made the quiet step 1.5-1.7× slower in two of three runs here).
+Beside other CPU-bound work it is the slow one: a team thread is preempted now and then and the
+others spin on it, burning the very core it needs (1.7-3.8× slower beside one pure-Python loop,
+20× beside two, where a passive wait stayed within 2× of the quiet step; README "OpenMP on a busy
+machine"). So the ``ftgn`` command samples the machine for a moment before torch loads and asks
+for a passive wait only when other work holds at least half a core. Values the user
 sets win: only unset variables get a default, and OpenMP reads them once, when torch loads it.
 ``bench/busy_bench.py`` measures the three choices quiet and beside one and two competitors.
 """
