@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from ftgn.errors import SequenceError
 from ftgn.pipeline.records import F64, I8, I32, I64, RawSequence
@@ -79,6 +81,52 @@ def encode(
     return out
 
 
+def dictionary_codes(values: pa.Array) -> tuple[I64, list[str]]:
+    """(R,) code of each row, numbered in order of first appearance, and the value of each code.
+
+    Arrow's hash encoding, in C++: on a few hundred rows it is several times faster than coding
+    Python strings one by one. ``values`` must hold no nulls (the readers refuse them before).
+    """
+    encoded = pc.dictionary_encode(values)
+    if isinstance(encoded, pa.ChunkedArray):
+        encoded = encoded.combine_chunks()
+    return dictionary_array_codes(encoded)
+
+
+def dictionary_array_codes(array: pa.DictionaryArray) -> tuple[I64, list[str]]:
+    """:func:`dictionary_codes` of an already dictionary-coded, null-free column."""
+    indices = array.indices
+    if indices.null_count:
+        raise ValueError("dictionary codes of a column with nulls")
+    width = indices.type.bit_width // 8
+    # Read the index buffer directly: pyarrow's to_numpy() costs ~1 ms a call here.
+    raw = np.frombuffer(indices.buffers()[1], f"<i{width}", len(indices), indices.offset * width)
+    return raw.astype(np.int64), array.dictionary.to_pylist()
+
+
+def encode_codes(
+    row_code: I64,
+    names: list[str],
+    codes: Mapping[str, int],
+    what: str,
+    field: str,
+    words: TableWords,
+    path: Path,
+) -> I8:
+    """:func:`encode` of a dictionary-coded column (``row_code``, ``names``): through its
+    few distinct values, not row by row."""
+    lut = np.array([codes.get(n, -1) for n in names] or [-1], np.int8)
+    out: I8 = lut[row_code]
+    if (out < 0).any():
+        row = first_true_row(out < 0)
+        raise SequenceError(
+            f"unknown {what} {names[row_code[row - 1]]!r}{words.line(row)}; "
+            f"expected one of {list(codes)}",
+            path=path, row=row, field=field,
+        )  # fmt: skip
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class TrackCodes:
     """Track code of every row, numbered in order of first appearance."""
@@ -101,6 +149,13 @@ class TrackCodes:
         # Codes count up in order of appearance: code k first occurs where the running max hits k.
         first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(len(seen)))
         return cls(code=code, ids=tuple(str(t) for t in seen), index=seen, first_row=first_row)
+
+    @classmethod
+    def of_codes(cls, code: I64, ids: list[str]) -> TrackCodes:
+        """From a dictionary coding in order of first appearance (:func:`dictionary_codes`)."""
+        first_row = np.searchsorted(np.maximum.accumulate(code), np.arange(len(ids)))
+        index = {t: k for k, t in enumerate(ids)}
+        return cls(code=code, ids=tuple(ids), index=index, first_row=first_row)
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -166,7 +221,11 @@ def group_rows(code: I64, order: I64, frame: np.ndarray) -> TrackRows:
     rank = np.empty(ntracks, np.int64)
     rank[order] = np.arange(ntracks)
     row_rank = rank[code]
-    rows = np.lexsort((frame, row_rank))
+    if frame.shape[0] < 2 or bool((frame[1:] >= frame[:-1]).all()):
+        # Rows in time order (AV1's rule): a stable sort by rank alone is the same permutation.
+        rows = np.argsort(row_rank, kind="stable")
+    else:
+        rows = np.lexsort((frame, row_rank))
     sorted_rank, sorted_frame = row_rank[rows], frame[rows]
     dup = (np.diff(sorted_rank) == 0) & (np.diff(sorted_frame) == 0)
     duplicate = int(rows[int(np.argmax(dup)) + 1]) if dup.any() else None
@@ -184,8 +243,11 @@ def missing_frames(frames: np.ndarray, expected: int) -> np.ndarray:
 
 def track_order(t: SequenceRows) -> I64:
     """Track codes in output order: AGENT, AV, then OTHERS by first step, ties by first row."""
-    first_step = np.full(len(t.tracks), np.iinfo(np.int64).max, np.int64)
-    np.minimum.at(first_step, t.tracks.code, t.frame)
+    if t.frame.shape[0] < 2 or bool((t.frame[1:] >= t.frame[:-1]).all()):
+        first_step = t.frame[t.tracks.first_row].astype(np.int64)  # rows in time order
+    else:
+        first_step = np.full(len(t.tracks), np.iinfo(np.int64).max, np.int64)
+        np.minimum.at(first_step, t.tracks.code, t.frame)
     return np.lexsort((t.tracks.first_row, first_step, t.track_kind))
 
 

@@ -160,6 +160,7 @@ LENIENT_CASES = [
     ("utf8_bom", b"\xef\xbb\xbf" + GOOD.read_bytes()),
     ("quoted_fields", ("\n".join(_quoted(ln) for ln in _lines()) + "\n").encode()),
     ("no_final_newline", GOOD.read_bytes().rstrip(b"\n")),
+    ("space_after_number", _replace_cell(3, "X", _lines()[3 - 1].split(",")[3] + " ").encode()),
 ]  # fmt: skip
 
 
@@ -181,6 +182,31 @@ def test_reads_what_pandas_reads(tmp_path, scene_config, data) -> None:
     assert _same_sequence(
         read_sequence(path, "train", scene_config), read_sequence(GOOD, "train", scene_config)
     )
+
+
+@pytest.mark.parametrize("data", [c[1] for c in LENIENT_CASES], ids=[c[0] for c in LENIENT_CASES])
+def test_fast_and_exact_parsers_read_the_same_table(data) -> None:  # type: ignore[no-untyped-def]
+    """pyarrow's fast parse and the polars parse (the one that names faults) give the same
+    columns and string codes wherever both accept a table."""
+    from ftgn.pipeline.av1.csv import _parse_arrow, _parse_polars, _prepare
+
+    clean, words = _prepare(data, "x.csv")
+    fast, exact = _parse_arrow(clean, words), _parse_polars(clean, words, "x.csv")
+    assert fast is not None
+    for name in ("timestamp", "x", "y"):
+        assert np.array_equal(getattr(fast, name), getattr(exact, name))
+    assert fast.strings.keys() == exact.strings.keys()
+    for name, (code, values) in fast.strings.items():
+        assert np.array_equal(code, exact.strings[name][0]) and values == exact.strings[name][1]
+
+
+def test_fast_parser_declines_what_it_cannot_name() -> None:
+    """An empty cell or a short row makes the fast parse decline, so the polars path names it."""
+    from ftgn.pipeline.av1.csv import _parse_arrow, _prepare
+
+    for bad in (_replace_cell(6, "X", ""), _replace_cell(6, "TRACK_ID", "")):
+        assert _parse_arrow(*_prepare(bad.encode(), "x.csv")) is None
+    assert _parse_arrow(*_prepare(_truncate_last_row(3), "x.csv")) is None
 
 
 def _truncate_last_row(fields: int) -> bytes:

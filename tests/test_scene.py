@@ -234,3 +234,44 @@ def test_edges_function_directly_handles_no_lanes() -> None:
     )  # fmt: skip
     assert off.tolist()[:3] == [0, 2, 4]
     assert list(zip(src.tolist(), dst.tolist(), strict=True)) == [(0, 0), (0, 1), (0, 0), (0, 1)]
+
+
+@st.composite
+def points_and_lanes(draw):  # type: ignore[no-untyped-def]
+    """Agent points and lane waypoints on and around the grid cells of the pair search, many at
+    distances within a rounding error of ``edge_distance_m``."""
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    d = CFG.edge_distance_m
+    scale = draw(st.sampled_from([1.0, 1.01 * d, 1e3]))
+    n_lanes = draw(st.integers(1, 8))
+    counts = rng.integers(1, 12, n_lanes)
+    lane_xy = np.round(rng.uniform(-20, 20, (int(counts.sum()), 2)) / scale) * scale
+    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+    # Each point: a waypoint moved by exactly d (or a hair less or more) along an axis or a
+    # diagonal, or a random point.
+    n = draw(st.integers(1, 40))
+    base = lane_xy[rng.integers(0, lane_xy.shape[0], n)]
+    ang = rng.choice([0.0, np.pi / 2, np.pi / 4, rng.uniform(0, 2 * np.pi)], n)
+    r = d * rng.choice([1.0, 1 - 1e-15, 1 + 1e-15, 0.5, 2.0], n)
+    pts = base + np.stack([np.cos(ang), np.sin(ang)], 1) * r[:, None]
+    far = rng.random(n) < 0.2
+    pts[far] = rng.uniform(-25, 25, (int(far.sum()), 2))
+    shift = draw(st.sampled_from([0.0, 4321.5, -2.0e5]))
+    return pts + shift, lane_xy + shift, offsets
+
+
+@settings(max_examples=200, deadline=None)
+@given(points_and_lanes())
+def test_agent_lane_pairs_are_the_brute_force_pairs(case) -> None:  # type: ignore[no-untyped-def]
+    """The grid search finds exactly the (point, lane) pairs of the all-pairs test
+    ``dx**2 + dy**2 < d**2``, also at distances within a rounding error of d."""
+    from ftgn.pipeline.graph import _agent_lane_pairs
+
+    pts, lane_xy, offsets = case
+    d = CFG.edge_distance_m
+    got_p, got_l = _agent_lane_pairs(pts, lane_xy, offsets, d)
+    lane_of = np.repeat(np.arange(offsets.shape[0] - 1), np.diff(offsets))
+    d2 = ((lane_xy[None, :, :] - pts[:, None, :]) ** 2).sum(-1)
+    want_p, want_w = np.nonzero(d2 < d * d)
+    want = set(zip(want_p.tolist(), lane_of[want_w].tolist(), strict=True))
+    assert set(zip(got_p.tolist(), got_l.tolist(), strict=True)) == want

@@ -18,16 +18,20 @@ from pathlib import Path
 
 import numpy as np
 import polars as pl
+import pyarrow as pa
+import pyarrow.csv as pa_csv
 
 from ftgn.errors import CsvFormatError, SequenceError
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.records import AgentKind, RawSequence
+from ftgn.pipeline.records import F64, I64, AgentKind, RawSequence
 from ftgn.pipeline.tracks import (
     SequenceRows,
     TableWords,
     TrackCodes,
     data_row,
-    encode,
+    dictionary_array_codes,
+    dictionary_codes,
+    encode_codes,
     first_true_row,
     raw_sequence,
 )
@@ -51,15 +55,26 @@ _line = WORDS.line  # ' (line N)' for a row number
 
 @dataclass(frozen=True, eq=False)
 class CsvTable:
-    """A parsed sequence table and the words its messages use (file lines of its rows)."""
+    """A parsed sequence table: numbers as numpy, each string column coded by first appearance,
+    and the words its messages use (file lines of its rows). No cell is empty."""
 
-    frame: pl.DataFrame
+    timestamp: F64
+    x: F64
+    y: F64
+    strings: dict[str, tuple[I64, list[str]]]
+    """Column → ((R,) code of each row, the value of each code), for TRACK_ID, OBJECT_TYPE and
+    CITY_NAME."""
     words: TableWords
+
+    @property
+    def height(self) -> int:
+        return int(self.timestamp.shape[0])
 
 
 _BOM = b"\xef\xbb\xbf"
-_MAYBE_BLANK = (b"\n\n", b"\n\r\n", b"\n ", b"\n\t")
-"""Substrings that may start a blank line: a file without any has none (a cheap test)."""
+_LINE_START_SPACE = np.zeros(256, bool)
+_LINE_START_SPACE[list(b" \t\n\r\x0b\x0c")] = True
+"""Bytes that may start a blank line: a file where no line starts with one has none."""
 
 
 def _skip_blank_lines(data: bytes) -> tuple[bytes, tuple[int, ...] | None]:
@@ -68,10 +83,11 @@ def _skip_blank_lines(data: bytes) -> tuple[bytes, tuple[int, ...] | None]:
     Returns the table without them and the file line of each data row, or ``None`` where no line
     was dropped (rows are then lines 2, 3, ...).
     """
-    tail = data[data.rfind(b"\n") + 1 :]
-    if not (
-        data[:1].isspace() or (tail and tail.isspace()) or any(b in data for b in _MAYBE_BLANK)
-    ):
+    # One vectorized look at the first byte of every line (bytes.__contains__ of "\n\n" and the
+    # like cost ~90 us each on a 70 KB file, since "\n" recurs every line).
+    b = np.frombuffer(data, np.uint8)
+    starts = np.flatnonzero(b[:-1] == 0x0A) + 1
+    if not (_LINE_START_SPACE[b[:1]].any() or _LINE_START_SPACE[b[starts]].any()):
         return data, None
     kept = [(i + 1, ln) for i, ln in enumerate(data.split(b"\n")) if ln.strip()]
     lines = tuple(i for i, _ in kept[1:])
@@ -89,6 +105,12 @@ def read_csv_bytes(data: bytes, path: str | Path) -> CsvTable:
     Accepts what pandas (argoverse-api's reader) accepts: a UTF-8 BOM, CRLF line ends, blank
     lines and quoted fields. A short or long row is refused by its field count.
     """
+    data, words = _prepare(data, path)
+    return _parse_arrow(data, words) or _parse_polars(data, words, path)
+
+
+def _prepare(data: bytes, path: str | Path) -> tuple[bytes, TableWords]:
+    """Encoding, BOM, blank lines and the header: the table both parsers then read."""
     try:
         data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -122,12 +144,17 @@ def read_csv_bytes(data: bytes, path: str | Path) -> CsvTable:
             path=path,
             row=HEADER_ROW,
         )
+    return data, words
+
+
+def _parse_polars(data: bytes, words: TableWords, path: str | Path) -> CsvTable:
+    """The exact parse, for a table the fast one declined: it names the row and field at fault
+    (the same table as :func:`_parse_arrow` where both accept one)."""
     try:
         df = pl.read_csv(io.BytesIO(data), schema=POLARS_SCHEMA, has_header=True)
     except (pl.exceptions.ComputeError, pl.exceptions.PolarsError) as exc:
         _check_field_counts(data, words, path)
-        _locate_parse_error(data, words, path, exc)
-        raise AssertionError("unreachable") from exc  # _locate_parse_error always raises
+        df = _reparse_as_text(data, words, path, exc)
     if df.height == 0:
         raise CsvFormatError(
             f"header only, no row 1{words.line(1)}; expected at least one data row",
@@ -137,7 +164,56 @@ def read_csv_bytes(data: bytes, path: str | Path) -> CsvTable:
     if any(col.null_count() for col in df.iter_columns()):
         _check_field_counts(data, words, path)
         _locate_empty_cell(df, words, path)
-    return CsvTable(frame=df, words=words)
+    return CsvTable(
+        timestamp=df["TIMESTAMP"].to_numpy(),
+        x=df["X"].to_numpy(),
+        y=df["Y"].to_numpy(),
+        strings={name: dictionary_codes(df[name].to_arrow()) for name in _STRING_COLUMNS},
+        words=words,
+    )
+
+
+_STRING_COLUMNS = tuple(n for n in COLUMNS if POLARS_SCHEMA[n] == pl.String)
+_ARROW_CONVERT = pa_csv.ConvertOptions(
+    column_types={
+        n: pa.float64() if t == pl.Float64 else pa.dictionary(pa.int32(), pa.string())
+        for n, t in POLARS_SCHEMA.items()
+    },
+    null_values=[""],
+    strings_can_be_null=True,
+    check_utf8=False,  # decoded above
+)
+
+
+def _parse_arrow(data: bytes, words: TableWords) -> CsvTable | None:
+    """The fast parse of a well-formed table (pyarrow's CSV reader, one thread, strings
+    dictionary-coded while parsing); ``None`` for anything else (a bad cell, an empty one, a
+    short row), which the polars path then reads again to name the fault."""
+    try:
+        table = pa_csv.read_csv(
+            pa.py_buffer(data),
+            read_options=pa_csv.ReadOptions(
+                use_threads=False, block_size=len(data) + 1, column_names=COLUMNS, skip_rows=1
+            ),
+            convert_options=_ARROW_CONVERT,
+        )
+    except (pa.ArrowInvalid, pa.ArrowTypeError):
+        return None
+    if table.num_rows == 0 or any(c.null_count or c.num_chunks != 1 for c in table.columns):
+        return None
+    numbers = {n: _float_column(table.column(n).chunk(0)) for n in ("TIMESTAMP", "X", "Y")}
+    return CsvTable(
+        timestamp=numbers["TIMESTAMP"],
+        x=numbers["X"],
+        y=numbers["Y"],
+        strings={n: dictionary_array_codes(table.column(n).chunk(0)) for n in _STRING_COLUMNS},
+        words=words,
+    )
+
+
+def _float_column(array: pa.Array) -> F64:
+    """A null-free float64 Arrow array as numpy, without pyarrow's per-call ``to_numpy`` cost."""
+    return np.frombuffer(array.buffers()[1], np.float64, len(array), array.offset * 8)
 
 
 def _check_field_counts(data: bytes, words: TableWords, path: str | Path) -> None:
@@ -168,19 +244,24 @@ def _locate_empty_cell(df: pl.DataFrame, words: TableWords, path: str | Path) ->
     )
 
 
-def _locate_parse_error(data: bytes, words: TableWords, path: str | Path, exc: Exception) -> None:
-    """Re-read as text to find the first cell that is not of its column's type."""
+def _reparse_as_text(
+    data: bytes, words: TableWords, path: str | Path, exc: Exception
+) -> pl.DataFrame:
+    """Re-read as text: the table where every number only has spaces around it (pandas and
+    pyarrow read ``1.5 `` as 1.5; polars' parser refuses it), else the first cell that is not
+    of its column's type."""
     try:
         text = pl.read_csv(
             io.BytesIO(data), schema=dict.fromkeys(COLUMNS, pl.String), has_header=True
         )
     except pl.exceptions.PolarsError as exc2:
         raise CsvFormatError(f"malformed CSV ({str(exc2).splitlines()[0]})", path=path) from None
+    numbers = {}
     for name, dtype in POLARS_SCHEMA.items():
         if dtype == pl.String:
             continue
         col = text[name]
-        parsed = col.str.strip_chars().cast(pl.Float64, strict=False)
+        parsed = numbers[name] = col.str.strip_chars().cast(pl.Float64, strict=False)
         bad = (parsed.is_null() & col.is_not_null()) | col.is_null()
         if bad.any():
             row = data_row(int(bad.arg_max() or 0))
@@ -190,6 +271,8 @@ def _locate_parse_error(data: bytes, words: TableWords, path: str | Path, exc: E
                 row=row,
                 field=name,
             )
+    if text.height and all(c.null_count() == 0 for c in numbers.values()):
+        return text.with_columns(**numbers)
     raise CsvFormatError(f"malformed CSV ({str(exc).splitlines()[0]})", path=path)
 
 
@@ -200,7 +283,15 @@ def frame_indices(
 
     Returns ``(frame per row, relative time of each frame)``.
     """
-    uniq, inverse = np.unique(timestamps_s, return_inverse=True)
+    if timestamps_s.shape[0] > 1 and bool((timestamps_s[1:] >= timestamps_s[:-1]).all()):
+        # Sorted rows (the file's rule, checked before): a run-length code, no sort.
+        new = np.empty(timestamps_s.shape[0], bool)
+        new[0] = True
+        np.not_equal(timestamps_s[1:], timestamps_s[:-1], out=new[1:])
+        uniq = timestamps_s[new]
+        inverse = np.cumsum(new) - 1
+    else:
+        uniq, inverse = np.unique(timestamps_s, return_inverse=True)
     if uniq.shape[0] != expected_steps:
         raise SequenceError(
             f"{uniq.shape[0]} distinct timestamps; expected {expected_steps} for this split",
@@ -228,31 +319,20 @@ def parse_sequence(
     table: CsvTable, path: str | Path, split: str, config: SceneConfig
 ) -> RawSequence:
     """Validate the semantics of one sequence table and group its rows into ordered tracks."""
-    p = Path(path)
-    df, words = table.frame, table.words
+    p = path if isinstance(path, Path) else Path(path)
+    words = table.words
     cfg = config.for_split(split)
-    x = df["X"].to_numpy()
-    y = df["Y"].to_numpy()
-    ts = df["TIMESTAMP"].to_numpy()
-    for name, col in (("TIMESTAMP", ts), ("X", x), ("Y", y)):
-        bad = ~np.isfinite(col)
-        if bad.any():
-            row = first_true_row(bad)
-            raise CsvFormatError(
-                f"value {float(col[row - 1])!r} is not finite{words.line(row)}; "
-                "expected a finite float",
-                path=p, row=row, field=name,
-            )  # fmt: skip
-    # String columns as numpy object arrays: elementwise numpy beats per-call polars overhead on
-    # tables of a few hundred rows.
-    text = {name: df[name].to_numpy() for name in ("TRACK_ID", "OBJECT_TYPE", "CITY_NAME")}
-    for name, col in text.items():
-        nulls = np.equal(col, None)  # type: ignore[call-overload]  # no stub for object arrays
-        if nulls.any():
-            row = first_true_row(nulls)
-            raise CsvFormatError(
-                f"empty value{words.line(row)}; expected a string", path=p, row=row, field=name
-            )
+    x, y, ts = table.x, table.y, table.timestamp
+    if not (np.isfinite(x).all() and np.isfinite(y).all() and np.isfinite(ts).all()):
+        for name, col in (("TIMESTAMP", ts), ("X", x), ("Y", y)):
+            bad = ~np.isfinite(col)
+            if bad.any():
+                row = first_true_row(bad)
+                raise CsvFormatError(
+                    f"value {float(col[row - 1])!r} is not finite{words.line(row)}; "
+                    "expected a finite float",
+                    path=p, row=row, field=name,
+                )  # fmt: skip
     back = np.diff(ts) < 0
     if back.any():
         row = first_true_row(back) + 1  # the later of the two rows
@@ -262,16 +342,18 @@ def parse_sequence(
             path=p, row=row, field="TIMESTAMP",
         )  # fmt: skip
 
-    cities = sorted(set(text["CITY_NAME"].tolist()))
+    cities = sorted(table.strings["CITY_NAME"][1])
     if len(cities) != 1 or cities[0] not in cfg.cities:
         raise SequenceError(
             f"city {cities}; expected one of {list(cfg.cities)}",
             path=p, field="CITY_NAME",
         )  # fmt: skip
 
-    kind = encode(text["OBJECT_TYPE"], OBJECT_TYPES, "object type", "OBJECT_TYPE", words, p)
+    kind = encode_codes(
+        *table.strings["OBJECT_TYPE"], OBJECT_TYPES, "object type", "OBJECT_TYPE", words, p
+    )
     frame, rel_time = frame_indices(ts, cfg.total_steps, cfg, p)
-    tracks = TrackCodes.of(text["TRACK_ID"])
+    tracks = TrackCodes.of_codes(*table.strings["TRACK_ID"])
     track_kind = tracks.per_track(kind, "OBJECT_TYPE", words, p)
     for kcode in (AgentKind.AGENT, AgentKind.AV):
         n = int((track_kind == kcode).sum())
