@@ -83,7 +83,7 @@ def bench_parse_and_build(raw: Path, n: int) -> list[Row]:
         ("bare polars parse (1 core)", f"{parse:,.0f} files/s", f"{len(files)} train CSVs from memory"),
         ("read + validate (1 core)", f"{read:,.0f} scenes/s", "read_sequence from disk"),
         ("normalize/lanes/edges (1 core)", f"{stages:,.0f} scenes/s", f"median {agents} agents, {lanes} lanes; {sorted(nodes)[len(nodes) // 2]} (max {max(nodes)}) nodes a scene"),
-        ("scene building, CSV → record (1 core)", f"{end_to_end:,.0f} scenes/s", "target ≥ 250; official FTGN ~12"),
+        ("scene building, CSV → record (1 core)", f"{end_to_end:,.0f} scenes/s", f"{parse / end_to_end:.1f}× the bare parse; target ≥ 300 and within 3× the bare parse (dense); official FTGN ~10"),
         ("map parse + index, both cities", f"{map_s['parse']:.2f} s", f"{lanes_per_city} lane segments; XML parsed (no map cache)"),
         ("map load + index from the map cache", f"{map_s['cached']:.2f} s", f"{CACHE_ENV}={os.environ.get(CACHE_ENV)}"),
     ]  # fmt: skip
@@ -110,6 +110,40 @@ def _build(raw: Path, out: Path, workers: int, variants: int, spm: int) -> dict:
     cmd = [sys.executable, "-c", code, str(raw), str(out), str(workers), str(variants), str(spm)]
     res = subprocess.run(cmd, capture_output=True, text=True, check=True)
     return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def bench_cli_build(raw: Path, work: Path, scenes: int = 1000) -> list[Row]:
+    """``ftgn-prep build-cache`` as a user runs it on the first ``scenes`` train files: wall time
+    including the interpreter's start-up and imports, next to the rate the tool prints (its own
+    count, from planning to the manifest). Best of two runs each."""
+    src = work / f"cli-{raw.name}-{scenes}"
+    if not (src / "train" / "data").is_dir():
+        (src / "train" / "data").mkdir(parents=True)
+        for f in train_files(raw, scenes):
+            shutil.copy(f, src / "train" / "data" / f.name)
+    exe = Path(sys.executable).with_name("ftgn-prep")
+    rows: list[Row] = []
+    for workers in (0, 1):
+        best: tuple[float, float] | None = None
+        for _ in range(2):
+            out = work / "cli-cache"
+            shutil.rmtree(out, ignore_errors=True)
+            t0 = time.perf_counter()
+            res = subprocess.run([str(exe), "build-cache", str(src), "--maps", str(raw / "map_files"),
+                                  "--cache", str(out), "--split", "train", "--workers", str(workers)],
+                                 capture_output=True, text=True, check=True)  # fmt: skip
+            wall = time.perf_counter() - t0
+            own = float(res.stdout.rsplit("scenes in ", 1)[1].split(" s", 1)[0])
+            best = (wall, own) if best is None or wall < best[0] else best
+        assert best is not None
+        wall, own = best
+        n = len(train_files(src))
+        rows.append((f"ftgn-prep build-cache --workers {workers}, {n:,} scenes, wall",
+                     f"{n / wall:,.0f} scenes/s",
+                     f"{wall:.1f} s incl. start-up; the tool's own count {own:.1f} s ({n / own:,.0f} scenes/s); "
+                     "target (dense) ≥ 300 scenes/s incl. start-up"))  # fmt: skip
+    shutil.rmtree(work / "cli-cache", ignore_errors=True)
+    return rows
 
 
 def bench_build_cache(raw: Path, small_raw: Path, work: Path, spm: int = 512) -> list[Row]:
@@ -139,6 +173,7 @@ def bench_build_cache(raw: Path, small_raw: Path, work: Path, spm: int = 512) ->
         rows.append((f"build-cache, {workers} worker(s)", f"{rate:,.0f} scenes/s",
                      f"{r['seconds']:.1f} s for {r['scenes']} scenes ({r['seconds'] / bare:.1f}× bare parse); "
                      f"peak RSS per worker {rss:.0f} MB"))  # fmt: skip
+    rows += bench_cli_build(raw, work)
     rows.append(("build-cache scaling 1 → 2 workers",
                  f"{results[1]['seconds'] / results[2]['seconds']:.2f}×", "2 cores"))  # fmt: skip
     r0 = results[1]
