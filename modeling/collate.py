@@ -57,9 +57,6 @@ class Batch:
     """(B,) N_b."""
     adjacency: Tensor
     """(B, S, N, N) bool symmetric: union of the edges of frames s*S .. s*S + S - 1."""
-    step_mask: Tensor
-    """(B, S, N, N) bool temporal attention mask: a node's adjacency row, or the scene's valid
-    nodes when the row is empty (canonical padding, FTGN_SPEC §2.13); padded rows likewise."""
     step_time_s: Tensor
     """(B, S) float32 relative time (s) of the first frame of each step."""
     future_xy: Tensor
@@ -73,6 +70,15 @@ class Batch:
     variant: Tensor
     """(B,) augmentation variant."""
     scene_ids: tuple[str, ...]
+
+    @property
+    def step_mask(self) -> Tensor:
+        """(B, S, N, N) bool temporal attention mask: a node's adjacency row, or the scene's
+        valid nodes when the row is empty (canonical padding, FTGN_SPEC §2.13); padded rows
+        likewise. Derived where it is used, on the batch's device: a dense batch's two
+        (B, S, N, N) masks were a third of collate's time and half the bytes it shipped."""
+        has_edge = self.adjacency.any(dim=-1, keepdim=True)
+        return self.adjacency | (~has_edge & self.node_mask[:, None, None, :])
 
     @property
     def batch_size(self) -> int:
@@ -112,7 +118,6 @@ class Batch:
             num_agents=self.num_agents[scenes],
             num_nodes=self.num_nodes[scenes],
             adjacency=self.adjacency[scenes, :, :n, :n],
-            step_mask=self.step_mask[scenes, :, :n, :n],
             step_time_s=self.step_time_s[scenes],
             future_xy=self.future_xy[scenes],
             has_future=self.has_future[scenes],
@@ -209,11 +214,6 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         future[b] = samples[b].future_xy
     split = config.time_split_size
     adjacency = _adjacency(samples, n, config)
-    has_edge = adjacency.any(axis=-1, keepdims=True)
-    # adjacency where a node has an edge at the step, else every real node: the same as
-    # np.where(has_edge, adjacency, node_mask), but bool & and | are ~25× faster than a
-    # broadcast np.where on a (B, S, N, N) array (half of a dense batch's collate time).
-    step_mask = adjacency | (~has_edge & node_mask[:, None, None, :])
     t = torch.from_numpy
     return Batch(
         vectors=t(vectors),
@@ -226,7 +226,6 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         num_agents=t(num_agents),
         num_nodes=t(num_nodes),
         adjacency=t(adjacency),
-        step_mask=t(step_mask),
         step_time_s=t(np.stack([s.scene.obs_time_s[::split] for s in samples]).astype(np.float32)),
         future_xy=t(future),
         has_future=t(has_future),

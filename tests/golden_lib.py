@@ -156,11 +156,12 @@ def golden_samples(scenes: list[SceneRecord]) -> list[Sample]:
 
 def batch_arrays(samples: list[Sample], config: ModelConfig) -> dict[str, np.ndarray]:
     batch = collate(samples, config)
-    return {
+    arrays = {
         f.name: getattr(batch, f.name).numpy()
         for f in dataclasses.fields(batch)
         if isinstance(getattr(batch, f.name), torch.Tensor)
     }
+    return {**arrays, "step_mask": batch.step_mask.numpy()}  # derived, not a field
 
 
 def model_outputs(name: str, samples: list[Sample]) -> dict[str, np.ndarray]:
