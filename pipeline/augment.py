@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -36,6 +37,7 @@ class AugmentParams:
     """(N, 2) float32 per-node offset (m); zero where the polyline is too short."""
 
 
+@lru_cache(maxsize=16)  # hashed once per config, not once per scene
 def augment_key(config: AugmentConfig) -> str:
     """The hash of the config's canonical JSON without ``variants``: the number of variants only
     says how many are drawn, so a cache with 8 variants holds the 4 of one with 4 as its first."""
