@@ -17,20 +17,55 @@ from torch import Tensor
 
 from ftgn.errors import DataError
 from ftgn.modeling.model.config import ModelConfig
+from ftgn.pipeline.augment import AugmentParams, augment_batch
 from ftgn.pipeline.records import F32, SceneRecord
-from ftgn.pipeline.vectors import VectorSet, lane_attribute_values
+from ftgn.pipeline.vectors import VectorSet, lane_attribute_values, vectorize_batch
 
 
 @dataclass(frozen=True, eq=False)
 class Sample:
-    """One scene as the model sees it (augmentation, if any, already applied)."""
+    """One scene as the model sees it.
+
+    ``vectors`` are the scene's vectors with the augmentation applied, or ``None`` where they
+    are still to be made: then :func:`collate` vectorizes the batch's scenes together and
+    applies each one's ``augment`` (what :class:`~ftgn.modeling.data.ShardStream` yields: one
+    batched pass instead of ~60 small numpy calls a scene); :meth:`vectorized` makes them for
+    one sample."""
 
     scene: SceneRecord
-    vectors: VectorSet
+    vectors: VectorSet | None
     future_xy: F32
     """(T, 2) float32 AGENT future (m, scene frame, scaled by augmentation); (0, 2) if unknown."""
     variant: int = -1
     """Augmentation variant 0..K-1 of the cache, or -1 for the unaugmented scene."""
+    augment: AugmentParams | None = None
+    """The variant's parameters, applied when the vectors are made (``vectors is None``)."""
+    min_vectors: int = 3
+    """Polylines with fewer vectors keep their geometry under ``augment`` (the cache's
+    ``min_vectors_for_offset``)."""
+
+    def vectorized(self) -> VectorSet:
+        """This sample's vectors (made, and augmented, here when ``vectors`` is None)."""
+        if self.vectors is not None:
+            return self.vectors
+        return sample_vectors([self])[0]
+
+
+def sample_vectors(samples: list[Sample]) -> list[VectorSet]:
+    """Each sample's vectors: the given ones, the others made in one batched pass."""
+    todo = [i for i, s in enumerate(samples) if s.vectors is None]
+    out: list[VectorSet | None] = [s.vectors for s in samples]
+    if todo:
+        # One min_vectors per call: a batch mixes samples of one cache.
+        for m in sorted({samples[i].min_vectors for i in todo}):
+            group = [i for i in todo if samples[i].min_vectors == m]
+            batch = vectorize_batch([samples[i].scene for i in group])
+            augment = [samples[i].augment for i in group]
+            if any(a is not None for a in augment):
+                batch = augment_batch(batch, augment, m)
+            for i, v in zip(group, batch.split(), strict=True):
+                out[i] = v
+    return [v for v in out if v is not None]
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,11 +164,11 @@ class Batch:
 
 
 def _vectors(
-    samples: list[Sample], max_vectors: int, lane_attributes: bool = False
+    samples: list[Sample], vsets: list[VectorSet], max_vectors: int, lane_attributes: bool = False
 ) -> tuple[np.ndarray, ...]:
     """(P, V, C) values, (P, V) mask, (P,) scene, (P,) node; with ``lane_attributes`` the
     values carry the lane attribute columns after the compact ones."""
-    counts = np.concatenate([np.diff(s.vectors.polyline_offsets) for s in samples])
+    counts = np.concatenate([np.diff(v.polyline_offsets) for v in vsets])
     if counts.size and (counts.min() < 1 or counts.max() > max_vectors):
         raise DataError(
             f"every polyline needs 1..{max_vectors} vectors (obs_steps - 1), "
@@ -141,18 +176,18 @@ def _vectors(
         )
     if lane_attributes:
         values = np.concatenate([
-            np.concatenate([s.vectors.values, lane_attribute_values(s.scene, s.vectors)], axis=1)
-            for s in samples
+            np.concatenate([v.values, lane_attribute_values(s.scene, v)], axis=1)
+            for s, v in zip(samples, vsets, strict=True)
         ])  # fmt: skip
     else:
-        values = np.concatenate([s.vectors.values for s in samples])
+        values = np.concatenate([v.values for v in vsets])
     p = counts.shape[0]
     poly = np.repeat(np.arange(p), counts)
     slot = np.arange(values.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
     vectors = np.zeros((p, max_vectors, values.shape[1]), np.float32)
     vectors[poly, slot] = values
     mask = np.arange(max_vectors) < counts[:, None]
-    nodes = np.array([s.vectors.num_polylines for s in samples])
+    nodes = np.array([v.num_polylines for v in vsets])
     scene = np.repeat(np.arange(len(samples)), nodes)
     node = np.arange(p) - np.repeat(np.cumsum(nodes) - nodes, nodes)
     return vectors, mask, scene, node
@@ -173,7 +208,7 @@ def _adjacency(samples: list[Sample], n: int, config: ModelConfig) -> np.ndarray
     return adj
 
 
-def _check(sample: Sample, config: ModelConfig) -> None:
+def _check(sample: Sample, vectors: VectorSet, config: ModelConfig) -> None:
     scene = sample.scene
     if scene.obs_time_s.shape[0] != config.obs_steps or scene.edge_offsets.shape[0] != (
         config.obs_steps + 1
@@ -183,7 +218,7 @@ def _check(sample: Sample, config: ModelConfig) -> None:
             f"the model expects obs_steps={config.obs_steps}",
             field="obs_steps",
         )
-    if sample.vectors.num_polylines != scene.num_nodes:
+    if vectors.num_polylines != scene.num_nodes:
         raise DataError(f"scene {scene.scene_id}: vectors do not match the scene's nodes")
     if sample.future_xy.shape[0] not in (0, config.future_steps):
         raise DataError(
@@ -197,10 +232,11 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     """Pad B samples into one :class:`Batch` (see the module docstring for the layout)."""
     if not samples:
         raise DataError("cannot collate an empty batch")
-    for s in samples:
-        _check(s, config)
+    vsets = sample_vectors(samples)
+    for s, v in zip(samples, vsets, strict=True):
+        _check(s, v, config)
     vectors, vector_mask, poly_scene, poly_node = _vectors(
-        samples, config.max_vectors, config.lane_attributes
+        samples, vsets, config.max_vectors, config.lane_attributes
     )
     num_agents = np.array([s.scene.num_agents for s in samples], np.int64)
     num_nodes = np.array([s.scene.num_nodes for s in samples], np.int64)

@@ -147,3 +147,130 @@ def vectorize(scene: SceneRecord) -> VectorSet:
         polyline_offsets=offsets,
         num_agents=scene.num_agents,
     )
+
+
+@dataclass(frozen=True, eq=False)
+class VectorBatch:
+    """The vectors of several scenes in one buffer: scene after scene, each laid out as
+    :func:`vectorize` lays it out (its agents' vectors, then its lanes')."""
+
+    values: F32
+    """(V, len(VECTOR_COLUMNS)) float32."""
+    polyline_offsets: I32
+    """(P + 1,) row offsets of every polyline of the batch (global rows)."""
+    scene_nodes: I32
+    """(B + 1,) polyline offsets of each scene: scene b owns polylines [s[b], s[b+1])."""
+    num_agents: I32
+    """(B,) agents of each scene."""
+
+    def split(self) -> list[VectorSet]:
+        """One :class:`VectorSet` per scene (views into ``values``)."""
+        out = []
+        for b in range(self.num_agents.shape[0]):
+            p0, p1 = int(self.scene_nodes[b]), int(self.scene_nodes[b + 1])
+            offsets = self.polyline_offsets[p0 : p1 + 1]
+            v0, v1 = int(offsets[0]), int(offsets[-1])
+            out.append(VectorSet(values=self.values[v0:v1], polyline_offsets=offsets - v0,
+                                 num_agents=int(self.num_agents[b])))  # fmt: skip
+        return out
+
+
+def _batch_segments(
+    offsets_per_scene: list[I32], rows_per_scene: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`_segments` over the polylines of several scenes at once: (global end point, step,
+    global polyline, vectors of each polyline)."""
+    sizes = np.array([o.shape[0] for o in offsets_per_scene], np.int64)
+    cat = np.concatenate([np.zeros(0, np.int64), *offsets_per_scene]).astype(np.int64)
+    # Each scene's offsets run 0..rows; shifted by the rows before it they become global, and
+    # the differences across a scene boundary are dropped.
+    first_row = np.cumsum(rows_per_scene) - rows_per_scene
+    cat += np.repeat(first_row, sizes)
+    keep = np.ones(cat.shape[0], bool)
+    keep[np.cumsum(sizes) - 1] = False  # each scene's last offset starts no polyline
+    starts = cat[keep]
+    counts = np.diff(cat)[keep[:-1]] if cat.shape[0] else cat
+    nvec = np.maximum(counts - 1, 0)
+    poly = np.repeat(np.arange(counts.shape[0]), nvec)
+    first_vec = np.cumsum(nvec) - nvec
+    step = np.arange(int(nvec.sum())) - np.repeat(first_vec, nvec) + 1
+    return starts[poly] + step, step, poly, counts - 1
+
+
+def vectorize_batch(scenes: list[SceneRecord]) -> VectorBatch:
+    """:func:`vectorize` of every scene, in a fixed number of numpy calls for the whole batch
+    (per-scene calls cost more than the arithmetic on a few hundred vectors); the values are
+    exactly those of :func:`vectorize`, scene after scene."""
+    ncol = len(VECTOR_COLUMNS)
+    n_scenes = len(scenes)
+    num_agents = np.array([s.num_agents for s in scenes], np.int64)
+    num_lanes = np.array([s.num_lanes for s in scenes], np.int64)
+    a_pts = np.array([s.agent_xy.shape[0] for s in scenes], np.int64)
+    l_pts = np.array([s.lane_xy.shape[0] for s in scenes], np.int64)
+    a_end, a_step, a_poly, a_nvec = _batch_segments([s.agent_offsets for s in scenes], a_pts)
+    l_end, l_step, l_poly, l_nvec = _batch_segments([s.lane_offsets for s in scenes], l_pts)
+    a_first = np.concatenate([[0], np.cumsum(num_agents)]).astype(np.int64)
+    l_first = np.concatenate([[0], np.cumsum(num_lanes)]).astype(np.int64)
+    a_scene = np.repeat(np.arange(n_scenes), num_agents)[a_poly]
+    l_scene = np.repeat(np.arange(n_scenes), num_lanes)[l_poly]
+
+    xy = np.concatenate([np.zeros((0, 2), np.float32)] + [s.agent_xy for s in scenes])
+    frame = np.concatenate([np.zeros(0, np.uint8)] + [s.agent_frame for s in scenes])
+    steps = max((s.obs_time_s.shape[0] for s in scenes), default=0)
+    obs_time = np.zeros((n_scenes, steps), np.float32)
+    for b, s in enumerate(scenes):
+        obs_time[b, : s.obs_time_s.shape[0]] = s.obs_time_s
+    kind = np.concatenate([np.zeros(0, np.int8)] + [s.agent_kind for s in scenes])[a_poly]
+    agents = np.zeros((a_end.shape[0], ncol), np.float32)
+    agents[:, AGENT_COL["start_x"]] = xy[a_end - 1, 0]
+    agents[:, AGENT_COL["start_y"]] = xy[a_end - 1, 1]
+    agents[:, AGENT_COL["end_x"]] = xy[a_end, 0]
+    agents[:, AGENT_COL["end_y"]] = xy[a_end, 1]
+    agents[:, AGENT_COL["time_s"]] = obs_time[a_scene, frame[a_end]]
+    agents[:, AGENT_COL["is_av"]] = kind == AgentKind.AV
+    agents[:, AGENT_COL["is_agent"]] = kind == AgentKind.AGENT
+    agents[:, AGENT_COL["is_others"]] = kind == AgentKind.OTHERS
+    agents[:, AGENT_COL["polyline_index"]] = a_poly - a_first[a_scene]
+    agents[:, AGENT_COL["step_index"]] = a_step
+
+    w = np.concatenate([np.zeros((0, 2), np.float32)] + [s.lane_xy for s in scenes])
+    lanes = np.zeros((l_end.shape[0], ncol), np.float32)
+    start, end = w[l_end - 1], w[l_end]
+    prepre = np.where((l_step >= 2)[:, None], w[np.maximum(l_end - 2, 0)], 2 * start - end)
+    lanes[:, LANE_COL["start_x"]] = start[:, 0]
+    lanes[:, LANE_COL["start_y"]] = start[:, 1]
+    lanes[:, LANE_COL["end_x"]] = end[:, 0]
+    lanes[:, LANE_COL["end_y"]] = end[:, 1]
+    lanes[:, LANE_COL["prepre_x"]] = prepre[:, 0]
+    lanes[:, LANE_COL["prepre_y"]] = prepre[:, 1]
+    lanes[:, LANE_COL["lane_flag"]] = 1.0
+    lanes[:, LANE_COL["step_index"]] = l_step
+    lanes[:, LANE_COL["polyline_index"]] = num_agents[l_scene] + l_poly - l_first[l_scene]
+    for name, field in (("traffic_control", "lane_traffic_control"), ("turn", "lane_turn"),
+                        ("intersection", "lane_intersection")):  # fmt: skip
+        per_lane = np.concatenate([np.zeros(0, np.int8)] + [getattr(s, field) for s in scenes])
+        lanes[:, LANE_COL[name]] = per_lane[l_poly]
+
+    # Interleave: scene b's agent vectors, then its lane vectors.
+    a_vec = np.bincount(a_scene, minlength=n_scenes)
+    l_vec = np.bincount(l_scene, minlength=n_scenes)
+    base = np.concatenate([[0], np.cumsum(a_vec + l_vec)]).astype(np.int64)
+    a_rank = np.arange(a_end.shape[0]) - np.repeat(np.cumsum(a_vec) - a_vec, a_vec)
+    l_rank = np.arange(l_end.shape[0]) - np.repeat(np.cumsum(l_vec) - l_vec, l_vec)
+    values = np.empty((int(base[-1]), ncol), np.float32)
+    values[base[a_scene] + a_rank] = agents
+    values[base[l_scene] + a_vec[l_scene] + l_rank] = lanes
+
+    # Polylines in the same order: scene b's agents, then its lanes.
+    nodes = num_agents + num_lanes
+    scene_nodes = np.concatenate([[0], np.cumsum(nodes)]).astype(np.int32)
+    nvec = np.empty(int(scene_nodes[-1]), np.int64)
+    a_node_scene = np.repeat(np.arange(n_scenes), num_agents)
+    l_node_scene = np.repeat(np.arange(n_scenes), num_lanes)
+    nvec[scene_nodes[a_node_scene] + np.arange(a_nvec.shape[0]) - a_first[a_node_scene]] = a_nvec
+    nvec[scene_nodes[l_node_scene] + num_agents[l_node_scene] + np.arange(l_nvec.shape[0])
+         - l_first[l_node_scene]] = l_nvec  # fmt: skip
+    offsets = np.zeros(nvec.shape[0] + 1, np.int32)
+    np.cumsum(nvec, out=offsets[1:])
+    return VectorBatch(values=values, polyline_offsets=offsets, scene_nodes=scene_nodes,
+                       num_agents=num_agents.astype(np.int32))  # fmt: skip

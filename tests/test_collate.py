@@ -54,7 +54,7 @@ def test_vectors_round_trip(samples: list[Sample]) -> None:
     vec, mask = batch.vectors.numpy(), batch.vector_mask.numpy()
     scene_of, node_of = batch.polyline_scene.numpy(), batch.polyline_node.numpy()
     for p in range(vec.shape[0]):
-        vs = samples[scene_of[p]].vectors
+        vs = samples[scene_of[p]].vectorized()
         lo, hi = vs.polyline_offsets[node_of[p]], vs.polyline_offsets[node_of[p] + 1]
         count = hi - lo
         assert mask[p].tolist() == [j < count for j in range(19)]

@@ -279,16 +279,35 @@ def test_augmentation_is_deterministic_and_applied(cache: CacheSplit) -> None:
     index = {cache.scene(i).scene_id: i for i in range(len(cache))}
     for a, b in zip(*runs, strict=True):
         assert a.variant == b.variant == index[a.scene.scene_id] % 2
-        np.testing.assert_array_equal(a.vectors.values, b.vectors.values)
+        np.testing.assert_array_equal(a.vectorized().values, b.vectorized().values)
         np.testing.assert_array_equal(a.future_xy, b.future_xy)
         base = plain[a.scene.scene_id]
         assert base.variant == UNAUGMENTED
         scale = cache.augmentation(index[a.scene.scene_id], a.variant).scale
         np.testing.assert_allclose(a.future_xy, base.future_xy * scale, rtol=1e-6)
-        assert not np.array_equal(a.vectors.values, base.vectors.values)
+        assert not np.array_equal(a.vectorized().values, base.vectorized().values)
     later = stream(cache, augment=True)
     later.set_epoch(1)
     assert all(s.variant == (1 + index[s.scene.scene_id]) % 2 for s in later)
+
+
+def test_batched_vectors_are_the_per_scene_vectors(cache: CacheSplit) -> None:
+    """collate's one pass over a batch (vectorize_batch + augment_batch) gives every scene the
+    values of vectorize + apply_augmentation alone, augmented or not, in any batch mix."""
+    from ftgn.modeling.collate import sample_vectors
+    from ftgn.pipeline.augment import apply_augmentation
+    from ftgn.pipeline.vectors import vectorize
+
+    samples = list(stream(cache, augment=True))[:7] + list(stream(cache))[:5]
+    assert any(s.augment is not None for s in samples)
+    assert any(s.augment is None for s in samples)
+    for s, got in zip(samples, sample_vectors(samples), strict=True):
+        want = vectorize(s.scene)
+        if s.augment is not None:
+            want, _ = apply_augmentation(want, s.scene.future_xy, s.augment, s.min_vectors)
+        np.testing.assert_array_equal(got.values, want.values)
+        np.testing.assert_array_equal(got.polyline_offsets, want.polyline_offsets)
+        assert got.num_agents == want.num_agents
 
 
 def test_memory_is_bounded(cache: CacheSplit) -> None:

@@ -86,7 +86,7 @@ def test_gradient_reaches_only_the_best_trajectory(batch: Batch) -> None:
 def test_needs_a_future(batch: Batch) -> None:
     rng = np.random.default_rng(0)
     s = make_sample(rng)
-    blind = collate([Sample(s.scene, s.vectors, np.zeros((0, 2), np.float32))], ModelConfig())
+    blind = collate([Sample(s.scene, s.vectorized(), np.zeros((0, 2), np.float32))], ModelConfig())
     out = _output(batch)
     out = ModelOutput(*(t[:1] for t in (out.trajectories, out.logits, out.probabilities)),
                       out.goals[:1], None)  # fmt: skip

@@ -226,7 +226,7 @@ def test_reading_a_cache_and_a_checkpoint_uses_no_pickle(
     forbid_pickle(monkeypatch)
     for split in ("train", "test"):
         samples = list(ShardStream(open_cache(built, split), seed=0, augment=True))
-        assert samples and all(s.vectors.values.size for s in samples)
+        assert samples and all(s.vectorized().values.size for s in samples)
     assert verify_cache(built) == []
     assert load_checkpoint(ckpt)["step"] == 1
 

@@ -28,11 +28,10 @@ from torch.utils.data import IterableDataset, get_worker_info
 from ftgn.errors import ConfigError, VersionMismatchError
 from ftgn.modeling.collate import Sample
 from ftgn.modeling.data.plan import RankPlan, plan_epoch, rank_size
-from ftgn.pipeline.augment import AugmentParams, apply_augmentation
+from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache.reader import CacheSplit
 from ftgn.pipeline.cache.shard import ShardData
 from ftgn.pipeline.records import I64, SceneRecord
-from ftgn.pipeline.vectors import vectorize
 
 UNAUGMENTED = -1
 """``Sample.variant`` of a scene yielded without augmentation."""
@@ -239,8 +238,10 @@ class ShardStream(IterableDataset[Sample]):
         self.stats.peak_held = max(self.stats.peak_held, len(held))
 
     def _sample(self, scene: SceneRecord, variant: int, params: AugmentParams | None) -> Sample:
-        """Vectorize, then apply variant ``variant`` (labels scaled too) when there is one."""
-        vectors, future = vectorize(scene), scene.future_xy
+        """The scene with variant ``variant``'s parameters (labels scaled here); its vectors are
+        made, and augmented, by ``collate`` for the whole batch at once."""
+        future = scene.future_xy
         if params is not None:
-            vectors, future = apply_augmentation(vectors, future, params, self._min_vectors)
-        return Sample(scene=scene, vectors=vectors, future_xy=future, variant=variant)
+            future = (future * np.float32(params.scale)).astype(np.float32)
+        return Sample(scene=scene, vectors=None, future_xy=future, variant=variant,
+                      augment=params, min_vectors=self._min_vectors)  # fmt: skip
