@@ -119,7 +119,9 @@ def test_stream_over_a_memory_url_matches_local(uploaded, built: Path) -> None: 
     ]
     a, b = (list(s) for s in streams)
     assert [x.scene.scene_id for x in a] == [x.scene.scene_id for x in b]
-    assert all((x.vectorized().values == y.vectorized().values).all() for x, y in zip(a, b, strict=True))
+    assert all(
+        (x.vectorized().values == y.vectorized().values).all() for x, y in zip(a, b, strict=True)
+    )
 
 
 def test_remote_corruption_and_missing_versions_are_refused(uploaded) -> None:  # type: ignore[no-untyped-def]
