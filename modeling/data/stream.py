@@ -14,7 +14,6 @@ the per-rank orders differ, so "the remaining samples" is not defined; start a n
 
 from __future__ import annotations
 
-import dataclasses
 import weakref
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -45,16 +44,6 @@ def shared_position() -> torch.Tensor:
     position = torch.zeros(2, dtype=torch.int64)
     position.share_memory_()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     return position
-
-
-def _detach(scene: SceneRecord) -> SceneRecord:
-    """A copy that owns its arrays, so that holding it does not keep a decoded shard alive."""
-    arrays: dict[str, Any] = {
-        f.name: np.array(getattr(scene, f.name))
-        for f in dataclasses.fields(scene)
-        if isinstance(getattr(scene, f.name), np.ndarray)
-    }
-    return dataclasses.replace(scene, **arrays)
 
 
 @dataclass
@@ -234,7 +223,7 @@ class ShardStream(IterableDataset[Sample]):
                 variant = (plan.epoch + int(plan.scene_index[q])) % self.variants
                 scale, offsets = data.augmentation(k, variant)
                 params = AugmentParams(scale=scale, offsets=offsets.copy())
-            held[q] = (_detach(data.scene(k, self.cache.split)), variant, params)
+            held[q] = (data.scene(k, self.cache.split, detached=True), variant, params)
         self.stats.peak_held = max(self.stats.peak_held, len(held))
 
     def _sample(self, scene: SceneRecord, variant: int, params: AugmentParams | None) -> Sample:

@@ -162,6 +162,10 @@ def write_shard(
             arr[...] = data
 
 
+def _view(a: np.ndarray) -> np.ndarray:
+    return a
+
+
 @dataclass(frozen=True, eq=False)
 class ShardData:
     """A decoded shard: its flat arrays and the offsets that slice them into scenes."""
@@ -180,8 +184,11 @@ class ShardData:
     def __len__(self) -> int:
         return len(self.scene_ids)
 
-    def scene(self, i: int, split: str) -> SceneRecord:
+    def scene(self, i: int, split: str, *, detached: bool = False) -> SceneRecord:
+        """Local scene ``i``; its arrays are views into the shard's columns, or with
+        ``detached`` copies that own their memory (holding them keeps no shard alive)."""
         c = self.columns
+        cut = np.copy if detached else _view
         a0, a1 = int(self.agent_start[i]), int(self.agent_start[i + 1])
         l0, l1 = int(self.lane_start[i]), int(self.lane_start[i + 1])
         p0, p1 = int(self.apoint_offsets[a0]), int(self.apoint_offsets[a1])
@@ -199,26 +206,26 @@ class ShardData:
             rotation_rad=float(c["rotation_rad"][i]),
             start_timestamp_s=float(c["start_timestamp_s"][i]),
             obs_time_s=c["obs_time_s"][i].copy(),
-            agent_kind=c["agent_kind"][a0:a1],
+            agent_kind=cut(c["agent_kind"][a0:a1]),
             agent_track_id=tuple(self.track_ids[a0:a1]),
             agent_offsets=(self.apoint_offsets[a0 : a1 + 1] - p0).astype(np.int32),
-            agent_xy=c["agent_xy"][p0:p1],
-            agent_frame=c["agent_frame"][p0:p1],
-            lane_id=c["lane_id"][l0:l1],
+            agent_xy=cut(c["agent_xy"][p0:p1]),
+            agent_frame=cut(c["agent_frame"][p0:p1]),
+            lane_id=cut(c["lane_id"][l0:l1]),
             lane_offsets=(self.lpoint_offsets[l0 : l1 + 1] - q0).astype(np.int32),
-            lane_xy=c["lane_xy"][q0:q1],
-            lane_turn=c["lane_turn"][l0:l1],
-            lane_intersection=c["lane_intersection"][l0:l1],
-            lane_traffic_control=c["lane_traffic_control"][l0:l1],
-            lane_type=c["lane_type"][l0:l1],
-            lane_left_mark=c["lane_left_mark"][l0:l1],
-            lane_right_mark=c["lane_right_mark"][l0:l1],
+            lane_xy=cut(c["lane_xy"][q0:q1]),
+            lane_turn=cut(c["lane_turn"][l0:l1]),
+            lane_intersection=cut(c["lane_intersection"][l0:l1]),
+            lane_traffic_control=cut(c["lane_traffic_control"][l0:l1]),
+            lane_type=cut(c["lane_type"][l0:l1]),
+            lane_left_mark=cut(c["lane_left_mark"][l0:l1]),
+            lane_right_mark=cut(c["lane_right_mark"][l0:l1]),
             future_xy=c["future_xy"][i].copy(),
             edge_offsets=e_off,
-            edge_src=c["edge_src"][e0:e1],
-            edge_dst=c["edge_dst"][e0:e1],
-            agent_object_type=c["agent_object_type"][a0:a1],
-            agent_category=c["agent_category"][a0:a1],
+            edge_src=cut(c["edge_src"][e0:e1]),
+            edge_dst=cut(c["edge_dst"][e0:e1]),
+            agent_object_type=cut(c["agent_object_type"][a0:a1]),
+            agent_category=cut(c["agent_category"][a0:a1]),
         )
 
     def augmentation(self, i: int, variant: int) -> tuple[float, np.ndarray]:
