@@ -197,7 +197,8 @@ def _adjacency(samples: list[Sample], n: int, config: ModelConfig) -> np.ndarray
     """(B, S, N, N) bool symmetric step adjacency."""
     split, steps = config.time_split_size, config.num_time_steps
     frames = samples[0].scene.edge_offsets.shape[0] - 1  # the same for all (checked before)
-    per_frame = np.diff(np.stack([s.scene.edge_offsets for s in samples]), axis=1)
+    offsets = np.stack([s.scene.edge_offsets for s in samples]).astype(np.int64)
+    per_frame = offsets[:, 1:] - offsets[:, :-1]
     scene_frame = np.repeat(np.arange(len(samples) * frames), per_frame.ravel())
     bi, frame = np.divmod(scene_frame, frames)
     src = np.concatenate([s.scene.edge_src for s in samples]).astype(np.int64)
