@@ -90,8 +90,9 @@ class Batch:
     """(B,) A_b."""
     num_nodes: Tensor
     """(B,) N_b."""
-    adjacency: Tensor
-    """(B, S, N, N) bool symmetric: union of the edges of frames s*S .. s*S + S - 1."""
+    edge_index: Tensor
+    """(4, E) int64: scene b, step s and nodes (i, j), i <= j, of each edge of each frame
+    (an edge of several frames of one step repeats); :attr:`adjacency` is its dense form."""
     step_time_s: Tensor
     """(B, S) float32 relative time (s) of the first frame of each step."""
     future_xy: Tensor
@@ -112,8 +113,21 @@ class Batch:
         valid nodes when the row is empty (canonical padding, FTGN_SPEC §2.13); padded rows
         likewise. Derived where it is used, on the batch's device: a dense batch's two
         (B, S, N, N) masks were a third of collate's time and half the bytes it shipped."""
-        has_edge = self.adjacency.any(dim=-1, keepdim=True)
-        return self.adjacency | (~has_edge & self.node_mask[:, None, None, :])
+        adjacency = self.adjacency
+        has_edge = adjacency.any(dim=-1, keepdim=True)
+        return adjacency | (~has_edge & self.node_mask[:, None, None, :])
+
+    @property
+    def adjacency(self) -> Tensor:
+        """(B, S, N, N) bool symmetric: union of the edges of frames s*S .. s*S + S - 1. Made
+        from :attr:`edge_index` where it is used, on the batch's device: the loader ships ~8
+        bytes an edge instead of B*S*N*N (28 MB for a dense batch of 64)."""
+        b, s, i, j = self.edge_index
+        shape = (self.batch_size, self.step_time_s.shape[1], self.max_nodes, self.max_nodes)
+        adjacency = torch.zeros(shape, dtype=torch.bool, device=self.edge_index.device)
+        adjacency[b, s, i, j] = True
+        adjacency[b, s, j, i] = True
+        return adjacency
 
     @property
     def batch_size(self) -> int:
@@ -131,6 +145,13 @@ class Batch:
             if isinstance(getattr(self, f.name), Tensor)
         }
         return dataclasses.replace(self, **moved)
+
+    def _edges_of(self, remap: Tensor) -> Tensor:
+        """The edges of the scenes that ``remap`` keeps (old scene -> new, or -1)."""
+        scene = remap[self.edge_index[0]]
+        keep = (scene >= 0).nonzero().squeeze(1)
+        keep = keep[torch.argsort(scene[keep], stable=True)]  # grouped by new scene order
+        return torch.cat([scene[keep][None], self.edge_index[1:, keep]])
 
     def subset(self, scenes: Tensor) -> Batch:
         """The batch of scenes ``scenes`` (int64 (B',), in that order), re-padded to their
@@ -152,7 +173,7 @@ class Batch:
             lane_mask=self.lane_mask[scenes, :n],
             num_agents=self.num_agents[scenes],
             num_nodes=self.num_nodes[scenes],
-            adjacency=self.adjacency[scenes, :, :n, :n],
+            edge_index=self._edges_of(remap),
             step_time_s=self.step_time_s[scenes],
             future_xy=self.future_xy[scenes],
             has_future=self.has_future[scenes],
@@ -193,22 +214,17 @@ def _vectors(
     return vectors, mask, scene, node
 
 
-def _adjacency(samples: list[Sample], n: int, config: ModelConfig) -> np.ndarray:
-    """(B, S, N, N) bool symmetric step adjacency."""
-    split, steps = config.time_split_size, config.num_time_steps
+def _edge_index(samples: list[Sample], config: ModelConfig) -> np.ndarray:
+    """(4, E) int64 (scene, step, i, j) of every edge of every frame of the batch."""
+    split = config.time_split_size
     frames = samples[0].scene.edge_offsets.shape[0] - 1  # the same for all (checked before)
     offsets = np.stack([s.scene.edge_offsets for s in samples]).astype(np.int64)
     per_frame = offsets[:, 1:] - offsets[:, :-1]
     scene_frame = np.repeat(np.arange(len(samples) * frames), per_frame.ravel())
-    bi, frame = np.divmod(scene_frame, frames)
-    src = np.concatenate([s.scene.edge_src for s in samples]).astype(np.int64)
-    dst = np.concatenate([s.scene.edge_dst for s in samples]).astype(np.int64)
-    row = (bi * steps + frame // split) * n
-    adj = np.zeros((len(samples), steps, n, n), np.bool_)
-    flat = adj.reshape(-1)  # flat indices: ~4x faster than a 4-D fancy index
-    flat[(row + src) * n + dst] = True
-    flat[(row + dst) * n + src] = True
-    return adj
+    scene, frame = np.divmod(scene_frame, frames)
+    src = np.concatenate([s.scene.edge_src for s in samples])
+    dst = np.concatenate([s.scene.edge_dst for s in samples])
+    return np.stack([scene, frame // split, src, dst]).astype(np.int64)
 
 
 def _check(sample: Sample, vectors: VectorSet, config: ModelConfig) -> None:
@@ -252,7 +268,7 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     for b in np.flatnonzero(has_future):
         future[b] = samples[b].future_xy
     split = config.time_split_size
-    adjacency = _adjacency(samples, n, config)
+    edge_index = _edge_index(samples, config)
     t = torch.from_numpy
     return Batch(
         vectors=t(vectors),
@@ -264,7 +280,7 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         lane_mask=t(node_mask & ~agent_mask),
         num_agents=t(num_agents),
         num_nodes=t(num_nodes),
-        adjacency=t(adjacency),
+        edge_index=t(edge_index),
         step_time_s=t(np.stack([s.scene.obs_time_s[::split] for s in samples]).astype(np.float32)),
         future_xy=t(future),
         has_future=t(has_future),

@@ -161,7 +161,9 @@ def batch_arrays(samples: list[Sample], config: ModelConfig) -> dict[str, np.nda
         for f in dataclasses.fields(batch)
         if isinstance(getattr(batch, f.name), torch.Tensor)
     }
-    return {**arrays, "step_mask": batch.step_mask.numpy()}  # derived, not a field
+    del arrays["edge_index"]  # the golden batch holds the dense forms derived from it
+    derived = {"adjacency": batch.adjacency.numpy(), "step_mask": batch.step_mask.numpy()}
+    return {**arrays, **derived}
 
 
 def model_outputs(name: str, samples: list[Sample]) -> dict[str, np.ndarray]:

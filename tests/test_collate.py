@@ -125,6 +125,8 @@ def test_subset_equals_collating_the_chosen_scenes(samples: list[Sample]) -> Non
             assert a.dtype == b.dtype and torch.equal(a, b), f.name
         else:
             assert a == b
+    assert torch.equal(sub.adjacency, want.adjacency)
+    assert torch.equal(sub.step_mask, want.step_mask)
 
 
 def test_step_mask(samples: list[Sample]) -> None:
