@@ -113,9 +113,16 @@ class Batch:
         valid nodes when the row is empty (canonical padding, FTGN_SPEC §2.13); padded rows
         likewise. Derived where it is used, on the batch's device: a dense batch's two
         (B, S, N, N) masks were a third of collate's time and half the bytes it shipped."""
-        adjacency = self.adjacency
-        has_edge = adjacency.any(dim=-1, keepdim=True)
-        return adjacency | (~has_edge & self.node_mask[:, None, None, :])
+        adjacency = self.adjacency  # a new tensor: ours to update in place
+        b, s, i, j = self.edge_index
+        steps, n = adjacency.shape[1], adjacency.shape[2]
+        # The rows with an edge, from the edges (not a pass over the dense array).
+        has_edge = torch.zeros(adjacency.shape[:3].numel(), dtype=torch.bool, device=b.device)
+        row = (b * steps + s) * n
+        has_edge[row + i] = True
+        has_edge[row + j] = True
+        empty = ~has_edge.view(*adjacency.shape[:3], 1)
+        return adjacency.logical_or_(empty & self.node_mask[:, None, None, :])
 
     @property
     def adjacency(self) -> Tensor:
@@ -123,10 +130,13 @@ class Batch:
         from :attr:`edge_index` where it is used, on the batch's device: the loader ships ~8
         bytes an edge instead of B*S*N*N (28 MB for a dense batch of 64)."""
         b, s, i, j = self.edge_index
-        shape = (self.batch_size, self.step_time_s.shape[1], self.max_nodes, self.max_nodes)
+        n = self.max_nodes
+        shape = (self.batch_size, self.step_time_s.shape[1], n, n)
         adjacency = torch.zeros(shape, dtype=torch.bool, device=self.edge_index.device)
-        adjacency[b, s, i, j] = True
-        adjacency[b, s, j, i] = True
+        row = (b * shape[1] + s) * n
+        flat = adjacency.view(-1)  # flat indices: several times faster than 4 index tensors
+        flat[(row + i) * n + j] = True
+        flat[(row + j) * n + i] = True
         return adjacency
 
     @property
