@@ -50,7 +50,8 @@ for batch in it:
     nodes.append(int(batch.max_nodes))
     if seen >= n: break
 dt = time.perf_counter() - t0
-print(json.dumps({"rate": seen / dt, "nodes": nodes, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+t1 = time.perf_counter(); batch.step_mask; mask_s = time.perf_counter() - t1
+print(json.dumps({"rate": seen / dt, "nodes": nodes, "mask_s": mask_s, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                   "child_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
 """
 
@@ -101,12 +102,17 @@ def _nodes(nodes: list[int]) -> str:
 def bench_loader(raw: Path, work: Path) -> list[Row]:
     root = ensure_cache(raw, work)
     rows: list[Row] = []
+    mask_s = []
     for workers in (0, 1, 2):
         r = _child(LOADER, str(root), str(workers), "2048")
         rss = r["rss_mb"] + (r["child_rss_mb"] * workers if workers else 0)
+        mask_s.append(r["mask_s"])
         rows.append((f"loader, {workers} worker(s)", f"{r['rate']:,.0f} scenes/s",
                      f"vectorize + augment + collate at batch 64; RSS {rss:,.0f} MB; "
-                     f"{_nodes(r['nodes'])}"))  # fmt: skip
+                     f"{_nodes(r['nodes'])}; target (dense) ≥ 3,000 per worker"))  # fmt: skip
+    rows.append(("dense adjacency + step mask of one batch, on the consumer (CPU)",
+                 f"{min(mask_s) * 1e3:.0f} ms", "Batch.step_mask: made where the batch is used "
+                 "(a GPU, in training), so not in the loader rows"))  # fmt: skip
     return rows
 
 
