@@ -8,12 +8,14 @@ import math
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scene_factory import make_sample, make_scene
 
 from ftgn.errors import DataError
 from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import ModelConfig
-from ftgn.pipeline.vectors import vectorize
+from ftgn.pipeline.vectors import vectorize, vectorize_batch
 
 CONFIG = ModelConfig()
 
@@ -145,3 +147,26 @@ def test_rejects_mismatched_scenes(samples: list[Sample]) -> None:
         collate(samples, dataclasses.replace(CONFIG, future_steps=12))
     with pytest.raises(DataError, match="empty"):
         collate([], CONFIG)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.lists(st.tuples(st.integers(1, 6), st.integers(0, 8), st.integers(1, 3)), min_size=1,
+             max_size=6),
+)  # fmt: skip
+def test_vectorize_batch_is_vectorize_of_each_scene(
+    seed: int, shapes: list[tuple[int, int, int]]
+) -> None:
+    """Any batch mix (scenes without lanes, lanes of one point: no vectors) gives each scene
+    exactly what :func:`vectorize` gives it alone."""
+    rng = np.random.default_rng(seed)
+    scenes = [
+        make_scene(rng, num_agents=a, num_lanes=n, min_lane_points=m, max_lane_points=m + 4)
+        for a, n, m in shapes
+    ]
+    for scene, got in zip(scenes, vectorize_batch(scenes).split(), strict=True):
+        want = vectorize(scene)
+        assert np.array_equal(got.values, want.values)
+        assert np.array_equal(got.polyline_offsets, want.polyline_offsets)
+        assert got.num_agents == want.num_agents
