@@ -13,7 +13,7 @@ a CSV's header is row 0, so a CSV's row N is its file line N + 1, which CSV mess
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -72,13 +72,27 @@ def encode(
     out = np.full(values.shape[0], -1, np.int8)
     for name, code in codes.items():
         out[values == name] = code
+    _refuse_unknown(out, lambda i: values[i], codes, what, field, words, path)
+    return out
+
+
+def _refuse_unknown(
+    out: I8,
+    value_at: Callable[[int], object],
+    codes: Mapping[str, int],
+    what: str,
+    field: str,
+    words: TableWords,
+    path: Path,
+) -> None:
+    """A SequenceError naming the first row coded -1 (``value_at``: its value by table index)."""
     if (out < 0).any():
         row = first_true_row(out < 0)
         raise SequenceError(
-            f"unknown {what} {values[row - 1]!r}{words.line(row)}; expected one of {list(codes)}",
+            f"unknown {what} {value_at(row - 1)!r}{words.line(row)}; "
+            f"expected one of {list(codes)}",
             path=path, row=row, field=field,
         )  # fmt: skip
-    return out
 
 
 def dictionary_codes(values: pa.Array) -> tuple[I64, list[str]]:
@@ -117,13 +131,7 @@ def encode_codes(
     few distinct values, not row by row."""
     lut = np.array([codes.get(n, -1) for n in names] or [-1], np.int8)
     out: I8 = lut[row_code]
-    if (out < 0).any():
-        row = first_true_row(out < 0)
-        raise SequenceError(
-            f"unknown {what} {names[row_code[row - 1]]!r}{words.line(row)}; "
-            f"expected one of {list(codes)}",
-            path=path, row=row, field=field,
-        )  # fmt: skip
+    _refuse_unknown(out, lambda i: names[row_code[i]], codes, what, field, words, path)
     return out
 
 
@@ -215,17 +223,18 @@ class TrackRows:
         return self.frame[self.offsets[k] : self.offsets[k + 1]]
 
 
-def group_rows(code: I64, order: I64, frame: np.ndarray) -> TrackRows:
+def group_rows(
+    code: I64, order: I64, frame: np.ndarray, time_ordered: bool | None = None
+) -> TrackRows:
     """``code``: (R,) track code per table row; ``order``: track codes in output order."""
     ntracks = order.shape[0]
     rank = np.empty(ntracks, np.int64)
     rank[order] = np.arange(ntracks)
     row_rank = rank[code]
-    if frame.shape[0] < 2 or bool((frame[1:] >= frame[:-1]).all()):
-        # Rows in time order (AV1's rule): a stable sort by rank alone is the same permutation.
-        rows = np.argsort(row_rank, kind="stable")
-    else:
-        rows = np.lexsort((frame, row_rank))
+    if time_ordered is None:
+        time_ordered = in_time_order(frame)
+    # Rows in time order (AV1's rule): a stable sort by rank alone is the same permutation.
+    rows = np.argsort(row_rank, kind="stable") if time_ordered else np.lexsort((frame, row_rank))
     sorted_rank, sorted_frame = row_rank[rows], frame[rows]
     dup = (np.diff(sorted_rank) == 0) & (np.diff(sorted_frame) == 0)
     duplicate = int(rows[int(np.argmax(dup)) + 1]) if dup.any() else None
@@ -241,9 +250,17 @@ def missing_frames(frames: np.ndarray, expected: int) -> np.ndarray:
     return np.flatnonzero(~have)
 
 
-def track_order(t: SequenceRows) -> I64:
+def in_time_order(frame: np.ndarray) -> bool:
+    """Whether table rows come in non-decreasing frame order (AV1's rule), which lets the
+    grouping below take exact shortcuts."""
+    return frame.shape[0] < 2 or bool((frame[1:] >= frame[:-1]).all())
+
+
+def track_order(t: SequenceRows, time_ordered: bool | None = None) -> I64:
     """Track codes in output order: AGENT, AV, then OTHERS by first step, ties by first row."""
-    if t.frame.shape[0] < 2 or bool((t.frame[1:] >= t.frame[:-1]).all()):
+    if time_ordered is None:
+        time_ordered = in_time_order(t.frame)
+    if time_ordered:
         first_step = t.frame[t.tracks.first_row].astype(np.int64)  # rows in time order
     else:
         first_step = np.full(len(t.tracks), np.iinfo(np.int64).max, np.int64)
@@ -254,8 +271,9 @@ def track_order(t: SequenceRows) -> I64:
 def raw_sequence(t: SequenceRows, obs_steps: int, words: TableWords, path: Path) -> RawSequence:
     """Group the rows into ordered tracks and refuse what no format may hold."""
     steps = t.frame_time_s.shape[0]
-    order = track_order(t)
-    grouped = group_rows(t.tracks.code, order, t.frame)
+    time_ordered = in_time_order(t.frame)
+    order = track_order(t, time_ordered)
+    grouped = group_rows(t.tracks.code, order, t.frame, time_ordered)
     if grouped.duplicate is not None:
         i = grouped.duplicate
         row = data_row(i)

@@ -103,41 +103,61 @@ def _segments(offsets: I32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return end, step, poly
 
 
+def _agent_rows(
+    xy: F32, end: np.ndarray, step: np.ndarray, time_s: np.ndarray, kind: np.ndarray,
+    polyline: np.ndarray,
+) -> F32:  # fmt: skip
+    """Compact agent vector rows: vector k runs from point ``end[k] - 1`` to ``end[k]``."""
+    rows = np.zeros((end.shape[0], len(VECTOR_COLUMNS)), np.float32)
+    rows[:, AGENT_COL["start_x"]] = xy[end - 1, 0]
+    rows[:, AGENT_COL["start_y"]] = xy[end - 1, 1]
+    rows[:, AGENT_COL["end_x"]] = xy[end, 0]
+    rows[:, AGENT_COL["end_y"]] = xy[end, 1]
+    rows[:, AGENT_COL["time_s"]] = time_s
+    rows[:, AGENT_COL["is_av"]] = kind == AgentKind.AV
+    rows[:, AGENT_COL["is_agent"]] = kind == AgentKind.AGENT
+    rows[:, AGENT_COL["is_others"]] = kind == AgentKind.OTHERS
+    rows[:, AGENT_COL["polyline_index"]] = polyline
+    rows[:, AGENT_COL["step_index"]] = step
+    return rows
+
+
+def _lane_rows(
+    w: F32, end: np.ndarray, step: np.ndarray, polyline: np.ndarray,
+    traffic_control: np.ndarray, turn: np.ndarray, intersection: np.ndarray,
+) -> F32:  # fmt: skip
+    """Compact lane vector rows (waypoints ``w``); the per-lane attributes given per vector."""
+    rows = np.zeros((end.shape[0], len(VECTOR_COLUMNS)), np.float32)
+    start, stop = w[end - 1], w[end]
+    prepre = np.where((step >= 2)[:, None], w[np.maximum(end - 2, 0)], 2 * start - stop)
+    rows[:, LANE_COL["start_x"]] = start[:, 0]
+    rows[:, LANE_COL["start_y"]] = start[:, 1]
+    rows[:, LANE_COL["end_x"]] = stop[:, 0]
+    rows[:, LANE_COL["end_y"]] = stop[:, 1]
+    rows[:, LANE_COL["prepre_x"]] = prepre[:, 0]
+    rows[:, LANE_COL["prepre_y"]] = prepre[:, 1]
+    rows[:, LANE_COL["lane_flag"]] = 1.0
+    rows[:, LANE_COL["step_index"]] = step
+    rows[:, LANE_COL["polyline_index"]] = polyline
+    rows[:, LANE_COL["traffic_control"]] = traffic_control
+    rows[:, LANE_COL["turn"]] = turn
+    rows[:, LANE_COL["intersection"]] = intersection
+    return rows
+
+
 def vectorize(scene: SceneRecord) -> VectorSet:
     """Vectors of every node: consecutive observed points (agents) and waypoints (lanes)."""
-    ncol = len(VECTOR_COLUMNS)
     a_end, a_step, a_poly = _segments(scene.agent_offsets)
-    agents = np.zeros((a_end.shape[0], ncol), np.float32)
-    xy = scene.agent_xy
-    agents[:, AGENT_COL["start_x"]] = xy[a_end - 1, 0]
-    agents[:, AGENT_COL["start_y"]] = xy[a_end - 1, 1]
-    agents[:, AGENT_COL["end_x"]] = xy[a_end, 0]
-    agents[:, AGENT_COL["end_y"]] = xy[a_end, 1]
-    agents[:, AGENT_COL["time_s"]] = scene.obs_time_s[scene.agent_frame[a_end]]
-    kind = scene.agent_kind[a_poly]
-    agents[:, AGENT_COL["is_av"]] = kind == AgentKind.AV
-    agents[:, AGENT_COL["is_agent"]] = kind == AgentKind.AGENT
-    agents[:, AGENT_COL["is_others"]] = kind == AgentKind.OTHERS
-    agents[:, AGENT_COL["polyline_index"]] = a_poly
-    agents[:, AGENT_COL["step_index"]] = a_step
-
+    agents = _agent_rows(
+        scene.agent_xy, a_end, a_step, scene.obs_time_s[scene.agent_frame[a_end]],
+        scene.agent_kind[a_poly], a_poly,
+    )  # fmt: skip
     l_end, l_step, l_poly = _segments(scene.lane_offsets)
-    lanes = np.zeros((l_end.shape[0], ncol), np.float32)
-    w = scene.lane_xy
-    start, end = w[l_end - 1], w[l_end]
-    prepre = np.where((l_step >= 2)[:, None], w[np.maximum(l_end - 2, 0)], 2 * start - end)
-    lanes[:, LANE_COL["start_x"]] = start[:, 0]
-    lanes[:, LANE_COL["start_y"]] = start[:, 1]
-    lanes[:, LANE_COL["end_x"]] = end[:, 0]
-    lanes[:, LANE_COL["end_y"]] = end[:, 1]
-    lanes[:, LANE_COL["prepre_x"]] = prepre[:, 0]
-    lanes[:, LANE_COL["prepre_y"]] = prepre[:, 1]
-    lanes[:, LANE_COL["lane_flag"]] = 1.0
-    lanes[:, LANE_COL["step_index"]] = l_step
-    lanes[:, LANE_COL["polyline_index"]] = scene.num_agents + l_poly
-    lanes[:, LANE_COL["traffic_control"]] = scene.lane_traffic_control[l_poly]
-    lanes[:, LANE_COL["turn"]] = scene.lane_turn[l_poly]
-    lanes[:, LANE_COL["intersection"]] = scene.lane_intersection[l_poly]
+    lanes = _lane_rows(
+        scene.lane_xy, l_end, l_step, scene.num_agents + l_poly,
+        scene.lane_traffic_control[l_poly], scene.lane_turn[l_poly],
+        scene.lane_intersection[l_poly],
+    )  # fmt: skip
 
     nvec = np.concatenate([np.diff(scene.agent_offsets) - 1, np.diff(scene.lane_offsets) - 1])
     offsets = np.zeros(nvec.shape[0] + 1, np.int32)
@@ -221,35 +241,21 @@ def vectorize_batch(scenes: list[SceneRecord]) -> VectorBatch:
     for b, s in enumerate(scenes):
         obs_time[b, : s.obs_time_s.shape[0]] = s.obs_time_s
     kind = np.concatenate([np.zeros(0, np.int8)] + [s.agent_kind for s in scenes])[a_poly]
-    agents = np.zeros((a_end.shape[0], ncol), np.float32)
-    agents[:, AGENT_COL["start_x"]] = xy[a_end - 1, 0]
-    agents[:, AGENT_COL["start_y"]] = xy[a_end - 1, 1]
-    agents[:, AGENT_COL["end_x"]] = xy[a_end, 0]
-    agents[:, AGENT_COL["end_y"]] = xy[a_end, 1]
-    agents[:, AGENT_COL["time_s"]] = obs_time[a_scene, frame[a_end]]
-    agents[:, AGENT_COL["is_av"]] = kind == AgentKind.AV
-    agents[:, AGENT_COL["is_agent"]] = kind == AgentKind.AGENT
-    agents[:, AGENT_COL["is_others"]] = kind == AgentKind.OTHERS
-    agents[:, AGENT_COL["polyline_index"]] = a_poly - a_first[a_scene]
-    agents[:, AGENT_COL["step_index"]] = a_step
-
+    agents = _agent_rows(
+        xy, a_end, a_step, obs_time[a_scene, frame[a_end]], kind, a_poly - a_first[a_scene]
+    )
     w = np.concatenate([np.zeros((0, 2), np.float32)] + [s.lane_xy for s in scenes])
-    lanes = np.zeros((l_end.shape[0], ncol), np.float32)
-    start, end = w[l_end - 1], w[l_end]
-    prepre = np.where((l_step >= 2)[:, None], w[np.maximum(l_end - 2, 0)], 2 * start - end)
-    lanes[:, LANE_COL["start_x"]] = start[:, 0]
-    lanes[:, LANE_COL["start_y"]] = start[:, 1]
-    lanes[:, LANE_COL["end_x"]] = end[:, 0]
-    lanes[:, LANE_COL["end_y"]] = end[:, 1]
-    lanes[:, LANE_COL["prepre_x"]] = prepre[:, 0]
-    lanes[:, LANE_COL["prepre_y"]] = prepre[:, 1]
-    lanes[:, LANE_COL["lane_flag"]] = 1.0
-    lanes[:, LANE_COL["step_index"]] = l_step
-    lanes[:, LANE_COL["polyline_index"]] = num_agents[l_scene] + l_poly - l_first[l_scene]
-    for name, field in (("traffic_control", "lane_traffic_control"), ("turn", "lane_turn"),
-                        ("intersection", "lane_intersection")):  # fmt: skip
+
+    def per_vector(field: str) -> np.ndarray:
         per_lane = np.concatenate([np.zeros(0, np.int8)] + [getattr(s, field) for s in scenes])
-        lanes[:, LANE_COL[name]] = per_lane[l_poly]
+        out: np.ndarray = per_lane[l_poly]
+        return out
+
+    lanes = _lane_rows(
+        w, l_end, l_step, num_agents[l_scene] + l_poly - l_first[l_scene],
+        per_vector("lane_traffic_control"), per_vector("lane_turn"),
+        per_vector("lane_intersection"),
+    )  # fmt: skip
 
     # Interleave: scene b's agent vectors, then its lane vectors.
     a_vec = np.bincount(a_scene, minlength=n_scenes)

@@ -66,10 +66,6 @@ class CsvTable:
     CITY_NAME."""
     words: TableWords
 
-    @property
-    def height(self) -> int:
-        return int(self.timestamp.shape[0])
-
 
 _BOM = b"\xef\xbb\xbf"
 _LINE_START_SPACE = np.zeros(256, bool)
