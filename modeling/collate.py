@@ -17,9 +17,10 @@ from torch import Tensor
 
 from ftgn.errors import DataError
 from ftgn.modeling.model.config import ModelConfig
-from ftgn.pipeline.augment import AugmentParams, augment_batch
+from ftgn.modeling.padded_vectors import padded_vectors
+from ftgn.pipeline.augment import AugmentParams, apply_augmentation
 from ftgn.pipeline.records import F32, SceneRecord
-from ftgn.pipeline.vectors import VectorSet, lane_attribute_values, vectorize_batch
+from ftgn.pipeline.vectors import VectorSet, lane_attribute_values, vectorize
 
 
 @dataclass(frozen=True, eq=False)
@@ -27,10 +28,10 @@ class Sample:
     """One scene as the model sees it.
 
     ``vectors`` are the scene's vectors with the augmentation applied, or ``None`` where they
-    are still to be made: then :func:`collate` vectorizes the batch's scenes together and
-    applies each one's ``augment`` (what :class:`~ftgn.modeling.data.ShardStream` yields: one
-    batched pass instead of ~60 small numpy calls a scene); :meth:`vectorized` makes them for
-    one sample."""
+    are still to be made: then :func:`collate` makes the batch's vectors together, augmented
+    with each one's ``augment``, straight into the padded layout (what
+    :class:`~ftgn.modeling.data.ShardStream` yields: one pass instead of ~60 small numpy calls a
+    scene; :mod:`~ftgn.modeling.padded_vectors`); :meth:`vectorized` makes them for one sample."""
 
     scene: SceneRecord
     vectors: VectorSet | None
@@ -52,20 +53,16 @@ class Sample:
 
 
 def sample_vectors(samples: list[Sample]) -> list[VectorSet]:
-    """Each sample's vectors: the given ones, the others made in one batched pass."""
-    todo = [i for i, s in enumerate(samples) if s.vectors is None]
-    out: list[VectorSet | None] = [s.vectors for s in samples]
-    if todo:
-        # One min_vectors per call: a batch mixes samples of one cache.
-        for m in sorted({samples[i].min_vectors for i in todo}):
-            group = [i for i in todo if samples[i].min_vectors == m]
-            batch = vectorize_batch([samples[i].scene for i in group])
-            augment = [samples[i].augment for i in group]
-            if any(a is not None for a in augment):
-                batch = augment_batch(batch, augment, m)
-            for i, v in zip(group, batch.split(), strict=True):
-                out[i] = v
-    return [v for v in out if v is not None]
+    """Each sample's vectors: the given ones, the others made (and augmented) one by one."""
+    out = []
+    for s in samples:
+        vectors = s.vectors
+        if vectors is None:
+            vectors = vectorize(s.scene)
+            if s.augment is not None:
+                vectors, _ = apply_augmentation(vectors, s.future_xy, s.augment, s.min_vectors)
+        out.append(vectors)
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -237,7 +234,7 @@ def _edge_index(samples: list[Sample], config: ModelConfig) -> np.ndarray:
     return np.stack([scene, frame // split, src, dst]).astype(np.int64)
 
 
-def _check(sample: Sample, vectors: VectorSet, config: ModelConfig) -> None:
+def _check(sample: Sample, vectors: VectorSet | None, config: ModelConfig) -> None:
     scene = sample.scene
     if scene.obs_time_s.shape[0] != config.obs_steps or scene.edge_offsets.shape[0] != (
         config.obs_steps + 1
@@ -247,7 +244,7 @@ def _check(sample: Sample, vectors: VectorSet, config: ModelConfig) -> None:
             f"the model expects obs_steps={config.obs_steps}",
             field="obs_steps",
         )
-    if vectors.num_polylines != scene.num_nodes:
+    if vectors is not None and vectors.num_polylines != scene.num_nodes:
         raise DataError(f"scene {scene.scene_id}: vectors do not match the scene's nodes")
     if sample.future_xy.shape[0] not in (0, config.future_steps):
         raise DataError(
@@ -261,12 +258,19 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     """Pad B samples into one :class:`Batch` (see the module docstring for the layout)."""
     if not samples:
         raise DataError("cannot collate an empty batch")
-    vsets = sample_vectors(samples)
-    for s, v in zip(samples, vsets, strict=True):
-        _check(s, v, config)
-    vectors, vector_mask, poly_scene, poly_node = _vectors(
-        samples, vsets, config.max_vectors, config.lane_attributes
-    )
+    if any(s.vectors is not None for s in samples):
+        vsets = sample_vectors(samples)
+        for s, v in zip(samples, vsets, strict=True):
+            _check(s, v, config)
+        vectors, vector_mask, poly_scene, poly_node = _vectors(
+            samples, vsets, config.max_vectors, config.lane_attributes
+        )
+    else:  # what the stream yields: made straight into the padded layout, augmented
+        for s in samples:
+            _check(s, None, config)
+        vectors, vector_mask, poly_scene, poly_node = padded_vectors(
+            samples, config.max_vectors, lane_attributes=config.lane_attributes
+        )
     num_agents = np.array([s.scene.num_agents for s in samples], np.int64)
     num_nodes = np.array([s.scene.num_nodes for s in samples], np.int64)
     n = int(num_nodes.max())

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -28,7 +27,7 @@ import numpy as np
 
 from ftgn.pipeline.config import AugmentConfig, config_hash
 from ftgn.pipeline.records import F32
-from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, VectorBatch, VectorSet
+from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, VectorSet
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,35 +98,3 @@ def apply_augmentation(
         values=values, polyline_offsets=vectors.polyline_offsets, num_agents=vectors.num_agents
     )
     return out, (future_xy * s).astype(np.float32)
-
-
-def augment_batch(
-    batch: VectorBatch, params: Sequence[AugmentParams | None], min_vectors: int = 3
-) -> VectorBatch:
-    """:func:`apply_augmentation` of each scene of ``batch`` (``None``: left as it is), in one
-    pass over the batch: the same float32 operations, so the same values."""
-    values = batch.values.copy()
-    counts = np.diff(batch.polyline_offsets)
-    nodes = np.diff(batch.scene_nodes)
-    node_scene = np.repeat(np.arange(nodes.shape[0]), nodes)
-    is_agent = (
-        np.arange(counts.shape[0]) - batch.scene_nodes[:-1][node_scene]
-        < (batch.num_agents[node_scene])
-    )
-    has = np.array([p is not None for p in params], bool)
-    scale = np.array([1.0 if p is None else p.scale for p in params], np.float32)
-    per_scene = [
-        np.zeros((int(n), 2), np.float32) if p is None else p.offsets
-        for p, n in zip(params, nodes, strict=True)
-    ]
-    offsets = np.concatenate([np.zeros((0, 2), np.float32), *per_scene]).astype(np.float32)
-    eligible = (counts >= min_vectors) & has[node_scene]
-    vec_node = np.repeat(np.arange(counts.shape[0]), counts)
-    for cols, node_ok in ((_AGENT_XY, eligible & is_agent), (_LANE_XY, eligible & ~is_agent)):
-        rows = np.flatnonzero(node_ok[vec_node])
-        node = vec_node[rows]
-        block = values[np.ix_(rows, cols)] * scale[node_scene[node]][:, None]
-        block[:, [0, 2]] += offsets[node, 0:1]
-        block[:, [1, 3]] += offsets[node, 1:2]
-        values[np.ix_(rows, cols)] = block
-    return dataclasses.replace(batch, values=values)

@@ -56,18 +56,22 @@ _SOLID = np.array(["SOLID" in m.name for m in LaneMark], np.float32)
 _YELLOW = np.array(["YELLOW" in m.name for m in LaneMark], np.float32)
 
 
-def lane_attribute_values(scene: SceneRecord, vectors: VectorSet) -> F32:
-    """(V, 6) float32 :data:`LANE_ATTRIBUTE_LAYOUT` columns for every vector of ``vectors``
-    (zero for agent vectors): appended to ``vectors.values`` when the model opts in."""
+def lane_attribute_table(scene: SceneRecord) -> F32:
+    """(L, 6) float32 :data:`LANE_ATTRIBUTE_LAYOUT` columns of each lane of ``scene``."""
     lane_type, left, right = scene.lane_labels()
-    per_lane = np.stack([
+    return np.stack([
         lane_type == LaneType.BIKE, lane_type == LaneType.BUS,
         _SOLID[left], _YELLOW[left], _SOLID[right], _YELLOW[right],
     ], axis=1).astype(np.float32)  # fmt: skip
+
+
+def lane_attribute_values(scene: SceneRecord, vectors: VectorSet) -> F32:
+    """(V, 6) float32 :data:`LANE_ATTRIBUTE_LAYOUT` columns for every vector of ``vectors``
+    (zero for agent vectors): appended to ``vectors.values`` when the model opts in."""
     out = np.zeros((vectors.values.shape[0], len(LANE_ATTRIBUTE_COLUMNS)), np.float32)
     first = int(vectors.polyline_offsets[vectors.num_agents])
     nvec = np.diff(scene.lane_offsets) - 1
-    out[first:] = np.repeat(per_lane, nvec, axis=0)
+    out[first:] = np.repeat(lane_attribute_table(scene), nvec, axis=0)
     return out
 
 
@@ -103,16 +107,25 @@ def _segments(offsets: I32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return end, step, poly
 
 
+def _points(xy: F32, index: np.ndarray) -> F32:
+    """``xy[index]`` for (n, 2) float32 points, gathered as 8-byte items: numpy's row gather of
+    a two-column array is ~10x slower than a 1-D gather."""
+    pairs = np.ascontiguousarray(xy).view(np.int64).reshape(-1)
+    out: F32 = pairs[index].view(np.float32).reshape(-1, 2)
+    return out
+
+
 def _agent_rows(
     xy: F32, end: np.ndarray, step: np.ndarray, time_s: np.ndarray, kind: np.ndarray,
     polyline: np.ndarray,
 ) -> F32:  # fmt: skip
     """Compact agent vector rows: vector k runs from point ``end[k] - 1`` to ``end[k]``."""
     rows = np.zeros((end.shape[0], len(VECTOR_COLUMNS)), np.float32)
-    rows[:, AGENT_COL["start_x"]] = xy[end - 1, 0]
-    rows[:, AGENT_COL["start_y"]] = xy[end - 1, 1]
-    rows[:, AGENT_COL["end_x"]] = xy[end, 0]
-    rows[:, AGENT_COL["end_y"]] = xy[end, 1]
+    start, stop = _points(xy, end - 1), _points(xy, end)
+    rows[:, AGENT_COL["start_x"]] = start[:, 0]
+    rows[:, AGENT_COL["start_y"]] = start[:, 1]
+    rows[:, AGENT_COL["end_x"]] = stop[:, 0]
+    rows[:, AGENT_COL["end_y"]] = stop[:, 1]
     rows[:, AGENT_COL["time_s"]] = time_s
     rows[:, AGENT_COL["is_av"]] = kind == AgentKind.AV
     rows[:, AGENT_COL["is_agent"]] = kind == AgentKind.AGENT
@@ -125,11 +138,16 @@ def _agent_rows(
 def _lane_rows(
     w: F32, end: np.ndarray, step: np.ndarray, polyline: np.ndarray,
     traffic_control: np.ndarray, turn: np.ndarray, intersection: np.ndarray,
+    moved: F32 | None = None,
 ) -> F32:  # fmt: skip
-    """Compact lane vector rows (waypoints ``w``); the per-lane attributes given per vector."""
+    """Compact lane vector rows (waypoints ``w``); the per-lane attributes given per vector.
+    With ``moved`` (augmented waypoints) the start and end points are read from it, the pre-pre
+    point still from ``w``: the reference implementation augments only the former."""
     rows = np.zeros((end.shape[0], len(VECTOR_COLUMNS)), np.float32)
-    start, stop = w[end - 1], w[end]
-    prepre = np.where((step >= 2)[:, None], w[np.maximum(end - 2, 0)], 2 * start - stop)
+    start, stop = _points(w, end - 1), _points(w, end)
+    prepre = np.where((step >= 2)[:, None], _points(w, np.maximum(end - 2, 0)), 2 * start - stop)
+    if moved is not None:
+        start, stop = _points(moved, end - 1), _points(moved, end)
     rows[:, LANE_COL["start_x"]] = start[:, 0]
     rows[:, LANE_COL["start_y"]] = start[:, 1]
     rows[:, LANE_COL["end_x"]] = stop[:, 0]
@@ -167,116 +185,3 @@ def vectorize(scene: SceneRecord) -> VectorSet:
         polyline_offsets=offsets,
         num_agents=scene.num_agents,
     )
-
-
-@dataclass(frozen=True, eq=False)
-class VectorBatch:
-    """The vectors of several scenes in one buffer: scene after scene, each laid out as
-    :func:`vectorize` lays it out (its agents' vectors, then its lanes')."""
-
-    values: F32
-    """(V, len(VECTOR_COLUMNS)) float32."""
-    polyline_offsets: I32
-    """(P + 1,) row offsets of every polyline of the batch (global rows)."""
-    scene_nodes: I32
-    """(B + 1,) polyline offsets of each scene: scene b owns polylines [s[b], s[b+1])."""
-    num_agents: I32
-    """(B,) agents of each scene."""
-
-    def split(self) -> list[VectorSet]:
-        """One :class:`VectorSet` per scene (views into ``values``)."""
-        out = []
-        for b in range(self.num_agents.shape[0]):
-            p0, p1 = int(self.scene_nodes[b]), int(self.scene_nodes[b + 1])
-            offsets = self.polyline_offsets[p0 : p1 + 1]
-            v0, v1 = int(offsets[0]), int(offsets[-1])
-            out.append(VectorSet(values=self.values[v0:v1], polyline_offsets=offsets - v0,
-                                 num_agents=int(self.num_agents[b])))  # fmt: skip
-        return out
-
-
-def _batch_segments(
-    offsets_per_scene: list[I32], rows_per_scene: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`_segments` over the polylines of several scenes at once: (global end point, step,
-    global polyline, vectors of each polyline)."""
-    sizes = np.array([o.shape[0] for o in offsets_per_scene], np.int64)
-    cat = np.concatenate([np.zeros(0, np.int64), *offsets_per_scene]).astype(np.int64)
-    # Each scene's offsets run 0..rows; shifted by the rows before it they become global, and
-    # the differences across a scene boundary are dropped.
-    first_row = np.cumsum(rows_per_scene) - rows_per_scene
-    cat += np.repeat(first_row, sizes)
-    keep = np.ones(cat.shape[0], bool)
-    keep[np.cumsum(sizes) - 1] = False  # each scene's last offset starts no polyline
-    starts = cat[keep]
-    counts = np.diff(cat)[keep[:-1]] if cat.shape[0] else cat
-    nvec = np.maximum(counts - 1, 0)
-    poly = np.repeat(np.arange(counts.shape[0]), nvec)
-    first_vec = np.cumsum(nvec) - nvec
-    step = np.arange(int(nvec.sum())) - np.repeat(first_vec, nvec) + 1
-    return starts[poly] + step, step, poly, counts - 1
-
-
-def vectorize_batch(scenes: list[SceneRecord]) -> VectorBatch:
-    """:func:`vectorize` of every scene, in a fixed number of numpy calls for the whole batch
-    (per-scene calls cost more than the arithmetic on a few hundred vectors); the values are
-    exactly those of :func:`vectorize`, scene after scene."""
-    ncol = len(VECTOR_COLUMNS)
-    n_scenes = len(scenes)
-    num_agents = np.array([s.num_agents for s in scenes], np.int64)
-    num_lanes = np.array([s.num_lanes for s in scenes], np.int64)
-    a_pts = np.array([s.agent_xy.shape[0] for s in scenes], np.int64)
-    l_pts = np.array([s.lane_xy.shape[0] for s in scenes], np.int64)
-    a_end, a_step, a_poly, a_nvec = _batch_segments([s.agent_offsets for s in scenes], a_pts)
-    l_end, l_step, l_poly, l_nvec = _batch_segments([s.lane_offsets for s in scenes], l_pts)
-    a_first = np.concatenate([[0], np.cumsum(num_agents)]).astype(np.int64)
-    l_first = np.concatenate([[0], np.cumsum(num_lanes)]).astype(np.int64)
-    a_scene = np.repeat(np.arange(n_scenes), num_agents)[a_poly]
-    l_scene = np.repeat(np.arange(n_scenes), num_lanes)[l_poly]
-
-    xy = np.concatenate([np.zeros((0, 2), np.float32)] + [s.agent_xy for s in scenes])
-    frame = np.concatenate([np.zeros(0, np.uint8)] + [s.agent_frame for s in scenes])
-    steps = max((s.obs_time_s.shape[0] for s in scenes), default=0)
-    obs_time = np.zeros((n_scenes, steps), np.float32)
-    for b, s in enumerate(scenes):
-        obs_time[b, : s.obs_time_s.shape[0]] = s.obs_time_s
-    kind = np.concatenate([np.zeros(0, np.int8)] + [s.agent_kind for s in scenes])[a_poly]
-    agents = _agent_rows(
-        xy, a_end, a_step, obs_time[a_scene, frame[a_end]], kind, a_poly - a_first[a_scene]
-    )
-    w = np.concatenate([np.zeros((0, 2), np.float32)] + [s.lane_xy for s in scenes])
-
-    def per_vector(field: str) -> np.ndarray:
-        per_lane = np.concatenate([np.zeros(0, np.int8)] + [getattr(s, field) for s in scenes])
-        out: np.ndarray = per_lane[l_poly]
-        return out
-
-    lanes = _lane_rows(
-        w, l_end, l_step, num_agents[l_scene] + l_poly - l_first[l_scene],
-        per_vector("lane_traffic_control"), per_vector("lane_turn"),
-        per_vector("lane_intersection"),
-    )  # fmt: skip
-
-    # Interleave: scene b's agent vectors, then its lane vectors.
-    a_vec = np.bincount(a_scene, minlength=n_scenes)
-    l_vec = np.bincount(l_scene, minlength=n_scenes)
-    base = np.concatenate([[0], np.cumsum(a_vec + l_vec)]).astype(np.int64)
-    a_rank = np.arange(a_end.shape[0]) - np.repeat(np.cumsum(a_vec) - a_vec, a_vec)
-    l_rank = np.arange(l_end.shape[0]) - np.repeat(np.cumsum(l_vec) - l_vec, l_vec)
-    values = np.empty((int(base[-1]), ncol), np.float32)
-    values[base[a_scene] + a_rank] = agents
-    values[base[l_scene] + a_vec[l_scene] + l_rank] = lanes
-
-    # Polylines in the same order: scene b's agents, then its lanes.
-    nodes = num_agents + num_lanes
-    scene_nodes = np.concatenate([[0], np.cumsum(nodes)]).astype(np.int32)
-    nvec = np.empty(int(scene_nodes[-1]), np.int64)
-    a_node_scene = np.repeat(np.arange(n_scenes), num_agents)
-    l_node_scene = np.repeat(np.arange(n_scenes), num_lanes)
-    nvec[scene_nodes[a_node_scene] + np.arange(a_nvec.shape[0]) - a_first[a_node_scene]] = a_nvec
-    nvec[scene_nodes[l_node_scene] + num_agents[l_node_scene] + np.arange(l_nvec.shape[0])
-         - l_first[l_node_scene]] = l_nvec  # fmt: skip
-    offsets = np.zeros(nvec.shape[0] + 1, np.int32)
-    np.cumsum(nvec, out=offsets[1:])
-    return VectorBatch(values=values, polyline_offsets=offsets, scene_nodes=scene_nodes,
-                       num_agents=num_agents.astype(np.int32))  # fmt: skip

@@ -137,11 +137,13 @@ def golden_weights(model: torch.nn.Module) -> None:
             p.copy_(torch.from_numpy(value.astype(np.float32)))
 
 
-def golden_samples(scenes: list[SceneRecord]) -> list[Sample]:
-    """Samples of the scenes with a future; every other one augmented with fixed parameters."""
+def golden_samples(scenes: list[SceneRecord], *, deferred: bool = False) -> list[Sample]:
+    """Samples of the scenes with a future; every other one augmented with fixed parameters.
+    ``deferred``: the vectors left to ``collate`` (as the stream yields them: made and augmented
+    for the whole batch there), else made here per scene."""
     out = []
     for i, s in enumerate(x for x in scenes if x.future_xy.shape[0]):
-        vectors, future, variant = vectorize(s), s.future_xy, -1
+        vectors, future, variant, params = vectorize(s), s.future_xy, -1, None
         if i % 2:
             rng = np.random.default_rng(i)
             params = AugmentParams(
@@ -150,7 +152,11 @@ def golden_samples(scenes: list[SceneRecord]) -> list[Sample]:
             )
             vectors, future = apply_augmentation(vectors, future, params)
             variant = 0
-        out.append(Sample(scene=s, vectors=vectors, future_xy=future, variant=variant))
+        if deferred:
+            out.append(Sample(scene=s, vectors=None, future_xy=future, variant=variant,
+                              augment=params))  # fmt: skip
+        else:
+            out.append(Sample(scene=s, vectors=vectors, future_xy=future, variant=variant))
     return out
 
 

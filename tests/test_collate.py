@@ -15,7 +15,8 @@ from scene_factory import make_sample, make_scene
 from ftgn.errors import DataError
 from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import ModelConfig
-from ftgn.pipeline.vectors import vectorize, vectorize_batch
+from ftgn.pipeline.augment import AugmentParams, apply_augmentation
+from ftgn.pipeline.vectors import vectorize
 
 CONFIG = ModelConfig()
 
@@ -152,21 +153,37 @@ def test_rejects_mismatched_scenes(samples: list[Sample]) -> None:
 @settings(max_examples=40, deadline=None)
 @given(
     st.integers(0, 2**32 - 1),
-    st.lists(st.tuples(st.integers(1, 6), st.integers(0, 8), st.integers(1, 3)), min_size=1,
-             max_size=6),
+    st.lists(st.tuples(st.integers(1, 6), st.integers(0, 8), st.integers(2, 4), st.booleans()),
+             min_size=1, max_size=6),
+    st.integers(1, 4),
+    st.booleans(),
 )  # fmt: skip
-def test_vectorize_batch_is_vectorize_of_each_scene(
-    seed: int, shapes: list[tuple[int, int, int]]
+def test_batched_collate_is_collate_of_per_scene_vectors(
+    seed: int, shapes: list[tuple[int, int, int, bool]], min_vectors: int, attributes: bool
 ) -> None:
-    """Any batch mix (scenes without lanes, lanes of one point: no vectors) gives each scene
-    exactly what :func:`vectorize` gives it alone."""
+    """Samples whose vectors collate makes for the whole batch (the stream's; augmented or not,
+    any batch mix, any ``min_vectors``, lane attributes or not; a lane has >= 2 points: collate refuses one without a
+    vector either way) collate to exactly the batch of the same samples with
+    their vectors made and augmented one scene at a time."""
     rng = np.random.default_rng(seed)
-    scenes = [
-        make_scene(rng, num_agents=a, num_lanes=n, min_lane_points=m, max_lane_points=m + 4)
-        for a, n, m in shapes
-    ]
-    for scene, got in zip(scenes, vectorize_batch(scenes).split(), strict=True):
-        want = vectorize(scene)
-        assert np.array_equal(got.values, want.values)
-        assert np.array_equal(got.polyline_offsets, want.polyline_offsets)
-        assert got.num_agents == want.num_agents
+    deferred, made = [], []
+    for i, (a, n, m, augmented) in enumerate(shapes):
+        scene = make_scene(rng, num_agents=a, num_lanes=n, min_lane_points=m,
+                           max_lane_points=m + 4, scene_id=f"s{i}")  # fmt: skip
+        vectors, future, params = vectorize(scene), scene.future_xy, None
+        if augmented:
+            params = AugmentParams(
+                scale=float(rng.uniform(0.75, 1.25)),
+                offsets=rng.normal(0, 0.2, (scene.num_nodes, 2)).astype(np.float32),
+            )
+            vectors, future = apply_augmentation(vectors, future, params, min_vectors)
+        deferred.append(Sample(scene, None, future, augment=params, min_vectors=min_vectors))
+        made.append(Sample(scene, vectors, future))
+    config = dataclasses.replace(CONFIG, lane_attributes=attributes)
+    got, want = collate(deferred, config), collate(made, config)
+    for f in dataclasses.fields(want):
+        a, b = getattr(got, f.name), getattr(want, f.name)
+        if isinstance(b, torch.Tensor):
+            assert a.dtype == b.dtype and torch.equal(a, b), f.name
+        else:
+            assert a == b, f.name

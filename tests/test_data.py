@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import textwrap
 import time
 from collections import Counter
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.utils.data import DataLoader, get_worker_info
@@ -292,8 +294,8 @@ def test_augmentation_is_deterministic_and_applied(cache: CacheSplit) -> None:
 
 
 def test_batched_vectors_are_the_per_scene_vectors(cache: CacheSplit) -> None:
-    """collate's one pass over a batch (vectorize_batch + augment_batch) gives every scene the
-    values of vectorize + apply_augmentation alone, augmented or not, in any batch mix."""
+    """collate's one pass over a batch of stream samples gives the batch of the same samples
+    with their vectors made by vectorize + apply_augmentation alone, augmented or not, mixed."""
     from ftgn.modeling.collate import sample_vectors
     from ftgn.pipeline.augment import apply_augmentation
     from ftgn.pipeline.vectors import vectorize
@@ -301,13 +303,18 @@ def test_batched_vectors_are_the_per_scene_vectors(cache: CacheSplit) -> None:
     samples = list(stream(cache, augment=True))[:7] + list(stream(cache))[:5]
     assert any(s.augment is not None for s in samples)
     assert any(s.augment is None for s in samples)
+    made = []
     for s, got in zip(samples, sample_vectors(samples), strict=True):
         want = vectorize(s.scene)
         if s.augment is not None:
             want, _ = apply_augmentation(want, s.scene.future_xy, s.augment, s.min_vectors)
         np.testing.assert_array_equal(got.values, want.values)
-        np.testing.assert_array_equal(got.polyline_offsets, want.polyline_offsets)
-        assert got.num_agents == want.num_agents
+        made.append(dataclasses.replace(s, vectors=want))
+    config = ModelConfig()
+    batched, per_scene = collate(samples, config), collate(made, config)
+    for f in dataclasses.fields(per_scene):
+        a, b = getattr(batched, f.name), getattr(per_scene, f.name)
+        assert torch.equal(a, b) if isinstance(b, torch.Tensor) else a == b, f.name
 
 
 def test_memory_is_bounded(cache: CacheSplit) -> None:

@@ -91,9 +91,12 @@ def test_scene_records_and_vectors(
             _compare(f"scene {i} {key}", np.asarray(got[key]), value, atol)
 
 
-def test_collated_batch(scenes: list[SceneRecord]) -> None:
+@pytest.mark.parametrize("deferred", [False, True], ids=["per-scene", "batched"])
+def test_collated_batch(scenes: list[SceneRecord], deferred: bool) -> None:
+    """Either way of making the vectors (per scene, or by collate for the batch: what the
+    stream's samples take) gives the frozen batch."""
     want = dict(np.load(GOLDEN / "batch.npz"))
-    got = batch_arrays(golden_samples(scenes), MODEL_CONFIGS["row7"])
+    got = batch_arrays(golden_samples(scenes, deferred=deferred), MODEL_CONFIGS["row7"])
     assert sorted(got) == sorted(want)
     for key, value in want.items():
         _compare(f"batch {key}", got[key], value, POSITION_ATOL_M)

@@ -21,9 +21,9 @@ import pytest
 from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.checksum import check_shard, shard_checksums
+from ftgn.pipeline.cache.checksum import check_shard, shard_checksums, shard_files
 from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.shard import ARRAYS, decode_arrays, read_shard
+from ftgn.pipeline.cache.shard import ARRAYS, decode_arrays, decode_files, read_shard
 from ftgn.pipeline.cache.stats import cache_stats
 from ftgn.pipeline.cache.store import FsspecStore, LocalStore, Store, as_store
 from ftgn.pipeline.cache.verify import check_cache, verify_cache
@@ -236,6 +236,31 @@ def test_decoding(make_store: MakeStore, built: Path) -> None:
     assert read_shard(version, SHARD).scene(1, "train").equals(want.scene(1, "train"))
     some = decode_arrays(version, SHARD, ("city", "lane_xy"))
     assert set(some.columns) == {"city", "lane_xy"} and some.problems == ()
+
+
+def test_direct_decoding_equals_zarr(make_store: MakeStore, built: Path) -> None:
+    """The reader's blosc-direct decoding of the checksummed bytes gives zarr's arrays (values,
+    dtypes, shapes, attributes) for every shard, and declines a layout it does not know."""
+    version = make_store(built).child(version_name(built))
+    manifest = mf.read_manifest(version)
+    for split in manifest["splits"]:
+        for entry in mf.shard_entries(manifest, split):
+            files = shard_files(version, entry.path)
+            got = decode_files(files)
+            want = decode_arrays(version, entry.path)
+            assert got is not None and want.problems == ()
+            columns, attrs = got
+            assert attrs == want.attrs and set(columns) == set(ARRAYS)
+            for k in ARRAYS:
+                a, b = columns[k], want.columns[k]
+                assert a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b), k
+                assert a.flags.writeable
+    files = dict(shard_files(version, SHARD))
+    meta = json.loads(files["lane_xy/zarr.json"])
+    meta["codecs"][1]["name"] = "gzip"  # any other codec: zarr's path, which names problems
+    assert decode_files({**files, "lane_xy/zarr.json": json.dumps(meta).encode()}) is None
+    assert decode_files({k: v for k, v in files.items() if k != "edge_dst/c/0"}) is None
+    assert decode_files({**files, "edge_dst/c/0": files["edge_dst/c/0"][:-3]}) is None
 
 
 def test_a_missing_chunk_is_not_read_as_zeros(make_store: MakeStore, copy: Path) -> None:

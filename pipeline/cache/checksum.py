@@ -39,10 +39,17 @@ def array_checksums(files: Mapping[str, bytes]) -> dict[str, str]:
     return {key: h.hexdigest() for key, h in hashes.items()}
 
 
+def shard_files(store: Store, rel: str) -> dict[str, bytes]:
+    """The checksummed files of the shard at ``rel`` (paths relative to it) → their bytes: one
+    read serves both the checksums and the decoding (:func:`~.shard.decode_files`), so what is
+    decoded is what was checked."""
+    names = [n for n in store.files(rel) if _array_of(n) is not None]
+    return store.read_many(rel, names)
+
+
 def shard_checksums(store: Store, rel: str) -> dict[str, str]:
     """:func:`array_checksums` of the shard at ``rel`` of ``store``."""
-    names = [n for n in store.files(rel) if _array_of(n) is not None]
-    return array_checksums(store.read_many(rel, names))
+    return array_checksums(shard_files(store, rel))
 
 
 def combined_checksum(checksums: Mapping[str, str]) -> str:
@@ -53,12 +60,15 @@ def combined_checksum(checksums: Mapping[str, str]) -> str:
     return h.hexdigest()
 
 
-def check_shard(store: Store, rel: str, recorded: Mapping[str, str]) -> list[str]:
+def check_shard(
+    store: Store, rel: str, recorded: Mapping[str, str],
+    files: Mapping[str, bytes] | None = None,
+) -> list[str]:  # fmt: skip
     """Problems of the shard at ``rel`` against the array checksums the manifest ``recorded``
-    for it, one line per array (empty when intact)."""
+    for it, one line per array (empty when intact); ``files``: its :func:`shard_files`, if read."""
     if not store.is_dir(rel):
         return [f"{rel}: shard folder missing"]
-    actual = shard_checksums(store, rel)
+    actual = array_checksums(shard_files(store, rel) if files is None else files)
     return [
         f"{rel}: array {name!r} checksum mismatch (content changed or truncated)"
         for name in sorted(recorded)

@@ -18,9 +18,15 @@ from typing import Any
 from ftgn.errors import CacheError, ConfigError, CorruptShardError
 from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.checksum import check_shard
+from ftgn.pipeline.cache.checksum import check_shard, shard_files
 from ftgn.pipeline.cache.selection import restrict_shard, shard_sources
-from ftgn.pipeline.cache.shard import SCHEMA_VERSION, ShardData, read_shard
+from ftgn.pipeline.cache.shard import (
+    SCHEMA_VERSION,
+    ShardData,
+    decode_files,
+    read_shard,
+    shard_data,
+)
 from ftgn.pipeline.cache.store import Store, StoreLike, as_store
 from ftgn.pipeline.config import CacheConfig, from_dict
 from ftgn.pipeline.records import SceneRecord
@@ -83,11 +89,13 @@ class CacheSplit:
             self._cache.move_to_end(j)
             return self._cache[j]
         info, source = self.shards[j], self.sources[j]
+        files = shard_files(source.store, info.path)
         if self.verify:
-            problems = check_shard(source.store, info.path, info.arrays)
+            problems = check_shard(source.store, info.path, info.arrays, files)
             if problems:
                 raise CorruptShardError("; ".join(problems), path=source.store.where())
-        data = read_shard(source.store, info.path)
+        decoded = decode_files(files)
+        data = read_shard(source.store, info.path) if decoded is None else shard_data(*decoded)
         if data.attrs.get("schema_version") != SCHEMA_VERSION:
             raise CorruptShardError(
                 f"shard schema version {data.attrs.get('schema_version')!r}; expected "

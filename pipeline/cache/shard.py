@@ -2,20 +2,24 @@
 
 Layout and dtypes come from ``schemas/shard_v2.json``. Ragged levels are flat arrays whose
 per-item counts live in the parent level; every array is a single chunk so a reader decodes a
-whole shard with one call per array and slices in numpy. :func:`decode_arrays` is the one
-decoder: the reader, ``verify`` and ``stats`` all decode through it (``stats`` asks for the few
-arrays it needs; ``verify`` gets every failing array named).
+whole shard with one call per array and slices in numpy. :func:`decode_arrays` is the general
+decoder (zarr): ``verify`` and ``stats`` decode through it (``stats`` asks for the few arrays it
+needs; ``verify`` gets every failing array named). The reader decodes the file bytes that it has
+just checksummed with :func:`decode_files`, the same values without zarr's ~5 ms per array,
+and falls back to :func:`decode_arrays` for any shard not laid out as :func:`write_shard` writes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import json
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import zarr
+from numcodecs import Blosc
 from zarr.codecs import BloscCodec
 
 from ftgn.errors import CorruptShardError
@@ -180,6 +184,8 @@ class ShardData:
     lpoint_offsets: np.ndarray
     edge_offsets: np.ndarray
     node_start: np.ndarray
+    frame_edges: np.ndarray
+    """(scenes, frames + 1) int32 offsets of each frame's edges within its scene."""
 
     def __len__(self) -> int:
         return len(self.scene_ids)
@@ -188,14 +194,12 @@ class ShardData:
         """Local scene ``i``; its arrays are views into the shard's columns, or with
         ``detached`` copies that own their memory (holding them keeps no shard alive)."""
         c = self.columns
-        cut = np.copy if detached else _view
+        cut = np.ndarray.copy if detached else _view
         a0, a1 = int(self.agent_start[i]), int(self.agent_start[i + 1])
         l0, l1 = int(self.lane_start[i]), int(self.lane_start[i + 1])
         p0, p1 = int(self.apoint_offsets[a0]), int(self.apoint_offsets[a1])
         q0, q1 = int(self.lpoint_offsets[l0]), int(self.lpoint_offsets[l1])
-        fe = c["frame_num_edges"][i].astype(np.int32)
-        e_off = np.zeros(fe.shape[0] + 1, np.int32)
-        np.cumsum(fe, out=e_off[1:])
+        e_off = self.frame_edges[i].copy()
         e0 = int(self.edge_offsets[i])
         e1 = e0 + int(e_off[-1])
         return SceneRecord(
@@ -284,6 +288,54 @@ def decode_arrays(
     return DecodedArrays(columns=columns, attrs=attrs, problems=tuple(problems))
 
 
+def _one_chunk(meta: Mapping[str, Any], dtype: np.dtype) -> tuple[int, ...] | None:
+    """The shape of an array whose metadata is what :func:`write_shard` writes (one chunk,
+    C order, little-endian bytes then blosc), or None for any other layout."""
+    shape = tuple(int(n) for n in meta.get("shape", ()))
+    codecs = meta.get("codecs") or [{}]
+    if (
+        meta.get("zarr_format") != 3
+        or meta.get("node_type") != "array"
+        or meta.get("data_type") != dtype.name
+        or meta.get("storage_transformers", [])
+        or meta.get("chunk_grid") != {"name": "regular", "configuration": {
+            "chunk_shape": [max(1, n) for n in shape]}}
+        or meta.get("chunk_key_encoding") != {"name": "default", "configuration": {
+            "separator": "/"}}
+        or [c.get("name") for c in codecs] != ["bytes", "blosc"]
+        or codecs[0].get("configuration", {}).get("endian", "little") != "little"
+    ):  # fmt: skip
+        return None
+    return shape
+
+
+def decode_files(
+    files: Mapping[str, bytes], names: Sequence[str] = tuple(ARRAYS)
+) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
+    """(columns, attributes) from a shard's file bytes (paths relative to the shard), decoded
+    with blosc directly; ``None`` when any array is not laid out as :func:`write_shard` writes
+    it or does not decode to its size (then :func:`decode_arrays` says what is wrong).
+    The values equal zarr's (a test); the reader uses this on the bytes it has checksummed."""
+    try:
+        attrs = dict(json.loads(files["zarr.json"])["attributes"])
+        columns: dict[str, np.ndarray] = {}
+        for name in names:
+            dtype = np.dtype(ARRAYS[name]["dtype"]).newbyteorder("<")
+            shape = _one_chunk(json.loads(files[f"{name}/zarr.json"]), dtype)
+            if shape is None:
+                return None
+            out = np.empty(shape, dtype)
+            if out.size:
+                chunk = files.get(f"{name}/c/" + "/".join(["0"] * max(len(shape), 1)))
+                if chunk is None:
+                    return None
+                Blosc().decode(chunk, out=out)
+            columns[name] = out
+    except (KeyError, TypeError, ValueError, RuntimeError):  # damaged bytes: the general path
+        return None
+    return columns, attrs
+
+
 def read_columns(
     where: StoreLike, rel: str = "", names: Sequence[str] = tuple(ARRAYS)
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -318,4 +370,12 @@ def shard_data(columns: dict[str, np.ndarray], attrs: dict[str, Any]) -> ShardDa
         lpoint_offsets=_offsets(columns["lane_num_points"].astype(np.int64)),
         edge_offsets=_offsets(columns["frame_num_edges"].astype(np.int64).sum(axis=1)),
         node_start=_offsets(agents + lanes),
+        frame_edges=_frame_offsets(columns["frame_num_edges"]),
     )
+
+
+def _frame_offsets(per_frame: np.ndarray) -> np.ndarray:
+    """(scenes, frames + 1) int32 running sums of each scene's per-frame edge counts."""
+    out = np.zeros((per_frame.shape[0], per_frame.shape[1] + 1), np.int32)
+    np.cumsum(per_frame, axis=1, out=out[:, 1:])
+    return out
