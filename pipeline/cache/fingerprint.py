@@ -16,7 +16,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib.util
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -62,6 +62,20 @@ def _ours(module: str, package: str) -> bool:
     return module == package or module.startswith(f"{package}.")
 
 
+def _statements(body: list[ast.stmt]) -> Iterator[ast.stmt]:
+    """Every statement of ``body``, at any depth (function, class, if, try, with, match bodies):
+    an import is a statement, so the ~10x more expression nodes need no visit (``ast.walk``
+    over them was most of the code version's cost in every build process)."""
+    todo = list(reversed(body))
+    while todo:
+        node = todo.pop()
+        yield node
+        for field in ("body", "orelse", "finalbody", "handlers", "cases"):
+            children = getattr(node, field, None)
+            if isinstance(children, list):
+                todo.extend(reversed(children))
+
+
 def _imports(module: str, path: Path, package: str) -> set[str]:
     """Modules of ``package`` that ``module`` (source at ``path``) names in any import statement,
     at any depth (function-level imports run too), with their parent packages."""
@@ -69,7 +83,7 @@ def _imports(module: str, path: Path, package: str) -> set[str]:
     is_pkg = path.name == "__init__.py"
     here = module if is_pkg else module.rpartition(".")[0]
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _statements(tree.body):
         if isinstance(node, ast.Import):
             found.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom):
