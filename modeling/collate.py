@@ -10,14 +10,15 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from ftgn.errors import DataError
+from ftgn.modeling.batch_vectors import batch_vectors
 from ftgn.modeling.model.config import ModelConfig
-from ftgn.modeling.padded_vectors import padded_vectors
 from ftgn.pipeline.augment import AugmentParams, apply_augmentation
 from ftgn.pipeline.records import F32, SceneRecord
 from ftgn.pipeline.vectors import VectorSet, lane_attribute_values, vectorize
@@ -29,9 +30,9 @@ class Sample:
 
     ``vectors`` are the scene's vectors with the augmentation applied, or ``None`` where they
     are still to be made: then :func:`collate` makes the batch's vectors together, augmented
-    with each one's ``augment``, straight into the padded layout (what
-    :class:`~ftgn.modeling.data.ShardStream` yields: one pass instead of ~60 small numpy calls a
-    scene; :mod:`~ftgn.modeling.padded_vectors`); :meth:`vectorized` makes them for one sample."""
+    with each one's ``augment`` (what :class:`~ftgn.modeling.data.ShardStream` yields: one pass
+    instead of ~60 small numpy calls a scene; :mod:`~ftgn.modeling.batch_vectors`);
+    :meth:`vectorized` makes them for one sample."""
 
     scene: SceneRecord
     vectors: VectorSet | None
@@ -69,10 +70,13 @@ def sample_vectors(samples: list[Sample]) -> list[VectorSet]:
 class Batch:
     """Padded tensors of B scenes. Index tensors are int64, masks bool."""
 
-    vectors: Tensor
-    """(P, V, C) float32 compact vector features, valid slots first, zeros elsewhere."""
-    vector_mask: Tensor
-    """(P, V) bool: valid vector slots."""
+    vector_values: Tensor
+    """(R, C) float32 compact vector features of every polyline's vectors, polyline after
+    polyline; :attr:`vectors` is their padded form."""
+    vector_counts: Tensor
+    """(P,) int64 vectors of each polyline (1 .. max_vectors)."""
+    max_vectors: int
+    """V: vector slots per polyline in the padded form (``ModelConfig.max_vectors``)."""
     polyline_scene: Tensor
     """(P,) scene index b of each polyline."""
     polyline_node: Tensor
@@ -103,6 +107,22 @@ class Batch:
     variant: Tensor
     """(B,) augmentation variant."""
     scene_ids: tuple[str, ...]
+
+    @cached_property
+    def vector_mask(self) -> Tensor:
+        """(P, V) bool: valid vector slots (the first ``vector_counts`` of each polyline)."""
+        slots = torch.arange(self.max_vectors, device=self.vector_counts.device)
+        return slots < self.vector_counts[:, None]
+
+    @cached_property
+    def vectors(self) -> Tensor:
+        """(P, V, C) float32 compact vector features, valid slots first, zeros elsewhere. Made
+        where the batch is used, on its device: the loader ships the 41% of a dense batch's
+        (P, V, C) floats that are not padding (made once per batch, then kept)."""
+        mask = self.vector_mask
+        out = self.vector_values.new_zeros((*mask.shape, self.vector_values.shape[1]))
+        out[mask] = self.vector_values  # the valid slots in (polyline, slot) order: the rows'
+        return out
 
     @property
     def step_mask(self) -> Tensor:
@@ -171,8 +191,9 @@ class Batch:
         keep = (new_scene >= 0).nonzero().squeeze(1)
         keep = keep[torch.argsort(new_scene[keep], stable=True)]  # grouped by new scene order
         return Batch(
-            vectors=self.vectors[keep],
-            vector_mask=self.vector_mask[keep],
+            vector_values=self.vectors[keep][self.vector_mask[keep]],
+            vector_counts=self.vector_counts[keep],
+            max_vectors=self.max_vectors,
             polyline_scene=new_scene[keep],
             polyline_node=self.polyline_node[keep],
             node_mask=self.node_mask[scenes, :n],
@@ -194,8 +215,9 @@ class Batch:
 def _vectors(
     samples: list[Sample], vsets: list[VectorSet], max_vectors: int, lane_attributes: bool = False
 ) -> tuple[np.ndarray, ...]:
-    """(P, V, C) values, (P, V) mask, (P,) scene, (P,) node; with ``lane_attributes`` the
-    values carry the lane attribute columns after the compact ones."""
+    """(R, C) vector rows (polyline after polyline), (P,) vectors, scene and node of each
+    polyline; with ``lane_attributes`` the rows carry the lane attribute columns after the
+    compact ones."""
     counts = np.concatenate([np.diff(v.polyline_offsets) for v in vsets])
     if counts.size and (counts.min() < 1 or counts.max() > max_vectors):
         raise DataError(
@@ -209,16 +231,10 @@ def _vectors(
         ])  # fmt: skip
     else:
         values = np.concatenate([v.values for v in vsets])
-    p = counts.shape[0]
-    poly = np.repeat(np.arange(p), counts)
-    slot = np.arange(values.shape[0]) - np.repeat(np.cumsum(counts) - counts, counts)
-    vectors = np.zeros((p, max_vectors, values.shape[1]), np.float32)
-    vectors.reshape(p * max_vectors, -1)[poly * max_vectors + slot] = values  # one flat index
-    mask = np.arange(max_vectors) < counts[:, None]
     nodes = np.array([v.num_polylines for v in vsets])
     scene = np.repeat(np.arange(len(samples)), nodes)
-    node = np.arange(p) - np.repeat(np.cumsum(nodes) - nodes, nodes)
-    return vectors, mask, scene, node
+    node = np.arange(counts.shape[0]) - np.repeat(np.cumsum(nodes) - nodes, nodes)
+    return values, counts, scene, node
 
 
 def _edge_index(samples: list[Sample], config: ModelConfig) -> np.ndarray:
@@ -262,13 +278,13 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         vsets = sample_vectors(samples)
         for s, v in zip(samples, vsets, strict=True):
             _check(s, v, config)
-        vectors, vector_mask, poly_scene, poly_node = _vectors(
+        values, counts, poly_scene, poly_node = _vectors(
             samples, vsets, config.max_vectors, config.lane_attributes
         )
-    else:  # what the stream yields: made straight into the padded layout, augmented
+    else:  # what the stream yields: the whole batch's vectors made, augmented, in one pass
         for s in samples:
             _check(s, None, config)
-        vectors, vector_mask, poly_scene, poly_node = padded_vectors(
+        values, counts, poly_scene, poly_node = batch_vectors(
             samples, config.max_vectors, lane_attributes=config.lane_attributes
         )
     num_agents = np.array([s.scene.num_agents for s in samples], np.int64)
@@ -285,8 +301,9 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     edge_index = _edge_index(samples, config)
     t = torch.from_numpy
     return Batch(
-        vectors=t(vectors),
-        vector_mask=t(vector_mask),
+        vector_values=t(values),
+        vector_counts=t(counts.astype(np.int64)),
+        max_vectors=config.max_vectors,
         polyline_scene=t(poly_scene.astype(np.int64)),
         polyline_node=t(poly_node.astype(np.int64)),
         node_mask=t(node_mask),

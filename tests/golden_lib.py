@@ -167,8 +167,11 @@ def batch_arrays(samples: list[Sample], config: ModelConfig) -> dict[str, np.nda
         for f in dataclasses.fields(batch)
         if isinstance(getattr(batch, f.name), torch.Tensor)
     }
-    del arrays["edge_index"]  # the golden batch holds the dense forms derived from it
-    derived = {"adjacency": batch.adjacency.numpy(), "step_mask": batch.step_mask.numpy()}
+    # The golden batch holds the dense forms derived from the edges and the vector rows.
+    for shipped in ("edge_index", "vector_values", "vector_counts"):
+        del arrays[shipped]
+    derived = {"adjacency": batch.adjacency.numpy(), "step_mask": batch.step_mask.numpy(),
+               "vectors": batch.vectors.numpy(), "vector_mask": batch.vector_mask.numpy()}  # fmt: skip
     return {**arrays, **derived}
 
 
