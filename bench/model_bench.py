@@ -55,6 +55,21 @@ print(json.dumps({"rate": seen / dt, "nodes": nodes, "mask_s": mask_s, "rss_mb":
                   "child_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
 """
 
+SHARD_READ = """
+import json, sys, time
+from ftgn.pipeline.cache.reader import open_cache
+root, repeats = sys.argv[1], int(sys.argv[2])
+per_scene = []
+for _ in range(repeats):
+    split = open_cache(root, "train")  # a fresh reader: no shard decoded yet
+    t0 = time.perf_counter()
+    for j in range(split.num_shards):
+        split.read_shard(j)
+    per_scene.append((time.perf_counter() - t0) / len(split))
+print(json.dumps({"us": sorted(per_scene)[len(per_scene) // 2] * 1e6, "scenes": len(split),
+                  "shards": split.num_shards}))
+"""
+
 STEP = """
 import json, resource, sys, time
 from functools import partial
@@ -110,6 +125,10 @@ def bench_loader(raw: Path, work: Path) -> list[Row]:
         rows.append((f"loader, {workers} worker(s)", f"{r['rate']:,.0f} scenes/s",
                      f"vectorize + augment + collate at batch 64; RSS {rss:,.0f} MB; "
                      f"{_nodes(r['nodes'])}; target (dense) ≥ 3,000 per worker"))  # fmt: skip
+    r = _child(SHARD_READ, str(root), "5")
+    rows.append(("reading a shard: checksums + decode, per scene", f"{r['us']:.0f} µs",
+                 f"median of 5 passes over the {r['shards']} train shards ({r['scenes']:,} "
+                 "scenes), every shard verified against the manifest; part of each loader row"))  # fmt: skip
     rows.append(("dense adjacency + step mask of one batch, on the consumer (CPU)",
                  f"{min(mask_s) * 1e3:.0f} ms", "Batch.step_mask: made where the batch is used "
                  "(a GPU, in training), so not in the loader rows"))  # fmt: skip

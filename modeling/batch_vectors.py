@@ -5,13 +5,14 @@ What :func:`~ftgn.pipeline.vectors.vectorize`, then
 number of numpy calls for the whole batch (per-scene calls cost more than the arithmetic on a few
 hundred vectors): the augmentation is applied to the *points* (scale and offset of a polyline
 are the same for all of its points, and the start and end of each vector are two of them, so
-the same float32 product and sum per value), and each vector's row is written once, at its
-place in the batch. An earlier batched path made per-scene vector sets first and copied a dense
-batch's ~10 MB of values four times (interleave, augment, split, concatenate); this one is about
-twice as fast. The rows are not padded here: ``collate`` ships them with each polyline's count,
-and the (P, V, C) layout is made where the batch is used (``Batch.vectors``), so a loader worker
-moves 41% of the bytes on a dense batch. Tests check that both ways give the same batch,
-augmented or not, for any batch mix.
+the same float32 product and sum per value). An agent vector sets only the agent columns of
+its row and a lane vector only the lane columns, so the rows are made as two narrow blocks
+(``AGENT_BLOCK``, ``LANE_BLOCK``), each already in the batch's polyline order, and nothing is
+padded here: ``collate`` ships the blocks with each polyline's vector count and the (P, V, C)
+layout is made where the batch is used (``Batch.vectors``): a loader worker moves ~22% of the
+padded bytes of a dense batch. An earlier batched path made per-scene vector sets first and
+copied a dense batch's ~10 MB of values four times (interleave, augment, split, concatenate).
+Tests check that both ways give the same batch, augmented or not, for any batch mix.
 """
 
 from __future__ import annotations
@@ -28,9 +29,8 @@ from ftgn.pipeline.records import F32, I32, SceneRecord
 # The row builders of vectorize itself, so that the column layout lives in one place.
 from ftgn.pipeline.vectors import (
     LANE_ATTRIBUTE_COLUMNS,
-    VECTOR_COLUMNS,
-    _agent_rows,
-    _lane_rows,
+    _agent_block,
+    _lane_block,
     lane_attribute_table,
 )
 
@@ -76,23 +76,16 @@ def _augmented(xy: F32, points: np.ndarray, ok: np.ndarray, scale: F32, offset: 
     return np.where(np.repeat(ok, points)[:, None], moved, xy)
 
 
-def _put_rows(out: F32, index: np.ndarray, rows: F32) -> None:
-    """``out[index] = rows`` for C-contiguous float32 rows, moved as one opaque item each
-    (numpy's row scatter copies element by element, ~1.6x slower here)."""
-    item = np.dtype((np.void, rows.shape[1] * rows.itemsize))
-    out.view(item).reshape(-1)[index] = rows.view(item).reshape(-1)
-
-
 def batch_vectors(
     samples: Sequence[_Unmade], max_vectors: int, *, lane_attributes: bool = False
-) -> tuple[F32, np.ndarray, np.ndarray, np.ndarray]:
-    """(R, C) float32 vector rows, polyline after polyline, and (P,) vectors, scene and node of
-    every polyline of ``samples`` (scene after scene, agents first), each sample's augmentation
-    applied; with ``lane_attributes`` the rows carry the lane attribute columns after the compact
-    ones. Every polyline needs 1..``max_vectors`` vectors."""
+) -> tuple[F32, F32, np.ndarray, np.ndarray, np.ndarray]:
+    """The vectors of ``samples``, each sample's augmentation applied: (Ra, |AGENT_BLOCK|) rows
+    of the agent vectors and (Rl, |LANE_BLOCK|) rows of the lane vectors, each in the batch's
+    polyline order (scene after scene, agents first), then vectors, scene and node of each of
+    the P polylines. With ``lane_attributes`` the lane rows carry the lane attribute columns
+    after the compact ones. Every polyline needs 1..``max_vectors`` vectors."""
     scenes = [s.scene for s in samples]
     b_total = len(scenes)
-    ncol = len(VECTOR_COLUMNS)
     num_agents = np.array([s.num_agents for s in scenes], np.int64)
     num_lanes = np.array([s.num_lanes for s in scenes], np.int64)
     nodes = num_agents + num_lanes
@@ -142,7 +135,7 @@ def batch_vectors(
         obs_time[b, : s.obs_time_s.shape[0]] = s.obs_time_s
     kind = _cat([s.agent_kind for s in scenes], np.zeros(0, np.int8))
     a_vec_scene = a_scene_of[a_poly]
-    agents = _agent_rows(
+    agents = _agent_block(
         xy_out, a_end, a_step, obs_time[a_vec_scene, frame[a_end]], kind[a_poly], a_local[a_poly]
     )
     l_vec_scene = l_scene_of[l_poly]
@@ -152,23 +145,16 @@ def batch_vectors(
         out: np.ndarray = per_lane[l_poly]
         return out
 
-    lanes = _lane_rows(
+    lanes = _lane_block(
         w, l_end, l_step, num_agents[l_vec_scene] + l_local[l_poly],
         per_vector("lane_traffic_control"), per_vector("lane_turn"),
         per_vector("lane_intersection"), moved=None if w_out is w else w_out,
     )  # fmt: skip
 
     if lane_attributes:
-        ncol += len(LANE_ATTRIBUTE_COLUMNS)
-        agents = np.pad(agents, ((0, 0), (0, len(LANE_ATTRIBUTE_COLUMNS))))
         per_lane = _cat([lane_attribute_table(s) for s in scenes],
                         np.zeros((0, len(LANE_ATTRIBUTE_COLUMNS)), np.float32))  # fmt: skip
         lanes = np.concatenate([lanes, per_lane[l_poly]], axis=1)
-    p_total = nvec.shape[0]
-    first_row = np.cumsum(nvec) - nvec  # each polyline's first row
-    values = np.empty((int(nvec.sum()), ncol), np.float32)  # every row is written below
-    _put_rows(values, first_row[a_node[a_poly]] + a_step - 1, agents)
-    _put_rows(values, first_row[l_node[l_poly]] + l_step - 1, lanes)
     scene = np.repeat(np.arange(b_total), nodes)
-    node = np.arange(p_total) - np.repeat(node_first, nodes)
-    return values, nvec, scene, node
+    node = np.arange(nvec.shape[0]) - np.repeat(node_first, nodes)
+    return agents, lanes, nvec, scene, node

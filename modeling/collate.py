@@ -21,7 +21,13 @@ from ftgn.modeling.batch_vectors import batch_vectors
 from ftgn.modeling.model.config import ModelConfig
 from ftgn.pipeline.augment import AugmentParams, apply_augmentation
 from ftgn.pipeline.records import F32, SceneRecord
-from ftgn.pipeline.vectors import VectorSet, lane_attribute_values, vectorize
+from ftgn.pipeline.vectors import (
+    AGENT_BLOCK,
+    LANE_BLOCK,
+    VectorSet,
+    lane_attribute_values,
+    vectorize,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,9 +76,12 @@ def sample_vectors(samples: list[Sample]) -> list[VectorSet]:
 class Batch:
     """Padded tensors of B scenes. Index tensors are int64, masks bool."""
 
-    vector_values: Tensor
-    """(R, C) float32 compact vector features of every polyline's vectors, polyline after
-    polyline; :attr:`vectors` is their padded form."""
+    agent_vectors: Tensor
+    """(Ra, |AGENT_BLOCK|) float32: the agent columns of every agent polyline's vectors, in
+    polyline order (an agent vector's other columns are zero)."""
+    lane_vectors: Tensor
+    """(Rl, |LANE_BLOCK| (+ 6 lane attributes)) float32: the lane columns of every lane
+    polyline's vectors, in polyline order; :attr:`vectors` is the padded form of both."""
     vector_counts: Tensor
     """(P,) int64 vectors of each polyline (1 .. max_vectors)."""
     max_vectors: int
@@ -117,12 +126,20 @@ class Batch:
     @cached_property
     def vectors(self) -> Tensor:
         """(P, V, C) float32 compact vector features, valid slots first, zeros elsewhere. Made
-        where the batch is used, on its device: the loader ships the 41% of a dense batch's
-        (P, V, C) floats that are not padding (made once per batch, then kept)."""
+        where the batch is used, on its device, from the agent and lane blocks (made once per
+        batch, then kept): the loader ships ~22% of a dense batch's (P, V, C) floats."""
         mask = self.vector_mask
-        out = self.vector_values.new_zeros((*mask.shape, self.vector_values.shape[1]))
-        out[mask] = self.vector_values  # the valid slots in (polyline, slot) order: the rows'
+        agent = self.is_agent_polyline[:, None]
+        a, lanes = self.agent_vectors.shape[1], self.lane_vectors.shape[1]
+        out = self.agent_vectors.new_zeros((*mask.shape, a + lanes))
+        out[..., :a][mask & agent] = self.agent_vectors  # valid slots in (polyline, slot) order
+        out[..., a:][mask & ~agent] = self.lane_vectors
         return out
+
+    @property
+    def is_agent_polyline(self) -> Tensor:
+        """(P,) bool: the polyline is an agent's (its node comes before its scene's lanes)."""
+        return self.polyline_node < self.num_agents[self.polyline_scene]
 
     @property
     def step_mask(self) -> Tensor:
@@ -190,8 +207,12 @@ class Batch:
         new_scene = remap[self.polyline_scene]
         keep = (new_scene >= 0).nonzero().squeeze(1)
         keep = keep[torch.argsort(new_scene[keep], stable=True)]  # grouped by new scene order
+        vectors, valid = self.vectors[keep], self.vector_mask[keep]
+        agent = self.is_agent_polyline[keep][:, None]
+        a = self.agent_vectors.shape[1]
         return Batch(
-            vector_values=self.vectors[keep][self.vector_mask[keep]],
+            agent_vectors=vectors[..., :a][valid & agent],
+            lane_vectors=vectors[..., a:][valid & ~agent],
             vector_counts=self.vector_counts[keep],
             max_vectors=self.max_vectors,
             polyline_scene=new_scene[keep],
@@ -215,26 +236,30 @@ class Batch:
 def _vectors(
     samples: list[Sample], vsets: list[VectorSet], max_vectors: int, lane_attributes: bool = False
 ) -> tuple[np.ndarray, ...]:
-    """(R, C) vector rows (polyline after polyline), (P,) vectors, scene and node of each
-    polyline; with ``lane_attributes`` the rows carry the lane attribute columns after the
-    compact ones."""
+    """The agent and lane blocks of the vector rows (each in polyline order), then vectors,
+    scene and node of each polyline; with ``lane_attributes`` the lane rows carry the lane
+    attribute columns after the compact ones."""
     counts = np.concatenate([np.diff(v.polyline_offsets) for v in vsets])
     if counts.size and (counts.min() < 1 or counts.max() > max_vectors):
         raise DataError(
             f"every polyline needs 1..{max_vectors} vectors (obs_steps - 1), "
             f"got {counts.min()}..{counts.max()}"
         )
-    if lane_attributes:
-        values = np.concatenate([
-            np.concatenate([v.values, lane_attribute_values(s.scene, v)], axis=1)
-            for s, v in zip(samples, vsets, strict=True)
-        ])  # fmt: skip
-    else:
-        values = np.concatenate([v.values for v in vsets])
+    agents, lanes = [], []
+    for s, v in zip(samples, vsets, strict=True):
+        first_lane = int(v.polyline_offsets[v.num_agents])
+        if v.values[:first_lane, LANE_BLOCK].any() or v.values[first_lane:, AGENT_BLOCK].any():
+            raise DataError(f"scene {s.scene.scene_id}: a vector sets columns of the other "
+                            "kind's block (vectorize leaves them zero)")  # fmt: skip
+        agents.append(v.values[:first_lane, AGENT_BLOCK])
+        lane = v.values[first_lane:, LANE_BLOCK]
+        if lane_attributes:
+            lane = np.concatenate([lane, lane_attribute_values(s.scene, v)[first_lane:]], axis=1)
+        lanes.append(lane)
     nodes = np.array([v.num_polylines for v in vsets])
     scene = np.repeat(np.arange(len(samples)), nodes)
     node = np.arange(counts.shape[0]) - np.repeat(np.cumsum(nodes) - nodes, nodes)
-    return values, counts, scene, node
+    return np.concatenate(agents), np.concatenate(lanes), counts, scene, node
 
 
 def _edge_index(samples: list[Sample], config: ModelConfig) -> np.ndarray:
@@ -278,13 +303,13 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         vsets = sample_vectors(samples)
         for s, v in zip(samples, vsets, strict=True):
             _check(s, v, config)
-        values, counts, poly_scene, poly_node = _vectors(
+        agents, lanes, counts, poly_scene, poly_node = _vectors(
             samples, vsets, config.max_vectors, config.lane_attributes
         )
     else:  # what the stream yields: the whole batch's vectors made, augmented, in one pass
         for s in samples:
             _check(s, None, config)
-        values, counts, poly_scene, poly_node = batch_vectors(
+        agents, lanes, counts, poly_scene, poly_node = batch_vectors(
             samples, config.max_vectors, lane_attributes=config.lane_attributes
         )
     num_agents = np.array([s.scene.num_agents for s in samples], np.int64)
@@ -301,7 +326,8 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     edge_index = _edge_index(samples, config)
     t = torch.from_numpy
     return Batch(
-        vector_values=t(values),
+        agent_vectors=t(agents),
+        lane_vectors=t(lanes),
         vector_counts=t(counts.astype(np.int64)),
         max_vectors=config.max_vectors,
         polyline_scene=t(poly_scene.astype(np.int64)),

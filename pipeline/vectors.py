@@ -42,6 +42,10 @@ AGENT_COL = {name: _COL[c] for name, c in AGENT_LAYOUT.items()}
 """agent feature name -> compact column."""
 LANE_COL = {name: _COL[c] for name, c in LANE_LAYOUT.items()}
 """lane feature name -> compact column."""
+AGENT_BLOCK = slice(0, len(AGENT_LAYOUT))
+"""The compact columns an agent vector can set (the lane columns of its row are zero)."""
+LANE_BLOCK = slice(len(AGENT_LAYOUT), len(VECTOR_COLUMNS))
+"""The compact columns a lane vector can set (the agent columns of its row are zero)."""
 
 
 LANE_ATTRIBUTE_LAYOUT: dict[str, int] = {
@@ -115,63 +119,67 @@ def _points(xy: F32, index: np.ndarray) -> F32:
     return out
 
 
-def _agent_rows(
+def _agent_block(
     xy: F32, end: np.ndarray, step: np.ndarray, time_s: np.ndarray, kind: np.ndarray,
     polyline: np.ndarray,
 ) -> F32:  # fmt: skip
-    """Compact agent vector rows: vector k runs from point ``end[k] - 1`` to ``end[k]``."""
-    rows = np.zeros((end.shape[0], len(VECTOR_COLUMNS)), np.float32)
+    """The :data:`AGENT_BLOCK` columns of agent vector rows: vector k runs from point
+    ``end[k] - 1`` to ``end[k]``."""
+    rows = np.zeros((end.shape[0], AGENT_BLOCK.stop - AGENT_BLOCK.start), np.float32)
+    col = {name: c - AGENT_BLOCK.start for name, c in AGENT_COL.items()}
     start, stop = _points(xy, end - 1), _points(xy, end)
-    rows[:, AGENT_COL["start_x"]] = start[:, 0]
-    rows[:, AGENT_COL["start_y"]] = start[:, 1]
-    rows[:, AGENT_COL["end_x"]] = stop[:, 0]
-    rows[:, AGENT_COL["end_y"]] = stop[:, 1]
-    rows[:, AGENT_COL["time_s"]] = time_s
-    rows[:, AGENT_COL["is_av"]] = kind == AgentKind.AV
-    rows[:, AGENT_COL["is_agent"]] = kind == AgentKind.AGENT
-    rows[:, AGENT_COL["is_others"]] = kind == AgentKind.OTHERS
-    rows[:, AGENT_COL["polyline_index"]] = polyline
-    rows[:, AGENT_COL["step_index"]] = step
+    rows[:, col["start_x"]] = start[:, 0]
+    rows[:, col["start_y"]] = start[:, 1]
+    rows[:, col["end_x"]] = stop[:, 0]
+    rows[:, col["end_y"]] = stop[:, 1]
+    rows[:, col["time_s"]] = time_s
+    rows[:, col["is_av"]] = kind == AgentKind.AV
+    rows[:, col["is_agent"]] = kind == AgentKind.AGENT
+    rows[:, col["is_others"]] = kind == AgentKind.OTHERS
+    rows[:, col["polyline_index"]] = polyline
+    rows[:, col["step_index"]] = step
     return rows
 
 
-def _lane_rows(
+def _lane_block(
     w: F32, end: np.ndarray, step: np.ndarray, polyline: np.ndarray,
     traffic_control: np.ndarray, turn: np.ndarray, intersection: np.ndarray,
     moved: F32 | None = None,
 ) -> F32:  # fmt: skip
-    """Compact lane vector rows (waypoints ``w``); the per-lane attributes given per vector.
-    With ``moved`` (augmented waypoints) the start and end points are read from it, the pre-pre
-    point still from ``w``: the reference implementation augments only the former."""
-    rows = np.zeros((end.shape[0], len(VECTOR_COLUMNS)), np.float32)
+    """The :data:`LANE_BLOCK` columns of lane vector rows (waypoints ``w``); the per-lane
+    attributes given per vector. With ``moved`` (augmented waypoints) the start and end points
+    are read from it, the pre-pre point still from ``w``: the reference implementation augments
+    only the former."""
+    rows = np.zeros((end.shape[0], LANE_BLOCK.stop - LANE_BLOCK.start), np.float32)
+    col = {name: c - LANE_BLOCK.start for name, c in LANE_COL.items()}
     start, stop = _points(w, end - 1), _points(w, end)
     prepre = np.where((step >= 2)[:, None], _points(w, np.maximum(end - 2, 0)), 2 * start - stop)
     if moved is not None:
         start, stop = _points(moved, end - 1), _points(moved, end)
-    rows[:, LANE_COL["start_x"]] = start[:, 0]
-    rows[:, LANE_COL["start_y"]] = start[:, 1]
-    rows[:, LANE_COL["end_x"]] = stop[:, 0]
-    rows[:, LANE_COL["end_y"]] = stop[:, 1]
-    rows[:, LANE_COL["prepre_x"]] = prepre[:, 0]
-    rows[:, LANE_COL["prepre_y"]] = prepre[:, 1]
-    rows[:, LANE_COL["lane_flag"]] = 1.0
-    rows[:, LANE_COL["step_index"]] = step
-    rows[:, LANE_COL["polyline_index"]] = polyline
-    rows[:, LANE_COL["traffic_control"]] = traffic_control
-    rows[:, LANE_COL["turn"]] = turn
-    rows[:, LANE_COL["intersection"]] = intersection
+    rows[:, col["start_x"]] = start[:, 0]
+    rows[:, col["start_y"]] = start[:, 1]
+    rows[:, col["end_x"]] = stop[:, 0]
+    rows[:, col["end_y"]] = stop[:, 1]
+    rows[:, col["prepre_x"]] = prepre[:, 0]
+    rows[:, col["prepre_y"]] = prepre[:, 1]
+    rows[:, col["lane_flag"]] = 1.0
+    rows[:, col["step_index"]] = step
+    rows[:, col["polyline_index"]] = polyline
+    rows[:, col["traffic_control"]] = traffic_control
+    rows[:, col["turn"]] = turn
+    rows[:, col["intersection"]] = intersection
     return rows
 
 
 def vectorize(scene: SceneRecord) -> VectorSet:
     """Vectors of every node: consecutive observed points (agents) and waypoints (lanes)."""
     a_end, a_step, a_poly = _segments(scene.agent_offsets)
-    agents = _agent_rows(
+    agents = _agent_block(
         scene.agent_xy, a_end, a_step, scene.obs_time_s[scene.agent_frame[a_end]],
         scene.agent_kind[a_poly], a_poly,
     )  # fmt: skip
     l_end, l_step, l_poly = _segments(scene.lane_offsets)
-    lanes = _lane_rows(
+    lanes = _lane_block(
         scene.lane_xy, l_end, l_step, scene.num_agents + l_poly,
         scene.lane_traffic_control[l_poly], scene.lane_turn[l_poly],
         scene.lane_intersection[l_poly],
@@ -180,8 +188,7 @@ def vectorize(scene: SceneRecord) -> VectorSet:
     nvec = np.concatenate([np.diff(scene.agent_offsets) - 1, np.diff(scene.lane_offsets) - 1])
     offsets = np.zeros(nvec.shape[0] + 1, np.int32)
     np.cumsum(nvec, out=offsets[1:])
-    return VectorSet(
-        values=np.concatenate([agents, lanes]),
-        polyline_offsets=offsets,
-        num_agents=scene.num_agents,
-    )
+    values = np.zeros((agents.shape[0] + lanes.shape[0], len(VECTOR_COLUMNS)), np.float32)
+    values[: agents.shape[0], AGENT_BLOCK] = agents
+    values[agents.shape[0] :, LANE_BLOCK] = lanes
+    return VectorSet(values=values, polyline_offsets=offsets, num_agents=scene.num_agents)
