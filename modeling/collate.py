@@ -11,10 +11,12 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
+from torch.utils.data import get_worker_info
 
 from ftgn.errors import DataError
 from ftgn.modeling.batch_vectors import batch_vectors
@@ -181,6 +183,29 @@ class Batch:
     def max_nodes(self) -> int:
         return int(self.node_mask.shape[1])
 
+    def in_shared_memory(self) -> Batch:
+        """The same batch with every tensor a view into one shared-memory block: a DataLoader
+        worker then hands it over as one file descriptor instead of one shared-memory file,
+        mapping and page-fault pass per tensor (~0.4 ms each, 17 a batch; half the time it
+        took to move a dense batch)."""
+        tensors = {
+            f.name: getattr(self, f.name)
+            for f in dataclasses.fields(self)
+            if isinstance(getattr(self, f.name), Tensor)
+        }
+        sizes = [-(-t.numel() * t.element_size() // 64) * 64 for t in tensors.values()]
+        block = torch.UntypedStorage(sum(sizes))  # type: ignore[no-untyped-call]  # untyped stub
+        block.share_memory_()
+        moved: dict[str, Any] = {}
+        offset = 0
+        for (name, t), size in zip(tensors.items(), sizes, strict=True):
+            flat = torch.empty(0, dtype=t.dtype).set_(
+                block, offset // t.element_size(), (t.numel(),), (1,)
+            )
+            moved[name] = flat.view(t.shape).copy_(t)
+            offset += size
+        return dataclasses.replace(self, **moved)
+
     def to(self, device: torch.device | str) -> Batch:
         """The same batch with every tensor on ``device``."""
         moved = {
@@ -325,7 +350,7 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     split = config.time_split_size
     edge_index = _edge_index(samples, config)
     t = torch.from_numpy
-    return Batch(
+    batch = Batch(
         agent_vectors=t(agents),
         lane_vectors=t(lanes),
         vector_counts=t(counts.astype(np.int64)),
@@ -346,3 +371,5 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         variant=t(np.array([s.variant for s in samples], np.int64)),
         scene_ids=tuple(s.scene.scene_id for s in samples),
     )
+    # In a DataLoader worker (as torch's default_collate checks): one shared block for the batch.
+    return batch.in_shared_memory() if get_worker_info() is not None else batch

@@ -117,6 +117,23 @@ def test_to_device_keeps_everything(samples: list[Sample]) -> None:
             assert a == b
 
 
+def test_in_shared_memory_is_one_block_with_the_same_values(samples: list[Sample]) -> None:
+    """What a DataLoader worker hands over: every tensor a view into one shared block."""
+    batch = collate(samples, CONFIG)
+    shared = batch.in_shared_memory()
+    pointers = set()
+    for f in dataclasses.fields(batch):
+        a, b = getattr(batch, f.name), getattr(shared, f.name)
+        if isinstance(a, torch.Tensor):
+            assert torch.equal(a, b) and a.dtype == b.dtype and a.shape == b.shape, f.name
+            assert b.is_shared() and b.is_contiguous(), f.name
+            pointers.add(b.untyped_storage().data_ptr())
+        else:
+            assert a == b
+    assert len(pointers) == 1
+    assert torch.equal(shared.vectors, batch.vectors)
+
+
 def test_subset_equals_collating_the_chosen_scenes(samples: list[Sample]) -> None:
     batch = collate(samples, CONFIG)
     pick = [2, 0]
