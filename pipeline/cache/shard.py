@@ -2,11 +2,12 @@
 
 Layout and dtypes come from ``schemas/shard_v2.json``. Ragged levels are flat arrays whose
 per-item counts live in the parent level; every array is a single chunk so a reader decodes a
-whole shard with one call per array and slices in numpy. :func:`decode_arrays` is the general
-decoder (zarr): ``verify`` and ``stats`` decode through it (``stats`` asks for the few arrays it
-needs; ``verify`` gets every failing array named). The reader decodes the file bytes that it has
-just checksummed with :func:`decode_files`, the same values without zarr's ~5 ms per array,
-and falls back to :func:`decode_arrays` for any shard not laid out as :func:`write_shard` writes.
+whole shard with one call per array and slices in numpy. :func:`decode_arrays` is the one
+decoder of ``verify``, ``stats`` and the indexer (``stats`` asks for the few arrays it needs;
+``verify`` gets every failing array named); the reader decodes the file bytes that it has just
+checksummed. Both go through :func:`decode_files` (blosc on the chunks, the same values without
+zarr's ~5 ms of Python per array) for a shard laid out as :func:`write_shard` writes it, and
+through zarr for any other layout or damage, which names what is wrong.
 """
 
 from __future__ import annotations
@@ -253,19 +254,29 @@ class DecodedArrays:
 def decode_arrays(
     where: StoreLike, rel: str = "", names: Sequence[str] = tuple(ARRAYS)
 ) -> DecodedArrays:
-    """Decode arrays ``names`` of the shard at ``rel`` of ``where``, one zarr call each.
+    """Decode arrays ``names`` of the shard at ``rel`` of ``where``: their files read in one
+    request and decoded by :func:`decode_files`, or, for any other layout or damage, one zarr
+    call each.
 
     Each array is decoded on its own so that a failure names it; an array whose chunk file is
     missing is a problem too (zarr would return its fill value, zeros, without a word).
     """
     store = as_store(where)
+    present = store.files(rel)
+    wanted = {"zarr.json", *(f"{n}/zarr.json" for n in names)}
+    files = [f for f in present if f in wanted or (f.split("/", 1)[0] in names and "/c/" in f)]
+    try:
+        direct = decode_files(store.read_many(rel, files), names)
+    except OSError:
+        direct = None
+    if direct is not None:
+        return DecodedArrays(columns=direct[0], attrs=direct[1], problems=())
     try:
         group = store.open_group(rel)
         attrs = dict(group.attrs)
     except Exception as exc:  # zarr raises many types for damaged stores
         problem = f"group metadata unreadable ({type(exc).__name__}: {exc})"
         return DecodedArrays(columns={}, attrs={}, problems=(problem,))
-    present = store.files(rel)
     columns: dict[str, np.ndarray] = {}
     problems: list[str] = []
     for name in names:
