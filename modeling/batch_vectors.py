@@ -9,7 +9,7 @@ the same float32 product and sum per value). An agent vector sets only the agent
 its row and a lane vector only the lane columns, so the rows are made as two narrow blocks
 (``AGENT_BLOCK``, ``LANE_BLOCK``), each already in the batch's polyline order, and nothing is
 padded here: ``collate`` ships the blocks with each polyline's vector count and the (P, V, C)
-layout is made where the batch is used (``Batch.vectors``): a loader worker moves ~22% of the
+layout is made where the batch is used (``Batch.vectors``): a loader worker moves ~20% of the
 padded bytes of a dense batch. An earlier batched path made per-scene vector sets first and
 copied a dense batch's ~10 MB of values four times (interleave, augment, split, concatenate).
 Tests check that both ways give the same batch, augmented or not, for any batch mix.

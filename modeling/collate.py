@@ -129,7 +129,7 @@ class Batch:
     def vectors(self) -> Tensor:
         """(P, V, C) float32 compact vector features, valid slots first, zeros elsewhere. Made
         where the batch is used, on its device, from the agent and lane blocks (made once per
-        batch, then kept): the loader ships ~22% of a dense batch's (P, V, C) floats."""
+        batch, then kept): the loader ships ~20% of a dense batch's (P, V, C) floats."""
         mask = self.vector_mask
         agent = self.is_agent_polyline[:, None]
         a, lanes = self.agent_vectors.shape[1], self.lane_vectors.shape[1]
