@@ -320,6 +320,14 @@ def _one_chunk(meta: Mapping[str, Any], dtype: np.dtype) -> tuple[int, ...] | No
     return shape
 
 
+def _blosc_sizes(chunk: bytes) -> tuple[int, int] | None:
+    """(uncompressed, compressed) sizes from a blosc chunk's 16-byte header (bytes 4-7 and
+    12-15, little-endian), or None when it is too short to have one."""
+    if len(chunk) < 16:
+        return None
+    return int.from_bytes(chunk[4:8], "little"), int.from_bytes(chunk[12:16], "little")
+
+
 def decode_files(
     files: Mapping[str, bytes], names: Sequence[str] = tuple(ARRAYS)
 ) -> tuple[dict[str, np.ndarray], dict[str, Any]] | None:
@@ -338,8 +346,8 @@ def decode_files(
             out = np.empty(shape, dtype)
             if out.size:
                 chunk = files.get(f"{name}/c/" + "/".join(["0"] * max(len(shape), 1)))
-                if chunk is None:
-                    return None
+                if chunk is None or _blosc_sizes(chunk) != (out.nbytes, len(chunk)):
+                    return None  # blosc would fill a larger buffer in part, without a word
                 Blosc().decode(chunk, out=out)
             columns[name] = out
     except (KeyError, TypeError, ValueError, RuntimeError):  # damaged bytes: the general path
