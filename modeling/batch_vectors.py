@@ -26,11 +26,12 @@ from ftgn.errors import DataError
 from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.records import F32, I32, SceneRecord
 
-# The row builders of vectorize itself, so that the column layout lives in one place.
+# The segments and row builders of vectorize itself, so that the layout lives in one place.
 from ftgn.pipeline.vectors import (
     LANE_ATTRIBUTE_COLUMNS,
     _agent_block,
     _lane_block,
+    _segments,
     lane_attribute_table,
 )
 
@@ -53,20 +54,17 @@ def _cat(parts: Sequence[np.ndarray], empty: np.ndarray) -> np.ndarray:
 def _polylines(
     offsets: Sequence[I32], points: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Over the polylines of several scenes (point offsets per scene, points per scene):
-    (global end point of each vector, its step 1.., its global polyline, points per polyline)."""
+    """:func:`~ftgn.pipeline.vectors._segments` over the polylines of several scenes (point
+    offsets per scene, points per scene): (global end point of each vector, its step 1.., its
+    global polyline, points per polyline)."""
     sizes = np.array([o.shape[0] for o in offsets], np.int64)
-    # Each scene's offsets shifted by the points before it: one global list, whose differences
-    # across a scene boundary are dropped (one diff for the batch, not one per scene).
+    # Each scene's offsets shifted by the points before it; a scene's last offset is the next
+    # one's first, so dropping it leaves the offsets of the batch's polylines.
     cat = _cat(offsets, np.zeros(0, np.int32)).astype(np.int64)
     cat += np.repeat(np.cumsum(points) - points, sizes)
-    last = np.cumsum(sizes) - 1  # each scene's last offset starts no polyline
-    starts = np.delete(cat, last)
-    counts = np.delete(np.diff(cat), last[:-1]) if cat.shape[0] else cat
-    nvec = np.maximum(counts - 1, 0)
-    poly = np.repeat(np.arange(counts.shape[0]), nvec)
-    step = np.arange(int(nvec.sum())) - np.repeat(np.cumsum(nvec) - nvec, nvec) + 1
-    return starts[poly] + step, step, poly, counts
+    batch = np.delete(cat, np.cumsum(sizes)[:-1] - 1).astype(np.int32)  # a batch's points
+    end, step, poly = _segments(batch)
+    return end, step, poly, np.diff(batch)
 
 
 def _augmented(xy: F32, points: np.ndarray, ok: np.ndarray, scale: F32, offset: F32) -> F32:
@@ -78,11 +76,11 @@ def _augmented(xy: F32, points: np.ndarray, ok: np.ndarray, scale: F32, offset: 
 
 def batch_vectors(
     samples: Sequence[_Unmade], max_vectors: int, *, lane_attributes: bool = False
-) -> tuple[F32, F32, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[F32, F32, np.ndarray]:
     """The vectors of ``samples``, each sample's augmentation applied: (Ra, |AGENT_BLOCK|) rows
     of the agent vectors and (Rl, |LANE_BLOCK|) rows of the lane vectors, each in the batch's
-    polyline order (scene after scene, agents first), then vectors, scene and node of each of
-    the P polylines. With ``lane_attributes`` the lane rows carry the lane attribute columns
+    polyline order (scene after scene, agents first), then the vectors of each of the P
+    polylines. With ``lane_attributes`` the lane rows carry the lane attribute columns
     after the compact ones. Every polyline needs 1..``max_vectors`` vectors."""
     scenes = [s.scene for s in samples]
     b_total = len(scenes)
@@ -155,6 +153,4 @@ def batch_vectors(
         per_lane = _cat([lane_attribute_table(s) for s in scenes],
                         np.zeros((0, len(LANE_ATTRIBUTE_COLUMNS)), np.float32))  # fmt: skip
         lanes = np.concatenate([lanes, per_lane[l_poly]], axis=1)
-    scene = np.repeat(np.arange(b_total), nodes)
-    node = np.arange(nvec.shape[0]) - np.repeat(node_first, nodes)
-    return agents, lanes, nvec, scene, node
+    return agents, lanes, nvec

@@ -261,9 +261,9 @@ class Batch:
 def _vectors(
     samples: list[Sample], vsets: list[VectorSet], max_vectors: int, lane_attributes: bool = False
 ) -> tuple[np.ndarray, ...]:
-    """The agent and lane blocks of the vector rows (each in polyline order), then vectors,
-    scene and node of each polyline; with ``lane_attributes`` the lane rows carry the lane
-    attribute columns after the compact ones."""
+    """The agent and lane blocks of the vector rows (each in polyline order), then the vectors
+    of each polyline; with ``lane_attributes`` the lane rows carry the lane attribute columns
+    after the compact ones."""
     counts = np.concatenate([np.diff(v.polyline_offsets) for v in vsets])
     if counts.size and (counts.min() < 1 or counts.max() > max_vectors):
         raise DataError(
@@ -281,10 +281,7 @@ def _vectors(
         if lane_attributes:
             lane = np.concatenate([lane, lane_attribute_values(s.scene, v)[first_lane:]], axis=1)
         lanes.append(lane)
-    nodes = np.array([v.num_polylines for v in vsets])
-    scene = np.repeat(np.arange(len(samples)), nodes)
-    node = np.arange(counts.shape[0]) - np.repeat(np.cumsum(nodes) - nodes, nodes)
-    return np.concatenate(agents), np.concatenate(lanes), counts, scene, node
+    return np.concatenate(agents), np.concatenate(lanes), counts
 
 
 def _edge_index(samples: list[Sample], config: ModelConfig) -> np.ndarray:
@@ -328,17 +325,21 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         vsets = sample_vectors(samples)
         for s, v in zip(samples, vsets, strict=True):
             _check(s, v, config)
-        agents, lanes, counts, poly_scene, poly_node = _vectors(
-            samples, vsets, config.max_vectors, config.lane_attributes
-        )
+        agents, lanes, counts = _vectors(samples, vsets, config.max_vectors, config.lane_attributes)
     else:  # what the stream yields: the whole batch's vectors made, augmented, in one pass
         for s in samples:
             _check(s, None, config)
-        agents, lanes, counts, poly_scene, poly_node = batch_vectors(
+        agents, lanes, counts = batch_vectors(
             samples, config.max_vectors, lane_attributes=config.lane_attributes
         )
     num_agents = np.array([s.scene.num_agents for s in samples], np.int64)
     num_nodes = np.array([s.scene.num_nodes for s in samples], np.int64)
+    # Polylines in batch order: scene after scene, each scene's nodes in order (_check: one
+    # polyline per node).
+    poly_scene = np.repeat(np.arange(len(samples)), num_nodes)
+    poly_node = np.arange(poly_scene.shape[0]) - np.repeat(
+        np.cumsum(num_nodes) - num_nodes, num_nodes
+    )
     n = int(num_nodes.max())
     col = np.arange(n)
     node_mask = col < num_nodes[:, None]

@@ -263,10 +263,8 @@ def test_direct_decoding_equals_zarr(make_store: MakeStore, built: Path) -> None
     assert decode_files({**files, "edge_dst/c/0": files["edge_dst/c/0"][:-3]}) is None
     # A whole, valid chunk of another size (another array's) is refused, not decoded into
     # part of the buffer (blosc fills a larger buffer in part without an error).
-    agents, lanes = (
-        len(decode_arrays(version, SHARD).columns[k]) for k in ("agent_kind", "lane_turn")
-    )
-    assert agents != lanes
+    columns = decode_arrays(version, SHARD).columns
+    assert len(columns["agent_kind"]) != len(columns["lane_turn"])
     assert decode_files({**files, "lane_turn/c/0": files["agent_kind/c/0"]}) is None
 
 
