@@ -115,13 +115,18 @@ def _build(raw: Path, out: Path, workers: int, variants: int, spm: int) -> dict:
 def bench_cli_build(raw: Path, work: Path, scenes: int = 1000) -> list[Row]:
     """``ftgn-prep build-cache`` as a user runs it on the first ``scenes`` train files: wall time
     including the interpreter's start-up and imports, next to the rate the tool prints (its own
-    count, from planning to the manifest). Best of two runs each."""
+    count, from planning to the manifest). Best of two runs each, the first of which caches
+    the bytecode."""
     src = work / f"cli-{raw.name}-{scenes}"
     if not (src / "train" / "data").is_dir():
         (src / "train" / "data").mkdir(parents=True)
         for f in train_files(raw, scenes):
             shutil.copy(f, src / "train" / "data" / f.name)
     exe = Path(sys.executable).with_name("ftgn-prep")
+    # As a user's second run: bytecode cached. An environment that sets PYTHONDONTWRITEBYTECODE
+    # (this project's machine does) would otherwise compile ftgn's ~60 modules in every run.
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = str(work / "pycache")
     rows: list[Row] = []
     for workers in (0, 1):
         best: tuple[float, float] | None = None
@@ -131,7 +136,7 @@ def bench_cli_build(raw: Path, work: Path, scenes: int = 1000) -> list[Row]:
             t0 = time.perf_counter()
             res = subprocess.run([str(exe), "build-cache", str(src), "--maps", str(raw / "map_files"),
                                   "--cache", str(out), "--split", "train", "--workers", str(workers)],
-                                 capture_output=True, text=True, check=True)  # fmt: skip
+                                 capture_output=True, text=True, check=True, env=env)  # fmt: skip
             wall = time.perf_counter() - t0
             own = float(res.stdout.rsplit("scenes in ", 1)[1].split(" s", 1)[0])
             best = (wall, own) if best is None or wall < best[0] else best
@@ -140,7 +145,7 @@ def bench_cli_build(raw: Path, work: Path, scenes: int = 1000) -> list[Row]:
         n = len(train_files(src))
         rows.append((f"ftgn-prep build-cache --workers {workers}, {n:,} scenes, wall",
                      f"{n / wall:,.0f} scenes/s",
-                     f"{wall:.1f} s incl. start-up; the tool's own count {own:.1f} s ({n / own:,.0f} scenes/s); "
+                     f"{wall:.1f} s incl. start-up (bytecode cached); the tool's own count {own:.1f} s ({n / own:,.0f} scenes/s); "
                      "target (dense) ≥ 300 scenes/s incl. start-up"))  # fmt: skip
     shutil.rmtree(work / "cli-cache", ignore_errors=True)
     return rows

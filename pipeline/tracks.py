@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from ftgn.errors import SequenceError
 from ftgn.pipeline.records import F64, I8, I32, I64, RawSequence
@@ -101,6 +100,8 @@ def dictionary_codes(values: pa.Array) -> tuple[I64, list[str]]:
     Arrow's hash encoding, in C++: on a few hundred rows it is several times faster than coding
     Python strings one by one. ``values`` must hold no nulls (the readers refuse them before).
     """
+    import pyarrow.compute as pc  # here: ~40 ms to import, and AV1's fast path never needs it
+
     encoded = pc.dictionary_encode(values)
     if isinstance(encoded, pa.ChunkedArray):
         encoded = encoded.combine_chunks()

@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import ClassVar
 
 from ftgn.pipeline.av2.map import map_file_for, read_lane_table
-from ftgn.pipeline.av2.scenario import read_scenario
 from ftgn.pipeline.config import (
     AV2_CITIES,
     AV2_FUTURE_STEPS,
@@ -63,6 +62,10 @@ class Av2Format(FormatStages):
         return self.open_maps({}, max_points)
 
     def _parse(self, path: Path, split: str, config: SceneConfig) -> RawSequence:
+        # Imported here: pyarrow's compute and parquet modules (~50 ms) are needed by AV2 only,
+        # and every ftgn-prep run imports the format registry.
+        from ftgn.pipeline.av2.scenario import read_scenario
+
         return read_scenario(path, split, config)
 
     def _lanes(

@@ -98,8 +98,10 @@ def plan_build(
     map_paths = fmt.map_files(None if maps_dir is None else Path(maps_dir))
     parts = {p: fmt.input_files(p) for files in inputs.values() for p in files}
     all_files = [f for files in parts.values() for f in files]
+    # Raw-relative names, made once (pathlib's relative_to is ~20 us a call, five calls a file).
+    name = {p: p.relative_to(raw).as_posix() for p in {*all_files, *parts}}
     digests = hash_inputs(all_files, workers)
-    file_hash = {p.relative_to(raw).as_posix(): d for p, d in zip(all_files, digests, strict=True)}
+    file_hash = {name[p]: d for p, d in zip(all_files, digests, strict=True)}
     map_hash = {city: file_digest(p) for city, p in map_paths.items()}
     hashed = dict(file_hash)
     hashed.update({f"maps/{p.name}": map_hash[c] for c, p in map_paths.items()})
@@ -109,7 +111,7 @@ def plan_build(
     m = config.scenes_per_shard
     tasks = []
     for split, files in inputs.items():
-        rel = [p.relative_to(raw).as_posix() for p in files]
+        rel = [name[p] for p in files]
         for j, lo in enumerate(range(0, len(files), m)):
             tasks.append(
                 ShardTask(
@@ -120,7 +122,7 @@ def plan_build(
             )  # fmt: skip
 
     def split_digest(files: list[Path]) -> str:
-        rels = (x.relative_to(raw).as_posix() for p in files for x in parts[p])
+        rels = (name[x] for p in files for x in parts[p])
         return inputs_digest({r: file_hash[r] for r in rels})
 
     base = {
@@ -142,12 +144,12 @@ def plan_build(
 
     def source_hash(files: list[Path]) -> str:
         """One file's hash, or the digest of an input's several files (AV2: parquet + map)."""
-        rels = [f.relative_to(raw).as_posix() for f in files]
+        rels = [name[f] for f in files]
         return (
             file_hash[rels[0]] if len(rels) == 1 else inputs_digest({r: file_hash[r] for r in rels})
         )
 
-    sources = {p.relative_to(raw).as_posix(): source_hash(fs) for p, fs in parts.items()}
+    sources = {name[p]: source_hash(fs) for p, fs in parts.items()}
     return BuildPlan(
         version_id=vid,
         version_root=vroot,

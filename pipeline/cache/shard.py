@@ -13,15 +13,14 @@ through zarr for any other layout or damage, which names what is wrong.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import zarr
-from numcodecs import Blosc
-from zarr.codecs import BloscCodec
+from numcodecs import Blosc, blosc
 
 from ftgn.errors import CorruptShardError
 from ftgn.pipeline.cache.store import StoreLike, as_store
@@ -130,11 +129,6 @@ def lane_label_columns(scenes: Sequence[SceneRecord]) -> dict[str, np.ndarray]:
     }
 
 
-def _codec(dtype: np.dtype, level: int) -> BloscCodec:
-    # Byte shuffle groups the exponent bytes of floats and the high bytes of ints together.
-    return BloscCodec(cname="zstd", clevel=level, shuffle="shuffle", typesize=dtype.itemsize)
-
-
 def shard_attrs(
     *, version_id: str, split: str, index: int, obs_steps: int, future_steps: int,
     augment_variants: int,
@@ -147,24 +141,78 @@ def shard_attrs(
     }  # fmt: skip
 
 
+def _array_metadata(data: np.ndarray, level: int) -> dict[str, Any]:
+    """The ``zarr.json`` zarr 3 writes for ``data`` as one chunk of C-order little-endian bytes
+    compressed by blosc (zstd at ``level``, byte shuffle: it groups the exponent bytes of floats
+    and the high bytes of ints together); a test holds it to zarr's own, byte for byte."""
+    return {
+        "shape": list(data.shape),
+        "data_type": data.dtype.name,
+        "chunk_grid": {"name": "regular", "configuration": {
+            "chunk_shape": [max(1, n) for n in data.shape]}},
+        "chunk_key_encoding": {"name": "default", "configuration": {"separator": "/"}},
+        "fill_value": 0.0 if data.dtype.kind == "f" else 0,
+        "codecs": [
+            # zarr names no byte order for 1-byte types
+            {"name": "bytes", **({"configuration": {"endian": "little"}}
+                                 if data.dtype.itemsize > 1 else {})},
+            {"name": "blosc", "configuration": {
+                "typesize": data.dtype.itemsize, "cname": "zstd", "clevel": level,
+                "shuffle": "shuffle", "blocksize": 0}},
+        ],
+        "attributes": {},
+        "zarr_format": 3,
+        "node_type": "array",
+        "storage_transformers": [],
+    }  # fmt: skip
+
+
+def _metadata_bytes(meta: Mapping[str, Any]) -> bytes:
+    return json.dumps(meta, indent=2, allow_nan=True).encode()  # zarr 3's encoding of zarr.json
+
+
 def write_shard(
     path: Path, columns: dict[str, np.ndarray], attrs: dict[str, Any], level: int
 ) -> None:
-    """Write every column as a one-chunk array of a new Zarr v3 group at ``path``."""
-    group = zarr.open_group(str(path), mode="w", zarr_format=3, attributes=attrs)
+    """Write every column as a one-chunk array of a new Zarr v3 group at ``path`` (a fresh
+    folder). The files are those zarr 3 writes for the same arrays, byte for byte (a test
+    writes both), made here without zarr: its import and ~6 ms of Python per array were a
+    sixth of a 1,000-scene build. Readers open them with zarr or :func:`decode_files`."""
+    path.mkdir(parents=True, exist_ok=False)
+    group = {"attributes": attrs, "zarr_format": 3, "node_type": "group"}
+    (path / "zarr.json").write_bytes(_metadata_bytes(group))
     for name in ARRAYS:
-        data = np.ascontiguousarray(columns[name], dtype=ARRAYS[name]["dtype"])
-        arr = group.create_array(
-            name,
-            shape=data.shape,
-            dtype=data.dtype,
-            chunks=tuple(max(1, n) for n in data.shape),
-            compressors=[_codec(data.dtype, level)],
-            fill_value=0,
-            config={"write_empty_chunks": True},
+        data = np.ascontiguousarray(
+            columns[name], dtype=np.dtype(ARRAYS[name]["dtype"]).newbyteorder("<")
         )
-        if data.size:
-            arr[...] = data
+        folder = path / name
+        folder.mkdir()
+        (folder / "zarr.json").write_bytes(_metadata_bytes(_array_metadata(data, level)))
+        if data.size:  # zarr writes no chunk for an empty array
+            chunk = folder.joinpath("c", *["0"] * max(data.ndim, 1))
+            chunk.parent.mkdir(parents=True)
+            chunk.write_bytes(_compress(data, level))
+
+
+@contextmanager
+def _blosc_in_this_thread() -> Iterator[None]:
+    """Blosc without its own threads, as zarr calls it: they place a compressed chunk's blocks
+    in the order they finish (other bytes each run), and blosc's global thread pool is not
+    safe across the fork of a DataLoader worker (zarr's import turns them off process-wide)."""
+    threads = blosc.use_threads
+    blosc.use_threads = False
+    try:
+        yield
+    finally:
+        blosc.use_threads = threads
+
+
+def _compress(data: np.ndarray, level: int) -> bytes:
+    """``data``'s bytes as one blosc chunk (zstd at ``level``, byte shuffle), as zarr makes it."""
+    codec = Blosc(cname="zstd", clevel=level, shuffle=Blosc.SHUFFLE, blocksize=0,
+                  typesize=data.dtype.itemsize)  # fmt: skip
+    with _blosc_in_this_thread():
+        return bytes(codec.encode(data.reshape(-1).view(np.uint8)))
 
 
 def _view(a: np.ndarray) -> np.ndarray:
@@ -271,6 +319,8 @@ def decode_arrays(
         direct = None
     if direct is not None:
         return DecodedArrays(columns=direct[0], attrs=direct[1], problems=())
+    import zarr  # the general path only: the direct one needs no zarr (~0.3 s to import)
+
     try:
         group = store.open_group(rel)
         attrs = dict(group.attrs)
@@ -348,7 +398,8 @@ def decode_files(
                 chunk = files.get(f"{name}/c/" + "/".join(["0"] * max(len(shape), 1)))
                 if chunk is None or _blosc_sizes(chunk) != (out.nbytes, len(chunk)):
                     return None  # blosc would fill a larger buffer in part, without a word
-                Blosc().decode(chunk, out=out)
+                with _blosc_in_this_thread():
+                    Blosc().decode(chunk, out=out)
             columns[name] = out
     except (KeyError, TypeError, ValueError, RuntimeError):  # damaged bytes: the general path
         return None

@@ -20,12 +20,13 @@ import abc
 import os
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import unquote, urlsplit
 
-import zarr
-
 from ftgn.errors import ConfigError
+
+if TYPE_CHECKING:  # zarr is imported where a group is opened: ~0.3 s a process otherwise
+    import zarr
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -158,6 +159,8 @@ class LocalStore(Store):
         return {n: (base / n).read_bytes() for n in names}
 
     def open_group(self, rel: str) -> zarr.Group:
+        import zarr
+
         return zarr.open_group(self.where(rel), mode="r", zarr_format=3)
 
 
@@ -231,6 +234,8 @@ class FsspecStore(Store):
         return {n: bytes(blobs[f"{base}/{n}"]) for n in names}
 
     def open_group(self, rel: str) -> zarr.Group:
+        import zarr
+
         return zarr.open_group(self.where(rel), mode="r", zarr_format=3)
 
 
