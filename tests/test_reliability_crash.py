@@ -6,8 +6,8 @@ folder under its final name is always complete (intact sidecar and checksums): a
 build never leaves a half shard that a reader would accept.
 
 Kill points are exact: a child process patches one call (``os.rename`` of a shard, ``os.replace``
-of the manifest, zarr's ``create_array``, ...) to SIGKILL itself on its N-th use, so no test hook
-lives in the production code. Random kill points come from a seeded delay before SIGKILL of a
+of the manifest, the shard writer's ``Path.write_bytes``, ...) to SIGKILL itself on its N-th
+use, so no test hook lives in the production code. Random kill points come from a seeded delay before SIGKILL of a
 ``ftgn-prep build-cache`` subprocess.
 """
 
@@ -27,7 +27,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-import zarr.storage._local as zarr_local
 from helpers import cache_files
 from typer.testing import CliRunner
 
@@ -56,11 +55,10 @@ import json, os, signal, sys, time
 from pathlib import Path
 
 spec = json.loads(sys.argv[1])
-import zarr
 from ftgn.pipeline.cache import atomic, build
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
-OWNERS = {"os": os, "atomic": atomic, "Group": zarr.Group}
+OWNERS = {"os": os, "atomic": atomic, "Path": Path}
 owner = OWNERS[spec["owner"]]
 original = getattr(owner, spec["name"])
 seen = [0]
@@ -116,8 +114,9 @@ class KillPoint:
 
 
 KILL_POINTS = [
-    KillPoint("first-array-of-first-shard", "Group", "create_array", "", 1, "before"),
-    KillPoint("mid-shard-write", "Group", "create_array", "", ARRAYS_PER_SHARD + 7, "after"),
+    # The shard writer's files: each array's zarr.json, then its chunk (the group's zarr.json first).
+    KillPoint("first-array-of-first-shard", "Path", "write_bytes", "/zarr.json", 2, "before"),
+    KillPoint("mid-shard-write", "Path", "write_bytes", "/c/", ARRAYS_PER_SHARD + 7, "after"),
     KillPoint("torn-sidecar", "atomic", "write_json_atomic", "shard.json", 2, "torn"),
     KillPoint("before-shard-rename", "os", "rename", ".incomplete-", 3, "before"),
     KillPoint("after-shard-rename", "os", "rename", ".incomplete-", 3, "after"),
@@ -327,7 +326,8 @@ def fail_nth(
 
 
 def _chunk(path: Path, *_: object) -> bool:
-    """A zarr chunk file (not metadata): the N-th lands in the second shard for N > #arrays."""
+    """A chunk file of a shard array (not metadata): the N-th lands in the second shard for
+    N > #arrays."""
     return "/c/" in str(path)
 
 
@@ -340,7 +340,7 @@ def _fd_is(name: str) -> Callable[[int], bool]:
 @pytest.mark.parametrize(
     ("blamed", "patch"),
     [
-        ("train/shard-00001.zarr", lambda m: fail_nth(m, zarr_local, "_put", ARRAYS_PER_SHARD + 5, _chunk)),
+        ("train/shard-00001.zarr", lambda m: fail_nth(m, Path, "write_bytes", ARRAYS_PER_SHARD + 5, _chunk)),
         ("train/shard-00001.zarr", lambda m: fail_nth(m, os, "fsync", 2, _fd_is("shard.json"))),
         ("index.parquet", lambda m: fail_nth(m, os, "fsync", 1, _fd_is("index.parquet"))),
         ("manifest.json", lambda m: fail_nth(m, os, "fsync", 1, _fd_is("manifest.json"))),

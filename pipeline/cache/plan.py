@@ -98,7 +98,7 @@ def plan_build(
     map_paths = fmt.map_files(None if maps_dir is None else Path(maps_dir))
     parts = {p: fmt.input_files(p) for files in inputs.values() for p in files}
     all_files = [f for files in parts.values() for f in files]
-    # Raw-relative names, made once (pathlib's relative_to is ~20 us a call, five calls a file).
+    # Raw-relative names, made once (pathlib's relative_to: ~5 us a call, five calls a file).
     name = {p: p.relative_to(raw).as_posix() for p in {*all_files, *parts}}
     digests = hash_inputs(all_files, workers)
     file_hash = {name[p]: d for p, d in zip(all_files, digests, strict=True)}

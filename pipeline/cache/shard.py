@@ -7,12 +7,16 @@ decoder of ``verify``, ``stats`` and the indexer (``stats`` asks for the few arr
 ``verify`` gets every failing array named); the reader decodes the file bytes that it has just
 checksummed. Both go through :func:`decode_files` (blosc on the chunks, the same values without
 zarr's ~5 ms of Python per array) for a shard laid out as :func:`write_shard` writes it, and
-through zarr for any other layout or damage, which names what is wrong.
+through zarr for any other layout or damage, which names what is wrong. :func:`write_shard`
+writes the files zarr 3 writes for the same arrays, without zarr (its import and per-array
+Python were ~0.5 s of a 3.8 s build of 1,000 dense scenes); zarr is imported only where a
+group is opened.
 """
 
 from __future__ import annotations
 
 import json
+import threading
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -176,8 +180,9 @@ def write_shard(
 ) -> None:
     """Write every column as a one-chunk array of a new Zarr v3 group at ``path`` (a fresh
     folder). The files are those zarr 3 writes for the same arrays, byte for byte (a test
-    writes both), made here without zarr: its import and ~6 ms of Python per array were a
-    sixth of a 1,000-scene build. Readers open them with zarr or :func:`decode_files`."""
+    writes both), made here without zarr: its import (0.26-0.4 s) and ~6 ms of Python per
+    array were ~0.5 s of a 3.8 s 1,000-scene dense build. Readers open them with zarr or
+    :func:`decode_files`."""
     path.mkdir(parents=True, exist_ok=False)
     group = {"attributes": attrs, "zarr_format": 3, "node_type": "group"}
     (path / "zarr.json").write_bytes(_metadata_bytes(group))
@@ -194,17 +199,22 @@ def write_shard(
             chunk.write_bytes(_compress(data, level))
 
 
+_BLOSC_SETTING = threading.Lock()
+
+
 @contextmanager
 def _blosc_in_this_thread() -> Iterator[None]:
-    """Blosc without its own threads, as zarr calls it: they place a compressed chunk's blocks
-    in the order they finish (other bytes each run), and blosc's global thread pool is not
-    safe across the fork of a DataLoader worker (zarr's import turns them off process-wide)."""
-    threads = blosc.use_threads
-    blosc.use_threads = False
-    try:
-        yield
-    finally:
-        blosc.use_threads = threads
+    """Blosc without threads of its own, as zarr calls it: blosc's threads place a compressed
+    chunk's blocks in the order they finish (other bytes on each run), and a loader worker, a
+    process for a core, has no core to give them. zarr's import turns them off for the whole
+    process; here the switch is the caller's and put back after (under a lock: it is a global)."""
+    with _BLOSC_SETTING:
+        threads = blosc.use_threads
+        blosc.use_threads = False
+        try:
+            yield
+        finally:
+            blosc.use_threads = threads
 
 
 def _compress(data: np.ndarray, level: int) -> bytes:
