@@ -85,23 +85,26 @@ def step_time(
 
 
 def bench_busy(
-    root: Path, batch: int = 64, steps: int = 4, threads: int = 2, echo: bool = False
-) -> list[Row]:
-    """Nine rows, each wait policy quiet and beside one and two competitors; each ratio is to
-    the fastest quiet step. ``echo`` prints each as it is measured (a slow machine may not
-    finish)."""
+    root: Path, batch: int = 64, steps: int = 4, threads: int = 2, echo: bool = False,
+    competitors_list: tuple[int, ...] = (0, 1, 2), modes: tuple[str, ...] = tuple(MODES),
+) -> list[Row]:  # fmt: skip
+    """A row for each wait policy of ``modes`` quiet and beside each count of competitors (0
+    is needed: each ratio is to the fastest quiet step). ``echo`` prints each as it is measured
+    (a slow machine may not finish: the spin wait beside two competitors is ~20x slower)."""
     rows: list[Row] = []
     results: dict[tuple[str, int], dict] = {}
-    for competitors in (0, 1, 2):
-        for mode in MODES:
+    if 0 not in competitors_list:
+        raise ValueError("the quiet step (0 competitors) is every ratio's reference")
+    for competitors in competitors_list:
+        for mode in modes:
             r = results[mode, competitors] = step_time(root, mode, competitors, batch, steps,
                                                        threads)  # fmt: skip
             if echo:
                 print(f"{mode}, {competitors} competitor(s): median {r['median_s']:.2f} s, "
                       f"load {r['load']}", flush=True)  # fmt: skip
-    quiet = min(results[m, 0]["median_s"] for m in MODES)
-    for mode in MODES:
-        for competitors in (0, 1, 2):
+    quiet = min(results[m, 0]["median_s"] for m in modes)
+    for mode in modes:
+        for competitors in competitors_list:
             r = results[mode, competitors]
             ratio = r["median_s"] / quiet
             target = "; target ≤ 2× the quiet step" if competitors == 1 else ""
@@ -119,11 +122,16 @@ if __name__ == "__main__":
     from rich.console import Console
     from rich.table import Table
 
+    # python -m bench.busy_bench CACHE [BATCH STEPS [COMPETITORS [MODES]]], e.g. 64 3 0,1 spin,ftgn
     args = sys.argv[1:]
     table = Table(title=f"busy machine ({args[0]})", title_justify="left")
     for col in ("measurement", "value", "note"):
         table.add_column(col)
-    kw = {"batch": int(args[1]), "steps": int(args[2])} if len(args) > 2 else {}
+    kw: dict = {"batch": int(args[1]), "steps": int(args[2])} if len(args) > 2 else {}
+    if len(args) > 3:
+        kw["competitors_list"] = tuple(int(c) for c in args[3].split(","))
+    if len(args) > 4:
+        kw["modes"] = tuple(args[4].split(","))
     for row in bench_busy(Path(args[0]), echo=True, **kw):
         table.add_row(*row)
     Console().print(table)
