@@ -1,9 +1,9 @@
 """The shard writer writes the files zarr 3 writes, byte for byte, without zarr.
 
 ``write_shard`` makes a shard's Zarr v3 metadata and blosc chunks itself (zarr's import and
-per-array Python were a sixth of a 1,000-scene build); zarr's own writer, called here the way the
-writer called it before, is the reference: same file names, same bytes, for real shards, an empty
-one and every compression level the config allows.
+per-array Python were ~0.5 s of a 3.8 s build of 1,000 dense scenes); zarr's own writer, called
+here the way the writer called it before, is the reference: same file names, same bytes, for
+real shards, an empty one and one 64x larger, at compression levels 1, 5 and 9.
 """
 
 from __future__ import annotations
