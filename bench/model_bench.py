@@ -34,7 +34,7 @@ def _child(code: str, *args: str) -> dict:
 
 
 LOADER = """
-import json, resource, sys, time
+import json, os, sys, time
 from functools import partial
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
@@ -51,8 +51,20 @@ for batch in it:
     if seen >= n: break
 dt = time.perf_counter() - t0
 t1 = time.perf_counter(); batch.step_mask; mask_s = time.perf_counter() - t1
-print(json.dumps({"rate": seen / dt, "nodes": nodes, "mask_s": mask_s, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                  "child_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024}))
+def peak_rss_mb(pid):  # VmHWM: the process's peak resident set
+    for line in open(f"/proc/{pid}/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+def children():  # the loader's worker processes, alive (persistent workers) until we exit
+    me = str(os.getpid())
+    for d in os.listdir("/proc"):
+        try:
+            if d.isdigit() and open(f"/proc/{d}/stat").read().rsplit(")", 1)[1].split()[1] == me:
+                yield int(d)
+        except OSError:
+            pass
+print(json.dumps({"rate": seen / dt, "nodes": nodes, "mask_s": mask_s, "rss_mb": peak_rss_mb(os.getpid()),
+                  "worker_rss_mb": [peak_rss_mb(p) for p in children()]}))
 """
 
 SHARD_READ = """
@@ -114,17 +126,34 @@ def _nodes(nodes: list[int]) -> str:
     )
 
 
-def bench_loader(raw: Path, work: Path) -> list[Row]:
+def _worker_rss(r: dict) -> float:
+    """Peak RSS of the process that made the batches: the largest worker's, or the loading
+    process's own with no workers."""
+    return max(r["worker_rss_mb"], default=r["rss_mb"])
+
+
+def bench_loader(raw: Path, work: Path, small_raw: Path | None = None) -> list[Row]:
     root = ensure_cache(raw, work)
     rows: list[Row] = []
     mask_s = []
+    full_rss = None
     for workers in (0, 1, 2):
         r = _child(LOADER, str(root), str(workers), "2048")
-        rss = r["rss_mb"] + (r["child_rss_mb"] * workers if workers else 0)
         mask_s.append(r["mask_s"])
+        if workers:
+            full_rss = _worker_rss(r)
+            rss = (f"peak RSS per worker {', '.join(f'{m:,.0f}' for m in r['worker_rss_mb'])} MB, "
+                   f"main process {r['rss_mb']:,.0f} MB")  # fmt: skip
+        else:
+            rss = f"peak RSS {r['rss_mb']:,.0f} MB"
         rows.append((f"loader, {workers} worker(s)", f"{r['rate']:,.0f} scenes/s",
-                     f"vectorize + augment + collate at batch 64; RSS {rss:,.0f} MB; "
+                     f"vectorize + augment + collate at batch 64; {rss}; "
                      f"{_nodes(r['nodes'])}; target (dense) ≥ 3,000 per worker"))  # fmt: skip
+    if small_raw is not None and full_rss is not None:
+        r = _child(LOADER, str(ensure_cache(small_raw, work)), "2", "2048")
+        rows.append(("loader: peak worker RSS, 10× smaller dataset", f"{_worker_rss(r):,.0f} MB",
+                     f"vs {full_rss:,.0f} MB at full size (2 workers): bounded by the shards a "
+                     "worker decodes and its shuffle buffer, not by the dataset"))  # fmt: skip
     r = _child(SHARD_READ, str(root), "5")
     rows.append(("reading a shard: checksums + decode, per scene", f"{r['us']:.0f} µs",
                  f"median of 5 passes over the {r['shards']} train shards ({r['scenes']:,} "

@@ -47,8 +47,11 @@ def run_profile(
     """Every section's rows on one synth profile's data (``demo`` or ``dense``)."""
     out: list[tuple[str, Rows]] = []
     raw = pipeline_bench.ensure_data(work, scenes, profile=profile)
-    if "pipeline" in sections:
+    small = None
+    if sections & {"pipeline", "loader"}:  # the 10x smaller dataset of the RSS rows
         small = pipeline_bench.ensure_data(work, max(scenes // 10, 100), seed=1, profile=profile)
+    if "pipeline" in sections:
+        assert small is not None
         out.append(
             ("scene building (single core)", pipeline_bench.bench_parse_and_build(raw, 2000))
         )
@@ -60,7 +63,7 @@ def run_profile(
             console.print(f"[yellow]skipping model benchmarks: {exc}[/]")
         else:
             if "loader" in sections:
-                out.append(("streaming loader", model_bench.bench_loader(raw, work)))
+                out.append(("streaming loader", model_bench.bench_loader(raw, work, small)))
             if "model" in sections:
                 out.append(("training step (CPU)", model_bench.bench_training_step(raw, work)))
     if "busy" in sections:
