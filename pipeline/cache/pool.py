@@ -7,9 +7,11 @@ one worker the tasks run in this process.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
 from multiprocessing import get_context
 
 from ftgn.errors import CacheError
@@ -19,6 +21,24 @@ from ftgn.pipeline.cache.worker import ShardResult, run_task
 Runner = Callable[[Sequence[ShardTask], int, WorkerSpec], Iterator[ShardResult]]
 """What ``build_cache(..., runner=...)`` takes: (tasks, workers, worker spec) → results in
 completion order."""
+
+
+@contextmanager
+def _main_not_reimported() -> Iterator[None]:
+    """Spawned workers started in this block do not import the parent's ``__main__`` script
+    again (multiprocessing does, before a worker unpickles its first task): for the
+    ``ftgn-prep`` script that is the whole command line, ~0.5 s a worker. A task is ftgn's own
+    function and records, so a worker needs nothing from the script."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if main is None or path is None or getattr(main, "__spec__", None) is not None:
+        yield  # not a script run by path (``python -m``, an interpreter): left as it is
+        return
+    del main.__file__
+    try:
+        yield
+    finally:
+        main.__file__ = path
 
 
 def run_local(
@@ -34,7 +54,8 @@ def run_local(
         return
     # spawn: polars and zarr keep thread pools that do not survive fork.
     with ProcessPoolExecutor(max_workers=max(workers, 1), mp_context=get_context("spawn")) as pool:
-        pending: set[Future[ShardResult]] = {pool.submit(run_task, spec, t) for t in tasks}
+        with _main_not_reimported():  # the workers start at the first submit
+            pending: set[Future[ShardResult]] = {pool.submit(run_task, spec, t) for t in tasks}
         try:
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
