@@ -94,20 +94,40 @@ class LaneIndex:
         """Sorted unique lane rows whose box overlaps the ±radius square around any point."""
         if city_xy.shape[0] == 0:
             return np.zeros(0, np.int64)
-        lo, hi = city_xy.min(0) - radius_m, city_xy.max(0) + radius_m
+        x, y = city_xy[:, 0], city_xy[:, 1]
+        lo_x, lo_y = x.min() - radius_m, y.min() - radius_m
+        hi_x, hi_y = x.max() + radius_m, y.max() + radius_m
         # One coarse query over the points' envelope, then the exact per-point box test.
-        cand: I64 = self.tree.query(shapely.box(lo[0], lo[1], hi[0], hi[1])).astype(np.int64)
+        cand: I64 = self.tree.query(shapely.box(lo_x, lo_y, hi_x, hi_y)).astype(np.int64)
         if cand.size == 0:
             return cand
         b = self.bboxes[cand]
-        x, y = city_xy[:, 0:1], city_xy[:, 1:2]
-        hit = (
-            (b[:, 0] <= x + radius_m)
-            & (b[:, 2] >= x - radius_m)
-            & (b[:, 1] <= y + radius_m)
-            & (b[:, 3] >= y - radius_m)
-        ).any(axis=0)
+        # Nearly every candidate overlaps some point's square, so a sample of the points
+        # settles most of them and only the rest meet every point: the same test on the same
+        # floats ("any point" in two parts): 64 instead of 240 us on a dense scene's 590 points.
+        step = max(1, city_xy.shape[0] // _SAMPLE_POINTS)
+        hit = _any_point_hits(b, city_xy[::step], radius_m)
+        if not hit.all():
+            rest = np.flatnonzero(~hit)
+            hit[rest] = _any_point_hits(b[rest], city_xy, radius_m)
         return np.sort(cand[hit])
+
+
+_SAMPLE_POINTS = 32
+"""Points of a lane query's first pass (every k-th observed point)."""
+
+
+def _any_point_hits(b: F64, xy: F64, radius_m: float) -> np.ndarray:
+    """(C,) whether box ``b[c]`` (x_min, y_min, x_max, y_max) overlaps the ±radius square
+    around any point of ``xy``."""
+    x, y = xy[:, 0:1], xy[:, 1:2]
+    hit: np.ndarray = (
+        (b[:, 0] <= x + radius_m)
+        & (b[:, 2] >= x - radius_m)
+        & (b[:, 1] <= y + radius_m)
+        & (b[:, 3] >= y - radius_m)
+    ).any(axis=0)
+    return hit
 
 
 class LaneLoader(Protocol):

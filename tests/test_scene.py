@@ -123,6 +123,40 @@ def test_lane_query_matches_brute_force(tiny_scene) -> None:
     assert np.array_equal(index.table.lane_id[hit], s.lane_id)
 
 
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    points=st.integers(1, 400),
+    radius=st.sampled_from([0.5, 5.0, 50.0]),
+    on_edge=st.floats(0.0, 1.0),
+)
+def test_lane_query_two_passes_equal_one(
+    tiny_scene, seed: int, points: int, radius: float, on_edge: float
+) -> None:
+    """The query's sample-then-rest passes give what one pass over every point gives, with
+    points placed exactly on the edge of a box's ±radius square (the comparisons' boundary)."""
+    _, index, _ = tiny_scene
+    rng = np.random.default_rng(seed)
+    b = index.bboxes
+    lo, hi = b[:, :2].min(0) - 2 * radius, b[:, 2:].max(0) + 2 * radius
+    xy = lo + rng.random((points, 2)) * (hi - lo)
+    edge = rng.random(points) < on_edge  # x on a box edge +- radius, y inside its y-span
+    box = rng.integers(0, b.shape[0], points)
+    side = rng.integers(0, 2, points)
+    xy[edge, 0] = np.where(side[edge] == 0, b[box[edge], 0] - radius, b[box[edge], 2] + radius)
+    xy[edge, 1] = b[box[edge], 1] + rng.random(int(edge.sum())) * (
+        b[box[edge], 3] - b[box[edge], 1]
+    )
+    x, y = xy[:, :1], xy[:, 1:]
+    want = np.flatnonzero(
+        ((b[:, 0] <= x + radius) & (b[:, 2] >= x - radius) & (b[:, 1] <= y + radius)
+         & (b[:, 3] >= y - radius)).any(0)
+    )  # fmt: skip
+    assert np.array_equal(index.query(xy, radius), want)
+
+
 # ----------------------------------------------------------------------------- edges
 
 
