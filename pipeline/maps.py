@@ -121,13 +121,13 @@ def _any_point_hits(b: F64, xy: F64, radius_m: float) -> np.ndarray:
     """(C,) whether box ``b[c]`` (x_min, y_min, x_max, y_max) overlaps the ±radius square
     around any point of ``xy``."""
     x, y = xy[:, 0:1], xy[:, 1:2]
-    hit: np.ndarray = (
+    overlaps = (
         (b[:, 0] <= x + radius_m)
         & (b[:, 2] >= x - radius_m)
         & (b[:, 1] <= y + radius_m)
         & (b[:, 3] >= y - radius_m)
-    ).any(axis=0)
-    return hit
+    )
+    return np.asarray(overlaps.any(axis=0))
 
 
 class LaneLoader(Protocol):
