@@ -216,3 +216,27 @@ def test_missing_ray_fails_with_the_install_command(monkeypatch, raw: Path, tmp_
 def test_engine_options_are_checked(engine: str, address: str | None, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
         engines.get_runner(engine, address=address)
+
+
+def test_a_script_without_a_main_guard_builds_on_several_workers(
+    tiny_root: Path, tmp_path: Path
+) -> None:
+    """Spawned pool workers do not run the parent's ``__main__`` script again (multiprocessing
+    would, before their first task: a script without an ``if __name__ == "__main__"`` guard
+    then died as a broken pool), and the shards are the one-worker build's."""
+    script = tmp_path / "build.py"
+    script.write_text(
+        "from pathlib import Path\n"
+        "from ftgn.pipeline.cache.build import build_cache\n"
+        "from ftgn.pipeline.config import CacheConfig\n"
+        f"raw = Path({str(tiny_root)!r})\n"
+        f"build_cache(raw, raw / 'map_files', Path({str(tmp_path / 'two')!r}), workers=2,\n"
+        "            config=CacheConfig(scenes_per_shard=1))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    build_cache(tiny_root, tiny_root / "map_files", tmp_path / "one", workers=1,
+                config=CacheConfig(scenes_per_shard=1))  # fmt: skip
+    assert cache_files(tmp_path / "two") == cache_files(tmp_path / "one")
