@@ -164,10 +164,20 @@ def bench_loader(raw: Path, work: Path, small_raw: Path | None = None) -> list[R
     return rows
 
 
+def cpu_has_bf16() -> bool:
+    """Whether this CPU does bf16 arithmetic in hardware (AVX-512 BF16 or AMX): elsewhere
+    torch emulates it, and 20 dense steps under autocast took over 9 minutes (AMD Zen 3)."""
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return True  # unknown: measure
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
 def bench_training_step(raw: Path, work: Path, steps: int = 20) -> list[Row]:
     root = ensure_cache(raw, work)
     r = _child(STEP, str(root), str(steps), "fp32", "cpu")
-    bf16 = _child(STEP, str(root), str(steps), "bf16", "cpu")
+    bf16 = _child(STEP, str(root), str(steps), "bf16", "cpu") if cpu_has_bf16() else None
     per_scene_loader = None
     try:
         loader = _child(LOADER, str(root), "0", "1024")
@@ -179,11 +189,14 @@ def bench_training_step(raw: Path, work: Path, steps: int = 20) -> list[Row]:
         ("training step, batch 64, H=128, full model", f"{r['median_s']:.2f} s",
          f"fwd+bwd+Adam, 2 threads, median of {steps} (middle half {r['p25_s']:.2f}–{r['p75_s']:.2f} s); "
          f"{OFFICIAL_STEP_S / r['median_s']:.1f}× faster than the official {OFFICIAL_STEP_S} s "
-         f"(target ≥ 5×); first step {r['first_s']:.1f} s; {_nodes(r['nodes'])}"),
+         f"(demo profile, the Xeon of the README's first table; target ≥ 5×); "
+         f"first step {r['first_s']:.1f} s; {_nodes(r['nodes'])}"),
         ("peak RSS of that training process", f"{r['rss_mb'] / 1024:.2f} GB",
          f"official {OFFICIAL_RSS_GB} GB (target ≤ {OFFICIAL_RSS_GB / 3:.1f} GB); {_nodes(r['nodes'])}"),
-        ("the same step under bf16 autocast (CPU)", f"{bf16['median_s']:.2f} s",
-         f"median of {steps}; fp32 weights and Adam; {_nodes(bf16['nodes'])}"),
+        ("the same step under bf16 autocast (CPU)",
+         f"{bf16['median_s']:.2f} s" if bf16 else "skipped",
+         f"median of {steps}; fp32 weights and Adam; {_nodes(bf16['nodes'])}" if bf16 else
+         "this CPU has no bf16 instructions (avx512_bf16, amx_bf16): torch would emulate them"),
         ("parameters", f"{r['params']:,}", "official 1,859,587"),
         ("scenes consumed per second by training", f"{consumed:,.0f}", "64 / step time"),
     ]  # fmt: skip
