@@ -27,8 +27,9 @@ completion order."""
 def _main_not_reimported() -> Iterator[None]:
     """Spawned workers started in this block do not import the parent's ``__main__`` script
     again (multiprocessing does, before a worker unpickles its first task): for the
-    ``ftgn-prep`` script that is the whole command line, ~0.5 s a worker. A task is ftgn's own
-    function and records, so a worker needs nothing from the script."""
+    ``ftgn-prep`` script that is the whole command line, and a user's script without a
+    ``__main__`` guard would run its build again in every worker. A task is ftgn's own function
+    and records, so a worker needs nothing from the script."""
     main = sys.modules.get("__main__")
     path = getattr(main, "__file__", None)
     if main is None or path is None or getattr(main, "__spec__", None) is not None:
