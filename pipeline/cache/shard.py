@@ -171,6 +171,12 @@ def _array_metadata(data: np.ndarray, level: int) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def _chunk_key(name: str, ndim: int) -> str:
+    """The file of array ``name``'s one chunk, relative to the shard (zarr 3's default key
+    encoding: ``c/0`` for a 1-D array, ``c/0/0`` for a 2-D one, ...)."""
+    return f"{name}/c/" + "/".join(["0"] * max(ndim, 1))
+
+
 def _metadata_bytes(meta: Mapping[str, Any]) -> bytes:
     return json.dumps(meta, indent=2, allow_nan=True).encode()  # zarr 3's encoding of zarr.json
 
@@ -194,7 +200,7 @@ def write_shard(
         folder.mkdir()
         (folder / "zarr.json").write_bytes(_metadata_bytes(_array_metadata(data, level)))
         if data.size:  # zarr writes no chunk for an empty array
-            chunk = folder.joinpath("c", *["0"] * max(data.ndim, 1))
+            chunk = path / _chunk_key(name, data.ndim)
             chunk.parent.mkdir(parents=True)
             chunk.write_bytes(_compress(data, level))
 
@@ -349,7 +355,7 @@ def decode_arrays(
         except Exception as exc:
             problems.append(f"array {name!r} cannot be decoded ({type(exc).__name__}: {exc})")
             continue
-        chunk = f"{name}/c/" + "/".join(["0"] * max(data.ndim, 1))
+        chunk = _chunk_key(name, data.ndim)
         if str(data.dtype) != want:
             problems.append(f"array {name!r} has dtype {data.dtype}; expected {want}")
         elif data.size and chunk not in present:
@@ -405,7 +411,7 @@ def decode_files(
                 return None
             out = np.empty(shape, dtype)
             if out.size:
-                chunk = files.get(f"{name}/c/" + "/".join(["0"] * max(len(shape), 1)))
+                chunk = files.get(_chunk_key(name, len(shape)))
                 if chunk is None or _blosc_sizes(chunk) != (out.nbytes, len(chunk)):
                     return None  # blosc would fill a larger buffer in part, without a word
                 with _blosc_in_this_thread():
