@@ -7,8 +7,8 @@ build never leaves a half shard that a reader would accept.
 
 Kill points are exact: a child process patches one call (``os.rename`` of a shard, ``os.replace``
 of the manifest, the shard writer's ``Path.write_bytes``, ...) to SIGKILL itself on its N-th
-use, so no test hook lives in the production code. Random kill points come from a seeded delay before SIGKILL of a
-``ftgn-prep build-cache`` subprocess.
+use, so no test hook lives in the production code. Random kill points come from a seeded delay
+before SIGKILL of a ``ftgn-prep build-cache`` subprocess.
 """
 
 from __future__ import annotations

@@ -114,12 +114,18 @@ def test_lanes_sorted_by_id_with_attributes(tiny_scene) -> None:
     assert turn.get(9600900) == 1  # the RIGHT turn lane
 
 
+def boxes_hit(b: np.ndarray, xy: np.ndarray, r: float) -> np.ndarray:
+    """(C,) the lane query's definition, over every box and every point at once."""
+    x, y = xy[:, :1], xy[:, 1:]
+    return ((b[:, 0] <= x + r) & (b[:, 2] >= x - r) & (b[:, 1] <= y + r) & (b[:, 3] >= y - r)).any(
+        0
+    )
+
+
 def test_lane_query_matches_brute_force(tiny_scene) -> None:
     raw, index, s = tiny_scene
     seq = normalize(raw, CFG)
-    b, r = index.bboxes, CFG.lane_query_radius_m
-    x, y = seq.agent_city_xy[:, :1], seq.agent_city_xy[:, 1:]
-    hit = ((b[:, 0] <= x + r) & (b[:, 2] >= x - r) & (b[:, 1] <= y + r) & (b[:, 3] >= y - r)).any(0)
+    hit = boxes_hit(index.bboxes, seq.agent_city_xy, CFG.lane_query_radius_m)
     assert np.array_equal(index.table.lane_id[hit], s.lane_id)
 
 
@@ -149,12 +155,7 @@ def test_lane_query_two_passes_equal_one(
     xy[edge, 1] = b[box[edge], 1] + rng.random(int(edge.sum())) * (
         b[box[edge], 3] - b[box[edge], 1]
     )
-    x, y = xy[:, :1], xy[:, 1:]
-    want = np.flatnonzero(
-        ((b[:, 0] <= x + radius) & (b[:, 2] >= x - radius) & (b[:, 1] <= y + radius)
-         & (b[:, 3] >= y - radius)).any(0)
-    )  # fmt: skip
-    assert np.array_equal(index.query(xy, radius), want)
+    assert np.array_equal(index.query(xy, radius), np.flatnonzero(boxes_hit(b, xy, radius)))
 
 
 # ----------------------------------------------------------------------------- edges
