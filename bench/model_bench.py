@@ -92,6 +92,7 @@ from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model, count_parameters
 from ftgn.pipeline.cache.reader import open_cache
 root, steps, precision, device = sys.argv[1], int(sys.argv[2]), sys.argv[3], torch.device(sys.argv[4])
+recompute = len(sys.argv) > 5 and sys.argv[5] == "recompute"
 sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 cfg = ModelConfig()
 stream = ShardStream(open_cache(root, "train"), seed=0, augment=True)
@@ -100,7 +101,7 @@ for b in make_loader(stream, 64, 0, collate_fn=partial(collate, config=cfg)):
     batches.append(b)
     if len(batches) == steps + 2: break
 torch.manual_seed(0)
-model = build_model(cfg).to(device)
+model = build_model(cfg).recompute_memory(recompute).to(device)
 opt = torch.optim.Adam(model.parameters(), lr=1e-4)
 times = []
 for b in batches:
@@ -113,9 +114,17 @@ for b in batches:
     times.append(time.perf_counter() - t0)
 steady = sorted(times[2:])
 q = lambda f: steady[min(len(steady) - 1, int(f * len(steady)))]
+rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+flops = rate = None
+if device.type == "cpu" and precision == "fp32" and not recompute:  # the arithmetic floor
+    from bench.flops import count_flops, matmul_rate
+    def one_step(b=batches[2]):
+        loss = model.loss(b, model(b))["total"]
+        opt.zero_grad(); loss.backward(); opt.step()
+    flops, rate = count_flops(one_step), matmul_rate()
 print(json.dumps({"median_s": q(0.5), "p25_s": q(0.25), "p75_s": q(0.75), "first_s": times[0], "params": count_parameters(model),
-                  "nodes": [int(b.max_nodes) for b in batches[2:]],
-                  "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+                  "nodes": [int(b.max_nodes) for b in batches[2:]], "rss_mb": rss_mb,
+                  "flops": flops, "matmul_flop_s": rate, "counted_step_s": times[2], "counted_nodes": int(batches[2].max_nodes)}))
 """
 
 
@@ -174,10 +183,15 @@ def cpu_has_bf16() -> bool:
     return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
-def bench_training_step(raw: Path, work: Path, steps: int = 20) -> list[Row]:
+STEP_TARGETS = {"dense": (1.0, 2.0)}
+"""Issue #15's targets on the dense profile: seconds a batch-64 step, GB peak RSS."""
+
+
+def bench_training_step(raw: Path, work: Path, steps: int = 20, profile: str = "demo") -> list[Row]:
     root = ensure_cache(raw, work)
     r = _child(STEP, str(root), str(steps), "fp32", "cpu")
     bf16 = _child(STEP, str(root), str(steps), "bf16", "cpu") if cpu_has_bf16() else None
+    low = _child(STEP, str(root), str(steps), "fp32", "cpu", "recompute")
     per_scene_loader = None
     try:
         loader = _child(LOADER, str(root), "0", "1024")
@@ -185,14 +199,27 @@ def bench_training_step(raw: Path, work: Path, steps: int = 20) -> list[Row]:
     except RuntimeError:
         pass
     consumed = 64 / r["median_s"]
+    step_target, rss_target = STEP_TARGETS.get(profile, (None, None))
+    speed = (f"target ≤ {step_target} s (issue #15)" if step_target else
+             f"{OFFICIAL_STEP_S / r['median_s']:.1f}× faster than the official {OFFICIAL_STEP_S} s "
+             "(demo profile, the Xeon of the README's first table; target ≥ 5×)")  # fmt: skip
+    rss = (
+        f"target ≤ {rss_target} GB (issue #15)"
+        if rss_target
+        else (f"official {OFFICIAL_RSS_GB} GB (target ≤ {OFFICIAL_RSS_GB / 3:.1f} GB)")
+    )
     rows: list[Row] = [
         ("training step, batch 64, H=128, full model", f"{r['median_s']:.2f} s",
          f"fwd+bwd+Adam, 2 threads, median of {steps} (middle half {r['p25_s']:.2f}–{r['p75_s']:.2f} s); "
-         f"{OFFICIAL_STEP_S / r['median_s']:.1f}× faster than the official {OFFICIAL_STEP_S} s "
-         f"(demo profile, the Xeon of the README's first table; target ≥ 5×); "
-         f"first step {r['first_s']:.1f} s; {_nodes(r['nodes'])}"),
+         f"{speed}; first step {r['first_s']:.1f} s; {_nodes(r['nodes'])}"),
         ("peak RSS of that training process", f"{r['rss_mb'] / 1024:.2f} GB",
-         f"official {OFFICIAL_RSS_GB} GB (target ≤ {OFFICIAL_RSS_GB / 3:.1f} GB); {_nodes(r['nodes'])}"),
+         f"{rss}; {steps + 2} collated batches held; {_nodes(r['nodes'])}"),
+        ("the same step, scene memory recomputed in backward", f"{low['median_s']:.2f} s",
+         f"median of {steps} (middle half {low['p25_s']:.2f}–{low['p75_s']:.2f} s); "
+         f"`ftgn train --recompute-memory`; same batches, same gradients"),
+        ("peak RSS of that training process", f"{low['rss_mb'] / 1024:.2f} GB",
+         f"{rss}; {steps + 2} collated batches held"),
+        *_floor_rows(r, step_target),
         ("the same step under bf16 autocast (CPU)",
          f"{bf16['median_s']:.2f} s" if bf16 else "skipped",
          f"median of {steps}; fp32 weights and Adam; {_nodes(bf16['nodes'])}" if bf16 else
@@ -204,6 +231,31 @@ def bench_training_step(raw: Path, work: Path, steps: int = 20) -> list[Row]:
         rows.append(("loader headroom (0 workers)", f"{per_scene_loader / consumed:.0f}×",
                      "target ≥ 10× what a step consumes"))  # fmt: skip
     return rows + bench_gpu_step(root, steps)
+
+
+def _floor_rows(r: dict, step_target: float | None) -> list[Row]:
+    """The step's FLOPs (one batch, counted) over this CPU's matrix-product rate: no kernel or
+    schedule makes the step faster than that on these two threads."""
+    flops, rate = r.get("flops"), r.get("matmul_flop_s")
+    if not flops or not rate:
+        return []
+    floor = flops["total"] / rate
+    linear = flops.get("mm", 0) + flops.get("addmm", 0) + flops.get("bmm", 0)
+    verdict = ""
+    if step_target and floor > step_target:
+        verdict = f"; the {step_target} s target is below it: no fp32 kernel reaches it here"
+    elif step_target:
+        verdict = f"; the {step_target} s target is above it"
+    return [
+        ("arithmetic work of one step", f"{flops['total'] / 1e9:,.0f} GFLOP",
+         f"fwd+bwd, one batch of N = {r['counted_nodes']}: linear layers {linear / 1e9:,.0f}, "
+         f"attention {flops.get('attention', 0) / 1e9:,.0f} (torch.utils.flop_counter; bench/flops.py)"),
+        ("float32 matrix product on the step's 2 threads", f"{rate / 1e9:,.0f} GFLOP/s",
+         "2048² torch.mm, best of 3 rounds, in the training process"),
+        ("arithmetic floor of that step", f"{floor:.2f} s",
+         f"work / matmul rate; that batch's timed step {r['counted_step_s']:.2f} s, "
+         f"{floor / r['counted_step_s']:.0%} of the product's rate{verdict}"),
+    ]  # fmt: skip
 
 
 def bench_gpu_step(root: Path, steps: int) -> list[Row]:

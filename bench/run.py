@@ -65,7 +65,8 @@ def run_profile(
             if "loader" in sections:
                 out.append(("streaming loader", model_bench.bench_loader(raw, work, small)))
             if "model" in sections:
-                out.append(("training step (CPU)", model_bench.bench_training_step(raw, work)))
+                step = model_bench.bench_training_step(raw, work, profile=profile)
+                out.append(("training step (CPU)", step))
     if "busy" in sections:
         from bench import busy_bench, model_bench
 

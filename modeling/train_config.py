@@ -38,6 +38,9 @@ class TrainConfig:
     """Stop (with a resumable checkpoint) after this much wall time in this invocation."""
     threads: int | None = None
     """torch intra-op threads (default: torch's choice)."""
+    recompute_memory: bool = False
+    """Recompute the scene-memory encoder in backward instead of holding its activations
+    (:meth:`FTGN.recompute_memory`): the same weights, less memory, a slower step."""
     precision: Literal["fp32", "bf16"] = "fp32"
     """bf16: forward and loss under bf16 autocast (weights and optimizer stay fp32). Meant for
     GPUs; on CPUs without fast bf16 kernels it can be slower than fp32."""
@@ -61,11 +64,11 @@ class TrainConfig:
 
 RESUME_MAY_CHANGE = (
     "max_steps", "max_minutes", "num_workers", "threads", "log_every", "epochs",
-    "checkpoint_every",
+    "checkpoint_every", "recompute_memory",
 )  # fmt: skip
-"""On resume only the stopping rules, the epoch count, the worker count and the logging and
-checkpoint schedules may change (none changes the trained weights); the recipe is the
-checkpoint's."""
+"""On resume only the stopping rules, the epoch count, the worker count, the logging and
+checkpoint schedules and the memory-for-time trade may change (none changes the trained
+weights); the recipe is the checkpoint's."""
 
 
 def resumed_config(saved: dict[str, Any], given: TrainConfig) -> TrainConfig:

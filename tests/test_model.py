@@ -152,6 +152,41 @@ def test_size_buckets_change_nothing() -> None:
     assert all(p.grad is not None for n, p in model.named_parameters() if "key.bias" not in n)
 
 
+def _saved_bytes(model: FTGN, batch: Batch) -> tuple[torch.Tensor, int]:
+    """The loss of ``model`` on ``batch`` and the bytes of the distinct storages autograd holds
+    for its backward."""
+    storages: dict[int, int] = {}
+
+    def pack(t: torch.Tensor) -> torch.Tensor:
+        s = t.untyped_storage()
+        storages[s.data_ptr()] = s.nbytes()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        loss = model.loss(batch, model(batch))["total"]
+    return loss, sum(storages.values())
+
+
+def test_recompute_memory_gives_the_same_gradients_for_less_memory() -> None:
+    batch = collate(_samples(5, [(4, 9), (2, 3), (6, 12)]), FULL)
+    held, recomputed = _model(FULL), _model(FULL).recompute_memory()
+    loss_held, bytes_held = _saved_bytes(held, batch)
+    loss_recomputed, bytes_recomputed = _saved_bytes(recomputed, batch)
+    assert bytes_recomputed < 0.8 * bytes_held
+    assert torch.equal(loss_held, loss_recomputed)
+    loss_held.backward()
+    loss_recomputed.backward()
+    grads = dict(recomputed.named_parameters())
+    for name, p in held.named_parameters():
+        if p.grad is None:
+            assert grads[name].grad is None, name
+        else:
+            assert torch.equal(p.grad, grads[name].grad), name
+    with torch.no_grad():  # inference: nothing to hold, nothing recomputed
+        out = recomputed(batch)
+    torch.testing.assert_close(out.trajectories, held(batch).trajectories, atol=0, rtol=0)
+
+
 def test_size_buckets_isolate_a_large_scene() -> None:
     n = torch.tensor([100] * 63 + [600])
     groups = size_buckets(n, 4, 128)

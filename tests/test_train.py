@@ -73,6 +73,17 @@ def test_resume_continues_the_same_run(cache_root, tmp_path) -> None:
         assert torch.equal(a[k], b[k]), k
 
 
+def test_recomputing_the_memory_trains_the_same_weights(cache_root, tmp_path) -> None:
+    held = TrainConfig(**{**TC.__dict__, "max_steps": 3, "val_every": 9})
+    _train(cache_root, tmp_path / "held", tc=held)
+    _train(cache_root, tmp_path / "recomputed", tc=replace(held, recompute_memory=True))
+    a = load_checkpoint(tmp_path / "held" / "last.pt")
+    b = load_checkpoint(tmp_path / "recomputed" / "last.pt")
+    assert b["train_config"]["recompute_memory"] and not a["train_config"]["recompute_memory"]
+    for k in a["model"]:
+        assert torch.equal(a["model"][k], b["model"][k]), k
+
+
 def test_refuses_other_dataset_version(cache_root, tmp_path, other_version) -> None:
     _train(cache_root, tmp_path / "run", tc=TrainConfig(**{**TC.__dict__, "max_steps": 1}))
     other = other_version

@@ -131,6 +131,15 @@ def train(
         str | None,
         typer.Option(help="fp32 or bf16 (autocast; for GPUs).", show_default=TC.precision),
     ] = None,
+    recompute_memory: Annotated[
+        bool | None,
+        typer.Option(
+            "--recompute-memory/--hold-memory",
+            help="Recompute the scene-memory encoder in backward instead of holding its "
+            "activations: the same weights, ~35% less peak memory, a slower step.",
+            show_default="hold",
+        ),
+    ] = None,
     resume: Annotated[
         Path | None,
         typer.Option(help="Checkpoint to continue from (RUN/last.pt).", show_default="none"),
@@ -188,6 +197,7 @@ def train(
             "val_max_scenes": val_max_scenes,
             "threads": threads,
             "precision": precision,
+            "recompute_memory": recompute_memory,
         },
     )
     if nproc > 1 and not launch.under_torchrun():

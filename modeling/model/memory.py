@@ -7,8 +7,10 @@ and every temporal step.
 
 from __future__ import annotations
 
+import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
+from torch.utils.checkpoint import checkpoint
 
 from ftgn.modeling.model.layers import MLPBlock, SelfAttn
 
@@ -33,9 +35,18 @@ class SceneMemoryEncoder(nn.Module):
         super().__init__()
         self.g0 = MLPBlock(hidden, hidden)
         self.layers = nn.ModuleList([MemoryLayer(hidden, key_bias=key_bias) for _ in range(layers)])
+        self.recompute = False
+        """Recompute this encoder in backward instead of holding its activations (see
+        :meth:`FTGN.recompute_memory`); the gradients are the same bits."""
 
     def forward(self, x: Tensor, key_mask: Tensor, node_mask: Tensor) -> Tensor:
         """x: (B, N, H), key_mask: bool (B, 1, 1, N), node_mask: bool (B, N) -> (B, H)."""
+        if self.recompute and torch.is_grad_enabled():
+            out: Tensor = checkpoint(self._encode, x, key_mask, node_mask, use_reentrant=False)
+            return out
+        return self._encode(x, key_mask, node_mask)
+
+    def _encode(self, x: Tensor, key_mask: Tensor, node_mask: Tensor) -> Tensor:
         y = self.g0(x)
         for layer in self.layers:
             y = layer(y, key_mask)
