@@ -194,8 +194,8 @@ class Batch:
             if isinstance(getattr(self, f.name), Tensor)
         }
         sizes = [-(-t.numel() * t.element_size() // 64) * 64 for t in tensors.values()]
-        block = torch.UntypedStorage(sum(sizes))  # type: ignore[no-untyped-call]  # untyped stub
-        block.share_memory_()
+        # Made in shared memory: share_memory_() on a private block would copy it there.
+        block = torch.UntypedStorage._new_shared(sum(sizes))  # type: ignore[no-untyped-call]
         moved: dict[str, Any] = {}
         offset = 0
         for (name, t), size in zip(tensors.items(), sizes, strict=True):
