@@ -76,7 +76,8 @@ def sample_vectors(samples: list[Sample]) -> list[VectorSet]:
 
 @dataclass(frozen=True, eq=False)
 class Batch:
-    """Padded tensors of B scenes. Index tensors are int64, masks bool."""
+    """Padded tensors of B scenes. Index tensors are int64 (the shipped edge nodes int16, as in
+    the scene records), masks bool."""
 
     agent_vectors: Tensor
     """(Ra, |AGENT_BLOCK|) float32: the agent columns of every agent polyline's vectors, in
@@ -102,9 +103,12 @@ class Batch:
     """(B,) A_b."""
     num_nodes: Tensor
     """(B,) N_b."""
-    edge_index: Tensor
-    """(4, E) int64: scene b, step s and nodes (i, j), i <= j, of each edge of each frame
-    (an edge of several frames of one step repeats); :attr:`adjacency` is its dense form."""
+    edge_nodes: Tensor
+    """(2, E) int16 nodes (i, j), i <= j, of each edge of each frame, scene after scene and
+    frame after frame (an edge of several frames of one step repeats); :attr:`edge_index`
+    adds each edge's scene and step, :attr:`adjacency` is the dense form."""
+    edge_counts: Tensor
+    """(B, S) int32 edges of each step of each scene (its frames' edges together)."""
     step_time_s: Tensor
     """(B, S) float32 relative time (s) of the first frame of each step."""
     future_xy: Tensor
@@ -138,6 +142,18 @@ class Batch:
         out[..., a:][mask & ~agent] = self.lane_vectors
         return out
 
+    @cached_property
+    def edge_index(self) -> Tensor:
+        """(4, E) int64: scene b, step s and nodes (i, j) of every edge of :attr:`edge_nodes`.
+        Made where it is used: the scene and step of an edge are implied by
+        :attr:`edge_counts`, so a loader worker ships 4 bytes an edge instead of 32."""
+        b, s = self.edge_counts.shape
+        device = self.edge_counts.device
+        scene_step = torch.repeat_interleave(
+            torch.arange(b * s, device=device), self.edge_counts.reshape(-1).long()
+        )
+        return torch.cat([torch.stack([scene_step // s, scene_step % s]), self.edge_nodes.long()])
+
     @property
     def is_agent_polyline(self) -> Tensor:
         """(P,) bool: the polyline is an agent's (its node comes before its scene's lanes)."""
@@ -163,8 +179,8 @@ class Batch:
     @property
     def adjacency(self) -> Tensor:
         """(B, S, N, N) bool symmetric: union of the edges of frames s*S .. s*S + S - 1. Made
-        from :attr:`edge_index` where it is used, on the batch's device: the loader ships ~8
-        bytes an edge instead of B*S*N*N (28 MB for a dense batch of 64)."""
+        from the edges where it is used, on the batch's device: the loader ships 4 bytes an
+        edge instead of B*S*N*N (28 MB for a dense batch of 64)."""
         b, s, i, j = self.edge_index
         n = self.max_nodes
         shape = (self.batch_size, self.step_time_s.shape[1], n, n)
@@ -215,12 +231,14 @@ class Batch:
         }
         return dataclasses.replace(self, **moved)
 
-    def _edges_of(self, remap: Tensor) -> Tensor:
-        """The edges of the scenes that ``remap`` keeps (old scene -> new, or -1)."""
-        scene = remap[self.edge_index[0]]
-        keep = (scene >= 0).nonzero().squeeze(1)
-        keep = keep[torch.argsort(scene[keep], stable=True)]  # grouped by new scene order
-        return torch.cat([scene[keep][None], self.edge_index[1:, keep]])
+    def _edges_of(self, scenes: Tensor) -> Tensor:
+        """The edge nodes of ``scenes``, in that order (each scene's edges kept in order)."""
+        per_scene = self.edge_counts.sum(dim=1)
+        first = torch.cumsum(per_scene, 0) - per_scene
+        wanted = per_scene[scenes]
+        # Edge k of the result is edge (k - start of its scene in the result) of that scene.
+        start = torch.repeat_interleave(first[scenes] - (torch.cumsum(wanted, 0) - wanted), wanted)
+        return self.edge_nodes[:, torch.arange(start.shape[0], device=start.device) + start]
 
     def subset(self, scenes: Tensor) -> Batch:
         """The batch of scenes ``scenes`` (int64 (B',), in that order), re-padded to their
@@ -247,7 +265,8 @@ class Batch:
             lane_mask=self.lane_mask[scenes, :n],
             num_agents=self.num_agents[scenes],
             num_nodes=self.num_nodes[scenes],
-            edge_index=self._edges_of(remap),
+            edge_nodes=self._edges_of(scenes),
+            edge_counts=self.edge_counts[scenes],
             step_time_s=self.step_time_s[scenes],
             future_xy=self.future_xy[scenes],
             has_future=self.has_future[scenes],
@@ -284,17 +303,17 @@ def _vectors(
     return np.concatenate(agents), np.concatenate(lanes), counts
 
 
-def _edge_index(samples: list[Sample], config: ModelConfig) -> np.ndarray:
-    """(4, E) int64 (scene, step, i, j) of every edge of every frame of the batch."""
-    split = config.time_split_size
+def _edges(samples: list[Sample], config: ModelConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(2, E) int16 nodes (i, j) of every edge of every frame of the batch, scene after scene,
+    and (B, S) int32 edges of each step of each scene."""
     frames = samples[0].scene.edge_offsets.shape[0] - 1  # the same for all (checked before)
-    offsets = np.stack([s.scene.edge_offsets for s in samples]).astype(np.int64)
+    offsets = np.stack([s.scene.edge_offsets for s in samples])
     per_frame = offsets[:, 1:] - offsets[:, :-1]
-    scene_frame = np.repeat(np.arange(len(samples) * frames), per_frame.ravel())
-    scene, frame = np.divmod(scene_frame, frames)
-    src = np.concatenate([s.scene.edge_src for s in samples])
-    dst = np.concatenate([s.scene.edge_dst for s in samples])
-    return np.stack([scene, frame // split, src, dst]).astype(np.int64)
+    per_step = np.add.reduceat(per_frame, np.arange(0, frames, config.time_split_size), axis=1)
+    nodes = np.empty((2, int(offsets[:, -1].sum())), np.int16)
+    np.concatenate([s.scene.edge_src for s in samples], out=nodes[0])
+    np.concatenate([s.scene.edge_dst for s in samples], out=nodes[1])
+    return nodes, per_step.astype(np.int32)
 
 
 def _check(sample: Sample, vectors: VectorSet | None, config: ModelConfig) -> None:
@@ -349,7 +368,7 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
     for b in np.flatnonzero(has_future):
         future[b] = samples[b].future_xy
     split = config.time_split_size
-    edge_index = _edge_index(samples, config)
+    edge_nodes, edge_counts = _edges(samples, config)
     t = torch.from_numpy
     batch = Batch(
         agent_vectors=t(agents),
@@ -363,7 +382,8 @@ def collate(samples: list[Sample], config: ModelConfig) -> Batch:
         lane_mask=t(node_mask & ~agent_mask),
         num_agents=t(num_agents),
         num_nodes=t(num_nodes),
-        edge_index=t(edge_index),
+        edge_nodes=t(edge_nodes),
+        edge_counts=t(edge_counts),
         step_time_s=t(np.stack([s.scene.obs_time_s[::split] for s in samples]).astype(np.float32)),
         future_xy=t(future),
         has_future=t(has_future),

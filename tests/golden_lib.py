@@ -168,7 +168,7 @@ def batch_arrays(samples: list[Sample], config: ModelConfig) -> dict[str, np.nda
         if isinstance(getattr(batch, f.name), torch.Tensor)
     }
     # The golden batch holds the dense forms derived from the edges and the vector rows.
-    for shipped in ("edge_index", "agent_vectors", "lane_vectors", "vector_counts"):
+    for shipped in ("edge_nodes", "edge_counts", "agent_vectors", "lane_vectors", "vector_counts"):
         del arrays[shipped]
     derived = {"adjacency": batch.adjacency.numpy(), "step_mask": batch.step_mask.numpy(),
                "vectors": batch.vectors.numpy(), "vector_mask": batch.vector_mask.numpy()}  # fmt: skip

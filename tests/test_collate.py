@@ -134,6 +134,23 @@ def test_in_shared_memory_is_one_block_with_the_same_values(samples: list[Sample
     assert torch.equal(shared.vectors, batch.vectors)
 
 
+@pytest.mark.parametrize("split", [1, 3])
+def test_edge_index_lists_every_frame_edge_with_its_scene_and_step(
+    samples: list[Sample], split: int
+) -> None:
+    batch = collate(samples, dataclasses.replace(CONFIG, time_split_size=split))
+    want = [
+        (b, frame // split, int(i), int(j))
+        for b, s in enumerate(samples)
+        for frame in range(20)
+        for i, j in zip(*s.scene.edges_at(frame), strict=True)
+    ]
+    assert batch.edge_index.dtype == torch.int64
+    assert [tuple(e) for e in batch.edge_index.T.tolist()] == want
+    assert batch.edge_nodes.dtype == torch.int16  # shipped: 4 bytes an edge
+    assert batch.edge_counts.sum() == len(want)
+
+
 def test_subset_equals_collating_the_chosen_scenes(samples: list[Sample]) -> None:
     batch = collate(samples, CONFIG)
     pick = [2, 0]
