@@ -354,3 +354,42 @@ def test_package_docstring_example_runs(root: Path) -> None:
     resumed = {**names, "checkpoint": {"data": {**names["checkpoint"]["data"], "consumed": 4}}}
     exec(compile(example, "ftgn.modeling.data docstring", "exec"), resumed)
     assert resumed["loader"].epoch == 1
+
+
+def _refault_pages(keep: bool, conn) -> None:  # type: ignore[no-untyped-def]
+    """In a fresh process: the page faults of making a 4 MB array again after freeing one."""
+    from ftgn.modeling.data.loader import keep_freed_memory
+
+    applied = keep_freed_memory() if keep else False
+
+    def faults() -> int:
+        return int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[7])
+
+    np.ones(1 << 19).sum()  # 4 MB, freed
+    before = faults()
+    np.ones(1 << 19).sum()
+    conn.send((applied, faults() - before))
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_loader_workers_reuse_the_memory_a_batch_frees(cache: CacheSplit) -> None:
+    import multiprocessing
+
+    from ftgn.modeling.data.loader import keep_freed_memory
+
+    ctx = multiprocessing.get_context("fork")
+    results = {}
+    for keep in (False, True):
+        parent, child = ctx.Pipe()
+        p = ctx.Process(target=_refault_pages, args=(keep, child))
+        p.start()
+        results[keep] = parent.recv()
+        p.join()
+    applied, kept_faults = results[True]
+    if not applied:
+        pytest.skip("malloc is not glibc's: nothing to set")
+    assert results[False][1] > 500  # 1,024 pages, unmapped and faulted in again
+    assert kept_faults < 50
+    loader = make_loader(stream(cache), 4, num_workers=1)
+    assert loader.worker_init_fn is keep_freed_memory
+    assert make_loader(stream(cache), 4).worker_init_fn is None

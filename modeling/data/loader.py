@@ -8,6 +8,7 @@ epoch moves the stream to the next.
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -21,6 +22,33 @@ from ftgn.modeling.data.stream import ShardStream
 
 def _as_list(samples: list[Sample]) -> list[Sample]:
     return samples
+
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc's mallopt parameters (malloc.h)
+WORKER_MMAP_THRESHOLD = 32 << 20
+"""Allocations below this come from a worker's heap (glibc's largest accepted value)."""
+WORKER_TRIM_THRESHOLD = 512 << 20
+"""A worker's heap gives memory back to the system only when this much is free at its top."""
+
+
+def keep_freed_memory(_worker_id: int = 0) -> bool:
+    """Make glibc's malloc in this process reuse the memory a batch frees for the next batch
+    instead of handing it back to the system (a DataLoader worker's ``worker_init_fn``).
+
+    A worker frees all of a batch's arrays once they are copied into shared memory; by
+    default malloc unmaps the large ones and trims the heap, and the next batch faults every
+    page in again (a dense batch: ~1,300 page faults a batch besides the 860 of its shared
+    block, ~4 us each on a VM). The worker's peak memory is unchanged; it keeps it. Returns
+    whether malloc took the settings (False off glibc, where nothing changes)."""
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return bool(
+        mallopt(_M_MMAP_THRESHOLD, WORKER_MMAP_THRESHOLD)
+        and mallopt(_M_TRIM_THRESHOLD, WORKER_TRIM_THRESHOLD)
+    )
 
 
 class StreamLoader(DataLoader[Any]):
@@ -45,6 +73,7 @@ class StreamLoader(DataLoader[Any]):
             chunks, batch_size=None, collate_fn=collate_fn or _as_list, num_workers=num_workers,
             persistent_workers=workers, prefetch_factor=prefetch_factor if workers else None,
             multiprocessing_context=multiprocessing_context if workers else None,
+            worker_init_fn=keep_freed_memory if workers else None,
         )  # fmt: skip
         self.stream = stream
         self.chunk = batch_size
