@@ -375,7 +375,7 @@ def _refault_pages(keep: bool, conn) -> None:  # type: ignore[no-untyped-def]
 def test_loader_workers_reuse_the_memory_a_batch_frees(cache: CacheSplit) -> None:
     import multiprocessing
 
-    from ftgn.modeling.data.loader import keep_freed_memory
+    from ftgn.modeling.data.loader import init_worker
 
     ctx = multiprocessing.get_context("fork")
     results = {}
@@ -391,5 +391,5 @@ def test_loader_workers_reuse_the_memory_a_batch_frees(cache: CacheSplit) -> Non
     assert results[False][1] > 500  # 1,024 pages, unmapped and faulted in again
     assert kept_faults < 50
     loader = make_loader(stream(cache), 4, num_workers=1)
-    assert loader.worker_init_fn is keep_freed_memory
+    assert loader.worker_init_fn is init_worker
     assert make_loader(stream(cache), 4).worker_init_fn is None

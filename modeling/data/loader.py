@@ -31,9 +31,9 @@ WORKER_TRIM_THRESHOLD = 512 << 20
 """A worker's heap gives memory back to the system only when this much is free at its top."""
 
 
-def keep_freed_memory(_worker_id: int = 0) -> bool:
+def keep_freed_memory() -> bool:
     """Make glibc's malloc in this process reuse the memory a batch frees for the next batch
-    instead of handing it back to the system (a DataLoader worker's ``worker_init_fn``).
+    instead of handing it back to the system (what :func:`init_worker` does in a worker).
 
     A worker frees all of a batch's arrays once they are copied into shared memory; by
     default malloc unmaps the large ones and trims the heap, and the next batch faults every
@@ -49,6 +49,11 @@ def keep_freed_memory(_worker_id: int = 0) -> bool:
         mallopt(_M_MMAP_THRESHOLD, WORKER_MMAP_THRESHOLD)
         and mallopt(_M_TRIM_THRESHOLD, WORKER_TRIM_THRESHOLD)
     )
+
+
+def init_worker(_worker_id: int) -> None:
+    """The loader's ``worker_init_fn``: see :func:`keep_freed_memory`."""
+    keep_freed_memory()
 
 
 class StreamLoader(DataLoader[Any]):
@@ -73,7 +78,7 @@ class StreamLoader(DataLoader[Any]):
             chunks, batch_size=None, collate_fn=collate_fn or _as_list, num_workers=num_workers,
             persistent_workers=workers, prefetch_factor=prefetch_factor if workers else None,
             multiprocessing_context=multiprocessing_context if workers else None,
-            worker_init_fn=keep_freed_memory if workers else None,
+            worker_init_fn=init_worker if workers else None,
         )  # fmt: skip
         self.stream = stream
         self.chunk = batch_size
