@@ -51,6 +51,12 @@ for batch in it:
     if seen >= n: break
 dt = time.perf_counter() - t0
 t1 = time.perf_counter(); batch.step_mask; mask_s = time.perf_counter() - t1
+for _ in it: pass  # the rest of the first epoch
+t2 = time.perf_counter(); steady = 0
+for b in loader:  # the next epoch, its first batch included: heaps and caches warm
+    steady += b.batch_size
+    if steady >= n: break
+steady_rate = steady / (time.perf_counter() - t2)
 def peak_rss_mb(pid):  # VmHWM: the process's peak resident set
     for line in open(f"/proc/{pid}/status"):
         if line.startswith("VmHWM:"):
@@ -63,7 +69,7 @@ def children():  # the loader's worker processes, alive (persistent workers) unt
                 yield int(d)
         except OSError:
             pass
-print(json.dumps({"rate": seen / dt, "nodes": nodes, "mask_s": mask_s, "rss_mb": peak_rss_mb(os.getpid()),
+print(json.dumps({"rate": seen / dt, "steady_rate": steady_rate, "nodes": nodes, "mask_s": mask_s, "rss_mb": peak_rss_mb(os.getpid()),
                   "worker_rss_mb": [peak_rss_mb(p) for p in children()]}))
 """
 
@@ -155,8 +161,10 @@ def bench_loader(raw: Path, work: Path, small_raw: Path | None = None) -> list[R
                    f"main process {r['rss_mb']:,.0f} MB")  # fmt: skip
         else:
             rss = f"peak RSS {r['rss_mb']:,.0f} MB"
-        rows.append((f"loader, {workers} worker(s)", f"{r['rate']:,.0f} scenes/s",
-                     f"vectorize + augment + collate at batch 64; {rss}; "
+        rows.append((f"loader, {workers} worker(s)",
+                     f"{r['rate']:,.0f} / {r['steady_rate']:,.0f} scenes/s",
+                     f"the first epoch (after its first batch) / the next whole epoch (heaps and "
+                     f"caches warm); vectorize + augment + collate at batch 64; {rss}; "
                      f"{_nodes(r['nodes'])}; target (dense) ≥ 3,000 per worker"))  # fmt: skip
     if small_raw is not None and full_rss is not None:
         r = _child(LOADER, str(ensure_cache(small_raw, work)), "2", "2048")
