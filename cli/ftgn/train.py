@@ -136,7 +136,8 @@ def train(
         typer.Option(
             "--recompute-memory/--hold-memory",
             help="Recompute the scene-memory encoder in backward instead of holding its "
-            "activations: the same weights, ~35% less peak memory, a slower step.",
+            "activations: the same weights, less peak memory (a dense batch of 64: 1.7 "
+            "instead of 3.1 GB), a slower step (18% there).",
             show_default="hold",
         ),
     ] = None,
