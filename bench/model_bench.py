@@ -98,12 +98,14 @@ from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model, count_parameters
 from ftgn.pipeline.cache.reader import open_cache
 root, steps, precision, device = sys.argv[1], int(sys.argv[2]), sys.argv[3], torch.device(sys.argv[4])
-recompute = len(sys.argv) > 5 and sys.argv[5] == "recompute"
+flags = sys.argv[5:]  # "recompute", "batch=N"
+recompute = "recompute" in flags
+batch_size = int(next((f[6:] for f in flags if f.startswith("batch=")), 64))
 sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
 cfg = ModelConfig()
 stream = ShardStream(open_cache(root, "train"), seed=0, augment=True)
 batches = []
-for b in make_loader(stream, 64, 0, collate_fn=partial(collate, config=cfg)):
+for b in make_loader(stream, batch_size, 0, collate_fn=partial(collate, config=cfg)):
     batches.append(b)
     if len(batches) == steps + 2: break
 torch.manual_seed(0)
@@ -191,8 +193,9 @@ def cpu_has_bf16() -> bool:
     return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
-STEP_TARGETS = {"dense": (1.0, 2.0)}
-"""Issue #15's targets on the dense profile: seconds a batch-64 step, GB peak RSS."""
+STEP_TARGETS = {"dense": (1.0, 2.0, 0.25)}
+"""Issue #15's targets on the dense profile: seconds a batch-64 step, GB peak RSS, seconds a
+batch-16 step."""
 
 
 def bench_training_step(raw: Path, work: Path, steps: int = 20, profile: str = "demo") -> list[Row]:
@@ -200,6 +203,7 @@ def bench_training_step(raw: Path, work: Path, steps: int = 20, profile: str = "
     r = _child(STEP, str(root), str(steps), "fp32", "cpu")
     bf16 = _child(STEP, str(root), str(steps), "bf16", "cpu") if cpu_has_bf16() else None
     low = _child(STEP, str(root), str(steps), "fp32", "cpu", "recompute")
+    small = _child(STEP, str(root), str(steps), "fp32", "cpu", "batch=16")
     per_scene_loader = None
     try:
         loader = _child(LOADER, str(root), "0", "1024")
@@ -207,7 +211,7 @@ def bench_training_step(raw: Path, work: Path, steps: int = 20, profile: str = "
     except RuntimeError:
         pass
     consumed = 64 / r["median_s"]
-    step_target, rss_target = STEP_TARGETS.get(profile, (None, None))
+    step_target, rss_target, small_target = STEP_TARGETS.get(profile, (None, None, None))
     speed = (f"target ≤ {step_target} s (issue #15)" if step_target else
              f"{OFFICIAL_STEP_S / r['median_s']:.1f}× faster than the official {OFFICIAL_STEP_S} s "
              "(demo profile, the Xeon of the README's first table; target ≥ 5×)")  # fmt: skip
@@ -228,6 +232,11 @@ def bench_training_step(raw: Path, work: Path, steps: int = 20, profile: str = "
         ("peak RSS of that training process", f"{low['rss_mb'] / 1024:.2f} GB",
          f"{rss}; {steps + 2} collated batches held"),
         *_floor_rows(r, step_target),
+        ("training step, batch 16", f"{small['median_s']:.2f} s",
+         f"median of {steps} (middle half {small['p25_s']:.2f}–{small['p75_s']:.2f} s)"
+         + (f"; target ≤ {small_target} s (issue #15)" if small_target else "")
+         + f"; {_nodes(small['nodes'])}"),
+        *[(f"{m} (batch 16)", v, n) for m, v, n in _floor_rows(small, small_target)],
         ("the same step under bf16 autocast (CPU)",
          f"{bf16['median_s']:.2f} s" if bf16 else "skipped",
          f"median of {steps}; fp32 weights and Adam; {_nodes(bf16['nodes'])}" if bf16 else

@@ -137,7 +137,7 @@ def train(
             "--recompute-memory/--hold-memory",
             help="Recompute the scene-memory encoder in backward instead of holding its "
             "activations: the same weights, less peak memory (a dense batch of 64: 1.7 "
-            "instead of 3.1 GB), a slower step (18% there).",
+            "instead of 3.1 GB), a slower step (18-21% there).",
             show_default="hold",
         ),
     ] = None,

@@ -48,7 +48,7 @@ class FTGN(nn.Module):
         """Recompute the scene-memory encoder in backward instead of holding its activations
         (activation checkpointing). It runs 11 times a step and holds ~60% of what a step keeps
         for backward (a dense batch of 64: 1.2 of 2.0 GB); recomputing it repeats its forward
-        (that batch's step: 18% more time). The outputs and gradients are the same bits.
+        (that batch's step: 18-21% more time). The outputs and gradients are the same bits.
         Returns self."""
         self.memory.recompute = enabled
         return self
