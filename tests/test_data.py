@@ -356,40 +356,41 @@ def test_package_docstring_example_runs(root: Path) -> None:
     assert resumed["loader"].epoch == 1
 
 
-def _refault_pages(keep: bool, conn) -> None:  # type: ignore[no-untyped-def]
-    """In a fresh process: the page faults of making a 4 MB array again after freeing one."""
-    from ftgn.modeling.data.loader import keep_freed_memory
-
-    applied = keep_freed_memory() if keep else False
-
-    def faults() -> int:
-        return int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[7])
-
-    np.ones(1 << 19).sum()  # 4 MB, freed
-    before = faults()
-    np.ones(1 << 19).sum()
-    conn.send((applied, faults() - before))
+_REFAULT = """
+import sys
+from pathlib import Path
+import numpy as np
+from ftgn.modeling.data.loader import keep_freed_memory
+applied = keep_freed_memory() if sys.argv[1] == "keep" else False
+def faults():
+    return int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[7])
+def batch():  # a batch's worth of arrays, all freed at the end, as a loader worker's are
+    arrays = [np.ones(1 << 18) for _ in range(8)]  # 8 x 2 MB
+    return sum(float(a.sum()) for a in arrays)
+batch(); batch()  # malloc's own thresholds settle
+before = faults()
+batch()
+print(applied, faults() - before)
+"""
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 def test_loader_workers_reuse_the_memory_a_batch_frees(cache: CacheSplit) -> None:
-    import multiprocessing
+    import subprocess
+    import sys
 
     from ftgn.modeling.data.loader import init_worker
 
-    ctx = multiprocessing.get_context("fork")
-    results = {}
-    for keep in (False, True):
-        parent, child = ctx.Pipe()
-        p = ctx.Process(target=_refault_pages, args=(keep, child))
-        p.start()
-        results[keep] = parent.recv()
-        p.join()
-    applied, kept_faults = results[True]
+    def run(mode: str) -> tuple[bool, int]:  # a fresh process: malloc's default state
+        out = subprocess.run([sys.executable, "-c", _REFAULT, mode], capture_output=True,
+                             text=True, check=True).stdout.split()  # fmt: skip
+        return out[0] == "True", int(out[1])
+
+    applied, kept_faults = run("keep")
     if not applied:
         pytest.skip("malloc is not glibc's: nothing to set")
-    assert results[False][1] > 500  # 1,024 pages, unmapped and faulted in again
-    assert kept_faults < 50
+    assert run("default")[1] > 2000  # 4,096 pages of 16 MB, handed back and faulted in again
+    assert kept_faults < 200
     loader = make_loader(stream(cache), 4, num_workers=1)
     assert loader.worker_init_fn is init_worker
     assert make_loader(stream(cache), 4).worker_init_fn is None
