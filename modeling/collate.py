@@ -76,8 +76,8 @@ def sample_vectors(samples: list[Sample]) -> list[VectorSet]:
 
 @dataclass(frozen=True, eq=False)
 class Batch:
-    """Padded tensors of B scenes. Index tensors are int64 (the shipped edge nodes int16, as in
-    the scene records), masks bool."""
+    """Padded tensors of B scenes. Index tensors are int64 but for the shipped edges (int16
+    nodes, as in the scene records, and int32 counts), masks bool."""
 
     agent_vectors: Tensor
     """(Ra, |AGENT_BLOCK|) float32: the agent columns of every agent polyline's vectors, in
