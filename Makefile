@@ -15,7 +15,7 @@ TWO_STAGE ?= 0
 STAGED := $(if $(filter 1,$(TWO_STAGE)),-two-stage)
 STAGE_FLAG := $(if $(STAGED),--two-stage)
 
-.PHONY: help setup demo ablate table1 table1-residual table1-two-stage test test-fast check lint typecheck format bench clean
+.PHONY: help setup demo ablate table1 table1-dense table1-two-stage bench-kernels test test-fast check lint typecheck format bench clean
 
 help: ## Show this help.
 	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -52,14 +52,28 @@ demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the
 ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (run make demo first).
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate$(STAGED) --config configs/ablate.json --max-steps 200 --workers 0 $(STAGE_FLAG)
 
-table1: $(STAMP) ## Rows 1 (no TG) and 7 (full FTGN) of Table 1 for 12 epochs each on the demo cache (63 min here on 2 cores).
-	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1$(STAGED) --rows 1,7 --config configs/table1.json --workers 0 $(STAGE_FLAG)
+DENSE ?= dense
+DENSE_SCENES ?= 5000
+RESULTS := results
 
-table1-residual: $(STAMP) ## Table 1 rows 7 and 1 again, the temporal loop with tg_residual (same 12-epoch recipe).
-	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1-residual$(STAGED) --rows 7,1 --config configs/table1-residual.json --workers 0 $(STAGE_FLAG)
+table1: $(STAMP) ## Table 1 rows 1, 7 and 7-residual, 3 seeds each, 1,000 steps (configs/table1.json) on the demo cache, with intervals (run make demo first).
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1$(STAGED) --rows 1,7,7-residual --seeds 3 --reference 1 --config configs/table1.json --workers 0 $(STAGE_FLAG)
+	@mkdir -p $(RESULTS) && cp $(DEMO)/table1$(STAGED)/ablation.json $(RESULTS)/table1_demo$(STAGED).json
 
-table1-two-stage: $(STAMP) ## make table1 and table1-residual with TWO_STAGE=1: the paper's pretrained-VectorNet recipe.
-	$(MAKE) table1 table1-residual TWO_STAGE=1
+$(DENSE)/raw/.complete: | $(STAMP)
+	$(BIN)/ftgn-prep synth $(DENSE)/raw --profile dense --scenes $(DENSE_SCENES) --seed 0 --workers $(DEMO_WORKERS)
+	@touch $@
+
+table1-dense: $(STAMP) $(DENSE)/raw/.complete ## The same Table 1 comparison on a dense-profile cache (synth --profile dense, 5,000 scenes).
+	$(BIN)/ftgn-prep build-cache $(DENSE)/raw --maps $(DENSE)/raw/map_files --cache $(DENSE)/cache --workers $(DEMO_WORKERS) --augment-variants 4
+	$(BIN)/ftgn ablate --cache $(DENSE)/cache --out $(DENSE)/table1$(STAGED) --rows 1,7,7-residual --seeds 3 --reference 1 --config configs/table1.json --workers 0 $(STAGE_FLAG)
+	@mkdir -p $(RESULTS) && cp $(DENSE)/table1$(STAGED)/ablation.json $(RESULTS)/table1_dense$(STAGED).json
+
+table1-two-stage: $(STAMP) ## make table1 with TWO_STAGE=1: the paper's pretrained-VectorNet recipe.
+	$(MAKE) table1 TWO_STAGE=1
+
+bench-kernels: $(STAMP) ## make demo's train + eval under every kernel setting of this machine (run make demo first; ~40 min): results/demo_kernels.json.
+	$(BIN)/python -m bench.demo_kernels --demo $(DEMO)
 
 test: $(STAMP) ## Run the whole test suite (what CI runs).
 	$(BIN)/pytest -q

@@ -82,7 +82,11 @@ def model_from_checkpoint(ckpt: dict[str, Any]) -> FTGN:
     """The model of ``ckpt``: built from its config, holding its weights (CPU, training mode)."""
     try:
         model = build_model(from_dict(ModelConfig, checkpoint_field(ckpt, "model_config")))
-        model.load_state_dict(checkpoint_field(ckpt, "model"))
+        state = checkpoint_field(ckpt, "model")
+        floats = [v.dtype for v in state.values() if v.is_floating_point()]
+        if floats:  # the weights' own float type (an fp64 run is evaluated in float64)
+            model = model.to(dtype=floats[0])
+        model.load_state_dict(state)
     except ConfigError as exc:  # the checkpoint's config, not the command line, is wrong: exit 1
         raise CheckpointError(f"its model config is invalid ({exc})") from None
     except (RuntimeError, TypeError, ValueError) as exc:

@@ -222,14 +222,20 @@ class Batch:
             offset += size
         return dataclasses.replace(self, **moved)
 
-    def to(self, device: torch.device | str) -> Batch:
-        """The same batch with every tensor on ``device``."""
-        moved = {
-            f.name: getattr(self, f.name).to(device)
-            for f in dataclasses.fields(self)
-            if isinstance(getattr(self, f.name), Tensor)
-        }
-        return dataclasses.replace(self, **moved)
+    def to(self, device: torch.device | str | None = None, *, dtype: torch.dtype | None = None
+           ) -> Batch:  # fmt: skip
+        """The same batch with every tensor on ``device`` and, with ``dtype``, every float32
+        tensor (the model's inputs) in ``dtype``; the float64 transform stays float64. Returns
+        ``self`` when nothing moves."""
+        moved: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            t = getattr(self, f.name)
+            if not isinstance(t, Tensor):
+                continue
+            cast = dtype if dtype is not None and t.dtype == torch.float32 else None
+            if (device is not None and t.device != torch.device(device)) or cast is not None:
+                moved[f.name] = t.to(device=device, dtype=cast)
+        return dataclasses.replace(self, **moved) if moved else self
 
     def _edges_of(self, scenes: Tensor) -> Tensor:
         """The edge nodes of ``scenes``, in that order (each scene's edges kept in order)."""

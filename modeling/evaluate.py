@@ -156,6 +156,21 @@ def scored_batches(
                                max_guesses=cfg.num_modes, horizon=cfg.future_steps)  # fmt: skip
 
 
+def scene_scores(
+    model: FTGN, cache: CacheSplit, *, max_scenes: int | None, batch_size: int = 64
+) -> tuple[list[str], dict[str, F64]]:  # fmt: skip
+    """Scene ids and per-scene metrics (each (S,)) of ``model`` on ``cache``: the values
+    ``ftgn eval`` averages."""
+    ids: list[str] = []
+    parts: list[dict[str, F64]] = []
+    for p, metrics in scored_batches(model, cache, batch_size=batch_size, max_scenes=max_scenes):
+        ids.extend(p.scene_ids)
+        parts.append(metrics)
+    if not parts:
+        raise ConfigError(f"split {cache.split!r} has no scenes to score", field="split")
+    return ids, {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
 def evaluate(
     model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
     max_scenes: int | None = None, device: str = "cpu",

@@ -194,7 +194,8 @@ def setup(
             field="batch_size",
         )
     device = device_for(info)
-    core = build_model(model_config).recompute_memory(tc.recompute_memory).to(device)
+    core = build_model(model_config).recompute_memory(tc.recompute_memory)
+    core = core.to(device=device, dtype=tc.dtype)
     stream = ShardStream(
         cache, seed=tc.seed, rank=info.rank, world_size=info.world_size, shuffle=True,
         buffer_size=tc.shuffle_buffer, augment=tc.augment and cache.num_variants > 0,
@@ -254,7 +255,7 @@ def planned_steps(run: Run) -> int:
 
 def train_step(run: Run, batch: Batch) -> dict[str, Tensor]:
     """One optimizer step on this rank's part of the global batch; the loss terms."""
-    batch = batch.to(run.device)
+    batch = batch.to(run.device, dtype=run.tc.dtype)
     with torch.autocast(run.device.type, dtype=torch.bfloat16, enabled=run.tc.precision == "bf16"):
         losses = run.core.loss(batch, run.model(batch))
     run.optimizer.zero_grad(set_to_none=True)

@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from ftgn.errors import ConfigError
 from ftgn.pipeline.config import from_dict
+
+if TYPE_CHECKING:
+    import torch
+
+PRECISIONS = ("fp32", "bf16", "fp64")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -41,9 +46,12 @@ class TrainConfig:
     recompute_memory: bool = False
     """Recompute the scene-memory encoder in backward instead of holding its activations
     (:meth:`FTGN.recompute_memory`): the same weights, less memory, a slower step."""
-    precision: Literal["fp32", "bf16"] = "fp32"
+    precision: Literal["fp32", "bf16", "fp64"] = "fp32"
     """bf16: forward and loss under bf16 autocast (weights and optimizer stay fp32). Meant for
-    GPUs; on CPUs without fast bf16 kernels it can be slower than fp32."""
+    GPUs; on CPUs without fast bf16 kernels it can be slower than fp32. fp64: weights, batches
+    and optimizer in float64, so that the same run gives the same metrics on every CPU kind
+    (float32 rounding differs between kernel sets, and 200 steps grow it to a few percent of
+    minFDE; in float64 it stays near 1e-10); ``make demo`` trains so."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "val_every", "log_every"):
@@ -53,10 +61,18 @@ class TrainConfig:
             raise ConfigError("checkpoint_every must be >= 1", field="checkpoint_every")
         if self.lr <= 0:
             raise ConfigError("lr must be > 0", field="lr")
-        if self.precision not in ("fp32", "bf16"):
+        if self.precision not in PRECISIONS:
             raise ConfigError(
-                f"precision must be fp32 or bf16, got {self.precision!r}", field="precision"
+                f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}",
+                field="precision",
             )
+
+    @property
+    def dtype(self) -> torch.dtype:
+        """The weights' and batches' float type."""
+        import torch  # here: the config is read without torch (``ftgn runs``, ``repro``)
+
+        return torch.float64 if self.precision == "fp64" else torch.float32
 
     def lr_at(self, epoch: int) -> float:
         return self.lr * self.lr_gamma ** sum(epoch >= m for m in self.lr_milestones)

@@ -10,7 +10,13 @@ equal to the official model; these fixtures keep that true through refactors and
   digests: the real data is never committed);
 - ``model.npz``: outputs, losses and gradient norms of every Table 1 row (and the residual loop)
   at hidden 128, with weights drawn from each tensor's *name* (no stored weights: the names and
-  shapes are the frozen interface that official weights are mapped through).
+  shapes are the frozen interface that official weights are mapped through), in float32 as
+  computed on the machine that checked them against the official model;
+- ``model64.npz``: the same in float64 (the same weights, widened): a reference every CPU kind
+  reproduces to ~1e-13, so the model's math is checked tightly on any machine;
+- ``model_budget.json``: per array, how far float32 may lie from ``model64.npz``
+  (:data:`BUDGET_FACTOR` times the deviation measured under every kernel setting of the machine
+  that wrote it and in ``model.npz``), since each CPU kind rounds float32 sums its own way.
 """
 
 from __future__ import annotations
@@ -37,6 +43,15 @@ from ftgn.pipeline.vectors import vectorize
 GOLDEN = Path(__file__).parent / "data" / "golden"
 TINY = Path(__file__).parent / "data" / "av1_tiny"
 INPUTS_TAR = GOLDEN / "inputs.tar.xz"
+BUDGET_FACTOR = 4.0
+"""Float32 budget over the largest deviation measured: across the kernel settings and CPU kinds
+measured, one array's float32-vs-float64 deviation varied up to ~3x (losses, with four values,
+up to 28x: their budget floor is :data:`FLOAT32_RTOL`)."""
+FLOAT32_RTOL = 1e-5
+"""Relative floor of every float32 budget (of the array's largest magnitude): ~100 float32 ulps."""
+FLOAT64_RTOL = 1e-10
+"""Float64 against ``model64.npz``, of each array's largest magnitude: every kernel setting
+measured stayed within 3e-13 (the official loop's ten attention steps amplify rounding ~300x)."""
 MODEL_CONFIGS: dict[str, ModelConfig] = {
     **{f"row{r}": ModelConfig.table1_row(r) for r in range(1, 8)},
     "row7-residual": dataclasses.replace(ModelConfig.table1_row(7), tg_residual=True),
@@ -175,13 +190,17 @@ def batch_arrays(samples: list[Sample], config: ModelConfig) -> dict[str, np.nda
     return {**arrays, **derived}
 
 
-def model_outputs(name: str, samples: list[Sample]) -> dict[str, np.ndarray]:
-    """Eval-mode outputs of the whole batch, then train-mode losses and gradient norms."""
+def model_outputs(
+    name: str, samples: list[Sample], dtype: torch.dtype = torch.float32
+) -> dict[str, np.ndarray]:
+    """Eval-mode outputs of the whole batch, then train-mode losses and gradient norms; the
+    model and batch in ``dtype`` (the same float32 weights, widened for float64)."""
     config = MODEL_CONFIGS[name]
     torch.manual_seed(0)
     model = build_model(config)
     golden_weights(model)
-    batch = collate(samples, config)
+    model.to(dtype)
+    batch = collate(samples, config).to(dtype=dtype)
     model.eval()
     with torch.no_grad():
         out = model(batch)
@@ -207,11 +226,26 @@ def model_outputs(name: str, samples: list[Sample]) -> dict[str, np.ndarray]:
     return result
 
 
-def single_scene_trajectories(name: str, samples: list[Sample]) -> list[np.ndarray]:
-    """Eval-mode trajectories of each scene alone (batch 1)."""
+def single_scene_trajectories(
+    name: str, samples: list[Sample], dtype: torch.dtype = torch.float32
+) -> list[np.ndarray]:
+    """Eval-mode trajectories of each scene alone (batch 1), the model in ``dtype``."""
     config = MODEL_CONFIGS[name]
     model = build_model(config)
     golden_weights(model)
+    model.to(dtype)
     model.eval()
     with torch.no_grad():
         return [model(collate([s], config)).trajectories[0].numpy() for s in samples]
+
+
+def float_outputs(samples: list[Sample], dtype: torch.dtype) -> dict[str, np.ndarray]:
+    """Every float array of :func:`model_outputs` of every config, as ``row/key``, and each
+    scene's batch-of-one trajectories as ``row/single``: what ``model64.npz`` holds in float64."""
+    out: dict[str, np.ndarray] = {}
+    for name in MODEL_CONFIGS:
+        for key, value in model_outputs(name, samples, dtype).items():
+            if key != "grad_names":
+                out[f"{name}/{key}"] = value
+        out[f"{name}/single"] = np.stack(single_scene_trajectories(name, samples, dtype))
+    return out

@@ -6,12 +6,17 @@ of outputs is intended)."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from golden_lib import (
+    FLOAT32_RTOL,
+    FLOAT64_RTOL,
     GOLDEN,
     MODEL_CONFIGS,
     array_digest,
@@ -25,26 +30,37 @@ from golden_lib import (
     unpack_inputs,
 )
 
+from ftgn.modeling.kernel_settings import KernelSetting, kernel_settings, setting_environ
 from ftgn.pipeline.records import LaneMark, LaneType, SceneRecord
 
 POSITION_ATOL_M = 1e-5
 """Scene coordinates: float32 of a float64 computation; a faithful change keeps them to 1e-5 m."""
-TRAJECTORY_ATOL_M = 1e-4
-"""Model trajectories: the official-equivalence tolerance (1e-4 m of the fp32 reference)."""
-GOLDEN_CPU = json.loads((GOLDEN / "model_cpu.json").read_text())["cpu_capability"]
-"""The kernel set (``torch.backends.cpu.get_cpu_capability()``) ``model.npz`` was computed with."""
-CROSS_CPU_RTOL = 4e-5
-"""On another kernel set (AVX2 vs AVX-512) float32 sums round differently, and the official
-temporal loop (ten attention steps, no residual) amplifies it: measured on an AVX2 machine against
-the AVX-512 fixture, the model arrays differ by at most 1.3e-5 of each array's largest magnitude
-(row 2; the no-TG and residual rows by 1e-6). There, each array is held to 4e-5 of its scale."""
+MODEL64 = dict(np.load(GOLDEN / "model64.npz"))
+"""The float64 reference (``golden_lib``): what the model computes, on any CPU kind."""
+BUDGET = json.loads((GOLDEN / "model_budget.json").read_text())["budget"]
+"""How far float32 may lie from :data:`MODEL64`, per array (measured; see ``golden_lib``)."""
 
 
-def model_tolerance(want: np.ndarray, tight: float) -> float:
-    """``tight`` on the fixture's own kernel set, else the cross-CPU bound scaled to ``want``."""
-    if torch.backends.cpu.get_cpu_capability() == GOLDEN_CPU:
-        return tight
-    return max(tight, CROSS_CPU_RTOL * float(np.abs(want).max()))
+def float32_budget(key: str) -> float:
+    """The measured budget of ``key`` (``row/array``), at least :data:`FLOAT32_RTOL` of its
+    scale."""
+    scale = float(np.abs(MODEL64[key]).max())
+    return max(BUDGET[key], FLOAT32_RTOL * scale)
+
+
+def check_against_float64(name: str, got: dict[str, np.ndarray], dtype: torch.dtype) -> None:
+    """Every float array of ``got`` (config ``name``) against the float64 reference: to
+    :data:`FLOAT64_RTOL` of its scale in float64, within its measured budget in float32."""
+    for key, value in got.items():
+        if key == "grad_names":
+            continue
+        want = MODEL64[f"{name}/{key}"]
+        assert value.shape == want.shape, f"{name} {key}: shape {value.shape}, golden {want.shape}"
+        if dtype == torch.float64:
+            atol = FLOAT64_RTOL * float(np.abs(want).max())
+        else:
+            atol = float32_budget(f"{name}/{key}")
+        np.testing.assert_allclose(value, want, rtol=0, atol=atol, err_msg=f"{name} {key}")
 
 
 @pytest.fixture(scope="module")
@@ -102,35 +118,44 @@ def test_collated_batch(scenes: list[SceneRecord], deferred: bool) -> None:
         _compare(f"batch {key}", got[key], value, POSITION_ATOL_M)
 
 
+DTYPES = pytest.mark.parametrize("dtype", [torch.float64, torch.float32], ids=["fp64", "fp32"])
+
+
+@DTYPES
 @pytest.mark.parametrize("name", list(MODEL_CONFIGS))
-def test_model_outputs_losses_and_gradients(name: str, scenes: list[SceneRecord]) -> None:
-    want = {
-        k.split("/", 1)[1]: v
-        for k, v in np.load(GOLDEN / "model.npz").items()
-        if k.startswith(f"{name}/")
-    }
-    got = model_outputs(name, golden_samples(scenes))
-    assert str(got["grad_names"]) == str(want["grad_names"]), "parameter names changed"
-    for key in ("trajectories", "train_trajectories", "goals"):
-        _compare(
-            f"{name} {key}", got[key], want[key], model_tolerance(want[key], TRAJECTORY_ATOL_M)
-        )
-    logit_atol = model_tolerance(want["logits"], 1e-4)
-    np.testing.assert_allclose(got["logits"], want["logits"], rtol=1e-4, atol=logit_atol)
-    # a probability moves at most as much as the logits do
-    prob_atol = model_tolerance(want["logits"], 1e-5)
-    np.testing.assert_allclose(got["probabilities"], want["probabilities"], rtol=0, atol=prob_atol)
-    np.testing.assert_allclose(got["losses"], want["losses"], rtol=1e-5, atol=1e-6)
-    grad_atol = model_tolerance(want["grad_norms"], 1e-6)
-    np.testing.assert_allclose(got["grad_norms"], want["grad_norms"], rtol=1e-3, atol=grad_atol)
+def test_model_outputs_losses_and_gradients(
+    name: str, dtype: torch.dtype, scenes: list[SceneRecord]
+) -> None:
+    """Outputs, losses and gradient norms equal the float64 reference: tightly in float64 (the
+    math, on any CPU), within the measured float32 budget in float32 (the fast path)."""
+    got = model_outputs(name, golden_samples(scenes), dtype)
+    want_names = str(np.load(GOLDEN / "model.npz")[f"{name}/grad_names"])
+    assert str(got["grad_names"]) == want_names, "parameter names changed"
+    assert got["trajectories"].dtype == np.dtype(str(dtype).removeprefix("torch."))
+    check_against_float64(name, got, dtype)
 
 
+@pytest.mark.parametrize("name", list(MODEL_CONFIGS))
+def test_float32_fixture_is_the_float64_model(name: str) -> None:
+    """``model.npz``, the float32 outputs checked equal to the official model's, lies within the
+    budget of the float64 reference: the two fixtures are one model."""
+    fixture = np.load(GOLDEN / "model.npz")
+    got = {k.split("/", 1)[1]: fixture[k] for k in fixture.files if k.startswith(f"{name}/")}
+    got["single"] = got["trajectories"]
+    check_against_float64(name, got, torch.float32)
+
+
+@DTYPES
 @pytest.mark.parametrize("name", ["row1", "row7", "row7-residual"])
-def test_batch_of_one_equals_golden(name: str, scenes: list[SceneRecord]) -> None:
+def test_batch_of_one_equals_golden(
+    name: str, dtype: torch.dtype, scenes: list[SceneRecord]
+) -> None:
     """Canonical padding: each scene alone gives the golden batched trajectories."""
-    want = np.load(GOLDEN / "model.npz")[f"{name}/trajectories"]
-    atol = model_tolerance(want, TRAJECTORY_ATOL_M)
-    for b, traj in enumerate(single_scene_trajectories(name, golden_samples(scenes))):
+    want = MODEL64[f"{name}/trajectories"]
+    scale = float(np.abs(want).max())
+    atol = FLOAT64_RTOL * scale if dtype == torch.float64 else float32_budget(f"{name}/single")
+    got = single_scene_trajectories(name, golden_samples(scenes), dtype)
+    for b, traj in enumerate(got):
         np.testing.assert_allclose(traj, want[b], rtol=0, atol=atol, err_msg=f"scene {b}")
 
 
@@ -146,3 +171,23 @@ def test_av2_scene_digest(shared_data: Path) -> None:
         else:
             for m in ("sum", "abs_sum", "sq_sum", "weighted"):
                 assert g[m] == pytest.approx(w[m], rel=1e-6, abs=1e-3), f"{key} {m}"
+
+
+@pytest.mark.slow  # the file again in a child process per setting (~15 s each)
+@pytest.mark.parametrize("setting", kernel_settings()[1:], ids=lambda s: s.name)
+def test_golden_under_every_kernel_setting(setting: KernelSetting) -> None:
+    """Every golden check above passes under each kernel setting this machine offers: as on a CPU
+    kind whose torch, MKL, oneDNN or NumPy kernels sum in another order."""
+    env = setting_environ(setting, dict(os.environ))
+    if "ATEN_CPU_CAPABILITY" in setting.env:  # the setting reaches the child's torch
+        probe = "import torch; print(torch.backends.cpu.get_cpu_capability())"
+        got = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
+                             text=True, check=True).stdout.strip()  # fmt: skip
+        assert got.lower() == setting.env["ATEN_CPU_CAPABILITY"], got
+    res = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "not slow",
+         str(Path(__file__))],
+        env=env, capture_output=True, text=True, cwd=Path(__file__).parents[1],
+    )  # fmt: skip
+    assert res.returncode == 0, f"{setting.name} {setting.env}:\n{res.stdout[-3000:]}{res.stderr}"
+    assert " passed" in res.stdout and "failed" not in res.stdout, res.stdout[-500:]

@@ -179,11 +179,9 @@ def test_ablate_two_stage(cache: Path, tmp_path: Path) -> None:
     record = json.loads((out / "row-7" / "config.json").read_text())["init_from"]
     assert record["path"] == str(row1) and record["modules"] == ["vectornet"]
     assert record["sha256"] == file_sha256(row1)
-    assert set(json.loads((out / "ablation.json").read_text())) == {
-        "constant velocity",
-        "row 1",
-        "row 7",
-    }
+    results = json.loads((out / "ablation.json").read_text())
+    assert set(results["rows"]) == {"1", "7"} and results["two_stage"] is True
+    assert "constant velocity" in results
 
 
 @pytest.mark.slow  # trains a step

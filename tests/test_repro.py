@@ -181,6 +181,7 @@ def test_demo_trains_steps_not_minutes() -> None:
     cfg = json.loads((ROOT / "configs" / "demo.json").read_text())
     assert cfg["model"]["tg_residual"] is True
     assert cfg["train"]["max_steps"] >= 100 and cfg["train"]["threads"] >= 1
+    assert cfg["train"]["precision"] == "fp64"  # the same table on every CPU kind
     assert "max_minutes" not in cfg["train"]
     recipe = (ROOT / "Makefile").read_text().split("\ndemo:", 1)[1].split("\n\n", 1)[0]
     assert "--config configs/demo.json" in recipe and "--max-minutes" not in recipe
@@ -216,8 +217,8 @@ def test_demo_table_is_the_same_twice(cache_root: Path, tmp_path: Path) -> None:
     if os.environ.get("FTGN_UPDATE_GOLDEN"):
         DEMO_GOLDEN.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
     want = json.loads(DEMO_GOLDEN.read_text())
-    # The expected numbers, as the README prints the full demo's: another CPU kind rounds float32
-    # sums differently (tests/data/golden/model_cpu.json), hence the 1e-3 m, not equality.
+    # The expected numbers, as the README prints the full demo's: the demo trains in float64, so
+    # any CPU kind's rounding stays near 1e-12 of them (float32 moved them by up to ~5%).
     assert set(got) == set(want)
     for model, metrics in want.items():
-        assert got[model] == pytest.approx(metrics, abs=1e-3), model
+        assert got[model] == pytest.approx(metrics, rel=1e-9, abs=1e-9), model

@@ -3,19 +3,36 @@
 from __future__ import annotations
 
 import json
+import shlex
+import sys
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
+import numpy as np
 import typer
 from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.configs import build_configs, replace
-from ftgn.cli.ftgn.shared import SHOWN, make_reporter, metric_cells, open_split, open_trained
+from ftgn.cli.ftgn.shared import SHOWN, make_reporter, open_split, open_trained
 from ftgn.errors import ConfigError
+from ftgn.modeling.ablation import (
+    RowSpec,
+    load_scores,
+    parse_rows,
+    run_folder,
+    run_state,
+    save_scores,
+    scores_key,
+    seeded,
+)
 from ftgn.modeling.checkpoints import load_checkpoint
-from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
+from ftgn.modeling.evaluate import constant_velocity_scenes, scene_count, scene_scores
 from ftgn.modeling.init_from import DEFAULT_MODULES, InitPlan, plan_init
+from ftgn.modeling.intervals import RESAMPLES, compare_models
+from ftgn.modeling.kernel_settings import machine_record
+from ftgn.modeling.metrics import F64
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import train
@@ -33,30 +50,35 @@ TC, MC = TrainConfig(), ModelConfig()
 """What an option falls back to (after the --config file): its defaults show in --help."""
 
 
-def parse_rows(rows: str) -> list[int]:
-    """``--rows 1,7`` → [1, 7]; anything but Table 1 row numbers is a usage error."""
-    wanted = []
-    for part in (p.strip() for p in rows.split(",")):
-        if not part:
-            continue
-        if not part.isdigit() or int(part) not in PAPER_TABLE1:
-            raise ConfigError(
-                f"row {part!r}; Table 1 has rows {', '.join(map(str, PAPER_TABLE1))}",
-                field="rows",
-            )
-        wanted.append(int(part))
-    if not wanted:
-        raise ConfigError("no rows given", field="rows")
-    return wanted
-
-
 @cli_errors
 def ablate(
     cache: Annotated[
         str, typer.Option(metavar="ROOT", help="Cache root or version folder: a path or a URL.")
     ],
     out: Annotated[Path, typer.Option(help="Folder for one run per row and ablation.json.")],
-    rows: Annotated[str, typer.Option(help="Comma-separated Table 1 rows.")] = "1,2,3,4,5,6,7",
+    rows: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated Table 1 rows; ROW-residual is the row with the residual "
+            "temporal loop (tg_residual), e.g. 1,7,7-residual."
+        ),
+    ] = "1,2,3,4,5,6,7",
+    seeds: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            help="Training seeds per row (the config's seed, +1, ...): each row's mean ± sd "
+            "over seeds and a paired bootstrap 95% interval of its difference from --reference.",
+        ),
+    ] = 1,
+    reference: Annotated[
+        str | None,
+        typer.Option(
+            metavar="ROW",
+            help="The row the others are compared with.",
+            show_default="the first row",
+        ),
+    ] = None,
     config: Annotated[
         Path | None,
         typer.Option(
@@ -104,53 +126,141 @@ def ablate(
         ),
     ] = False,
 ) -> None:
-    """Train each Table 1 row with the same recipe, score it on val, print the table."""
+    """Train each Table 1 row with the same recipe and seeds, score it on val, print the table.
+
+    Rerun the same command to go on where it stopped: finished runs are kept, an interrupted
+    one resumes from its last.pt."""
     wanted = parse_rows(rows)
     if two_stage:  # row 1 is the first stage: trained first, and scored with the others
-        wanted = [1, *(r for r in wanted if r != 1)]
+        wanted = [RowSpec(1), *(r for r in wanted if r != RowSpec(1))]
+    ref = wanted[0] if reference is None else _reference(reference, wanted)
     if out.exists() and not out.is_dir():
         raise ConfigError("is a file; expected a folder for the runs", path=out)
     val = open_split(cache, "val")
     train_split = open_split(cache, "train")
-    results: dict[str, dict[str, float]] = {
-        "constant velocity": constant_velocity_metrics(val, max_scenes=val_max_scenes)
-    }
     steps = scene_steps(train_split)
-    for row in wanted:
-        model_cfg, train_cfg = build_configs(config, row=row, steps=steps, model={"hidden": hidden})
-        train_cfg = replace(train_cfg, epochs=epochs, max_minutes=max_minutes, max_steps=max_steps,
-                            batch_size=batch_size, num_workers=workers, val_every=10**6)  # fmt: skip
-        run = out / f"row-{row}"
-        console.print(f"[bold]Table 1 row {row}[/] ({PAPER_TABLE1[row][0]}) → {run}")
-        init = first_stage(out / "row-1" / "last.pt", model_cfg) if two_stage else None
-        reporter = make_reporter()
-        try:
-            train(cache_root=cache, split="train", val_split=None, run_dir=run,
-                  model_config=model_cfg, train_config=train_cfg, overwrite=overwrite,
-                  reporter=reporter, init=init)  # fmt: skip
-        finally:
-            reporter.stop()
-        trained = open_trained(run / "last.pt", cache, "val", allow_other_version=False)
-        results[f"row {row}"] = evaluate(trained.model, trained.data, max_scenes=val_max_scenes)
-        (out / "ablation.json").write_text(json.dumps(results, indent=1))
+    per_scene: dict[str, list[dict[str, F64]]] = {}
+    scene_ids: list[str] | None = None
+    for spec in wanted:
+        model_cfg, base_cfg = build_configs(config, row=spec.row, steps=steps,
+                                            model={"hidden": hidden, **spec.model_overrides()})  # fmt: skip
+        base_cfg = replace(base_cfg, epochs=epochs, max_minutes=max_minutes, max_steps=max_steps,
+                           batch_size=batch_size, num_workers=workers, val_every=10**6)  # fmt: skip
+        # a long comparison is interrupted and rerun: lose at most this many steps of a run
+        base_cfg = replace(base_cfg, checkpoint_every=base_cfg.checkpoint_every or 100)
+        for k in range(seeds):
+            train_cfg = seeded(base_cfg, k)
+            run = run_folder(out, spec, k, seeds)
+            label = f"seed {train_cfg.seed}" + (f" ({k + 1} of {seeds})" if seeds > 1 else "")
+            state = "new" if overwrite else run_state(run, model_cfg, train_cfg)
+            console.print(f"[bold]Table 1 row {spec.name}[/] ({PAPER_TABLE1[spec.row][0]}), "
+                          f"{label} → {run}" + (" (done)" if state == "done" else ""))  # fmt: skip
+            if state != "done":
+                init = None
+                if two_stage and state == "new":
+                    init = first_stage(run_folder(out, RowSpec(1), k, seeds) / "last.pt", model_cfg)
+                reporter = make_reporter()
+                try:
+                    train(cache_root=cache, split="train", val_split=None, run_dir=run,
+                          model_config=model_cfg, train_config=train_cfg,
+                          overwrite=overwrite or state == "new", reporter=reporter, init=init,
+                          resume=run / "last.pt" if state == "resume" else None)  # fmt: skip
+                finally:
+                    reporter.stop()
+            ids, metrics = _scores(run, cache, val_max_scenes)
+            if scene_ids is not None and ids != scene_ids:
+                raise ConfigError("scored other scenes than the rows before it", path=run)
+            scene_ids = ids
+            per_scene.setdefault(spec.name, []).append(metrics)
+    n = scene_count(val, val_max_scenes)
+    baseline = constant_velocity_scenes([val.scene(i) for i in range(n)], scene_steps(val))
+    results = {
+        "command": shlex.join(["ftgn", *sys.argv[1:]]) if sys.argv[0].endswith("ftgn") else
+        "ftgn ablate", "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        "machine": machine_record(), "cache": str(cache), "dataset_version": val.version_id,
+        "split": "val", "scenes": n, "seeds": seeds, "reference": ref.name,
+        "two_stage": two_stage, "resamples": RESAMPLES, "level": 0.95,
+        "model": {spec.name: _model_record(out, spec, seeds) for spec in wanted},
+        "rows": compare_models(per_scene, ref.name, SHOWN),
+        "constant velocity": {k: float(np.mean(baseline[k])) for k in SHOWN if k in baseline},
+    }  # fmt: skip
+    (out / "ablation.json").write_text(json.dumps(results, indent=1))
     recipe = ", two-stage" if two_stage else ""
-    table = Table(
-        title=f"Table 1 on {cache} (val, {min(len(val), val_max_scenes or len(val))} scenes{recipe}) | paper (Argoverse 1 val)"
-    )
+    title = f"Table 1 on {cache} (val, {n} scenes, {seeds} seed{'s' * (seeds > 1)}{recipe})"
+    console.print(metrics_by_row(title, results, wanted))
+    console.print(differences_by_row(results, wanted, ref))
+    console.print(f"saved to {out / 'ablation.json'}")
+
+
+def _reference(name: str, wanted: list[RowSpec]) -> RowSpec:
+    (spec,) = parse_rows(name)
+    if spec not in wanted:
+        raise ConfigError(f"row {name!r} is not among --rows", field="reference")
+    return spec
+
+
+def _scores(run: Path, cache: str, max_scenes: int | None) -> tuple[list[str], dict[str, F64]]:
+    """The per-scene scores of ``run``'s last.pt, saved in the run folder after the first time."""
+    ckpt = load_checkpoint(run / "last.pt")
+    key = scores_key(str(ckpt["params_hash"]), "val", max_scenes)
+    saved = load_scores(run, key)
+    if saved is not None:
+        return saved
+    trained = open_trained(run / "last.pt", cache, "val", allow_other_version=False)
+    ids, metrics = scene_scores(trained.model, trained.data, max_scenes=max_scenes)
+    save_scores(run, key, ids, metrics)
+    return ids, metrics
+
+
+def _model_record(out: Path, spec: RowSpec, seeds: int) -> dict[str, object]:
+    """The recipe of a row's runs (their shared model and train configs, seeds apart)."""
+    ckpt = load_checkpoint(run_folder(out, spec, 0, seeds) / "last.pt")
+    return {"model_config": ckpt["model_config"], "train_config": ckpt["train_config"],
+            "steps": int(ckpt["step"])}  # fmt: skip
+
+
+def metrics_by_row(title: str, results: dict[str, Any], wanted: list[RowSpec]) -> Table:
+    """Each row's mean ± sd over seeds of each shown metric, with the paper's numbers."""
+    table = Table(title=title)
     for name in ("row", "components"):
         table.add_column(name)
     for k in SHOWN:
-        table.add_column(k, justify="right")
+        table.add_column(f"{k}₆", justify="right")
+    table.add_column("paper minFDE₆ / MR₆", justify="right", style="dim")
+    cv = results["constant velocity"]
+    table.add_row("CV", "constant velocity", *(f"{cv[k]:.3f}" if k in cv else "—" for k in SHOWN),
+                  "")  # fmt: skip
+    for spec in wanted:
+        metrics = results["rows"][spec.name]["metrics"]
+        cells = [_mean_sd(metrics[k]) for k in SHOWN]
+        components, _, fde, mr, _ = PAPER_TABLE1[spec.row]
+        extra = " + residual loop" if spec.residual else ""
+        table.add_row(spec.name, f"{components}{extra}", *cells, f"{fde:.2f} / {mr:.2f}")
+    return table
+
+
+def differences_by_row(results: dict[str, Any], wanted: list[RowSpec], ref: RowSpec) -> Table:
+    """Each row's difference from ``ref`` and its 95% interval (negative: better)."""
+    table = Table(title=f"difference from row {ref.name}, paired bootstrap 95% interval over "
+                        "scenes and seeds (negative: better)")  # fmt: skip
+    table.add_column("row")
     for k in SHOWN:
-        table.add_column(f"paper {k}", justify="right", style="dim")
-    table.add_row("CV", "constant velocity", *metric_cells(results["constant velocity"]),
-                  *["—", "", "", ""])  # fmt: skip
-    for row in wanted:
-        components, *paper = PAPER_TABLE1[row]
-        table.add_row(str(row), components, *metric_cells(results[f"row {row}"]),
-                      *(f"{v:.2f}" for v in paper))  # fmt: skip
-    console.print(table)
-    console.print(f"saved to {out / 'ablation.json'}")
+        table.add_column(f"Δ {k}₆", justify="right")
+    for spec in wanted:
+        if spec == ref:
+            continue
+        diff = results["rows"][spec.name]["vs_reference"]
+        table.add_row(spec.name, *(_interval(diff[k]) for k in SHOWN))
+    return table
+
+
+def _mean_sd(s: dict[str, float]) -> str:
+    return f"{s['mean']:.3f} ± {s['sd']:.3f}" if s["seeds"] > 1 else f"{s['mean']:.3f}"
+
+
+def _interval(d: dict[str, float]) -> str:
+    mark = "*" if d["low"] > 0 or d["high"] < 0 else " "
+    return f"{d['difference']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]{mark}"
 
 
 def first_stage(row1: Path, model_cfg: ModelConfig) -> InitPlan | None:

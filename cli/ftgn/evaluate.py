@@ -5,22 +5,25 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
+import numpy as np
 import typer
+from rich.table import Table
 
 from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.shared import (
-    SHOWN,
     SHOWN_AV2,
     AllowOtherVersion,
     Trained,
     metrics_table,
     open_trained,
 )
-from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate, metric_set_of
-from ftgn.modeling.report.build import BASELINE, report_data
+from ftgn.errors import ConfigError
+from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate, metric_set_of, scene_scores
+from ftgn.modeling.report.build import BASELINE, SHOWN, report_data
 from ftgn.modeling.report.collect import scene_set, score_model
+from ftgn.modeling.report.slices import row
 from ftgn.modeling.report.write import check_report_dir, write_report
 
 
@@ -34,8 +37,9 @@ def model_names(checkpoint: Path, compare: Path | None) -> tuple[str, str]:
 def report(
     out: Path, runs: list[tuple[str, Path, Trained]], *, split: str, batch_size: int,
     max_scenes: int | None, worst: int,
-) -> dict[str, dict[str, float]]:  # fmt: skip
-    """Write the report folder; returns the overall rows (the ones ``ftgn eval`` prints)."""
+) -> dict[str, Any]:  # fmt: skip
+    """Write the report folder; returns its overall row (the models' means ``ftgn eval``
+    prints and, with two, their difference)."""
     data_split = runs[0][2].data
     scenes = scene_set(data_split, max_scenes)
     models = [
@@ -47,8 +51,39 @@ def report(
                        sources={name: str(path) for name, path, _ in runs})  # fmt: skip
     page = write_report(out, data, models[0], data_split)
     console.print(f"[green]wrote[/] {page} and {out / 'report.json'}")
-    overall: dict[str, dict[str, float]] = data["overall"]["models"]
+    overall: dict[str, Any] = data["overall"]
     return overall
+
+
+def compared(runs: list[tuple[str, Path, Trained]], *, batch_size: int,
+             max_scenes: int | None) -> dict[str, Any]:  # fmt: skip
+    """Both models on the same scenes, as the report's overall row: each one's means (what
+    ``ftgn eval`` prints for it alone, bit for bit), the difference and its paired bootstrap
+    interval."""
+    (name_a, _, a), (name_b, _, b) = runs
+    ids_a, per_a = scene_scores(a.model, a.data, max_scenes=max_scenes, batch_size=batch_size)
+    ids_b, per_b = scene_scores(b.model, b.data, max_scenes=max_scenes, batch_size=batch_size)
+    if ids_a != ids_b:  # the same cache and limit give the same scenes; a guard all the same
+        raise ConfigError("the two checkpoints were scored on other scenes", field="compare")
+    every = np.ones(len(ids_a), bool)
+    return row("all scenes", every, {name_a: per_a, name_b: per_b}, (name_a, name_b), SHOWN)
+
+
+def interval_table(overall: dict[str, Any], name_a: str, name_b: str) -> Table:
+    """B - A of each shown metric with its paired bootstrap 95% interval."""
+    table = Table(title=f"B − A: {name_b} minus {name_a}, paired bootstrap 95% interval over "
+                        f"{overall['scenes']} scenes (negative: B is better)")  # fmt: skip
+    table.add_column("metric")
+    for col in ("B − A", "95% interval", "sure?"):
+        table.add_column(col, justify="right")
+    for k in SHOWN:
+        ci = overall["difference_interval"].get(k)
+        if ci is None:
+            continue
+        sure = "yes" if ci["low"] > 0 or ci["high"] < 0 else "no (holds 0)"
+        table.add_row(f"{k}₆", f"{ci['difference']:+.3f}",
+                      f"[{ci['low']:+.3f}, {ci['high']:+.3f}]", sure)  # fmt: skip
+    return table
 
 
 @cli_errors
@@ -100,14 +135,21 @@ def eval_command(
     if compare is not None:
         other = open_trained(compare, cache, split, allow_other_version=allow_other_version)
         runs.append((name_b, compare, other))
+    overall: dict[str, Any] | None = None
+    rows: dict[str, dict[str, float]]
     if report_dir is not None:
-        rows = report(report_dir, runs, split=split, batch_size=batch_size,
-                      max_scenes=max_scenes, worst=worst)  # fmt: skip
+        overall = report(report_dir, runs, split=split, batch_size=batch_size,
+                         max_scenes=max_scenes, worst=worst)  # fmt: skip
+        rows = dict(overall["models"])
         if not baseline:
             rows.pop(BASELINE)
     else:
-        rows = {name: evaluate(r.model, r.data, batch_size=batch_size, max_scenes=max_scenes)
-                for name, _, r in runs}  # fmt: skip
+        if compare is not None:
+            overall = compared(runs, batch_size=batch_size, max_scenes=max_scenes)
+            rows = dict(overall["models"])
+        else:
+            rows = {name_a: evaluate(run.model, run.data, batch_size=batch_size,
+                                     max_scenes=max_scenes)}  # fmt: skip
         if baseline:
             rows[BASELINE] = constant_velocity_metrics(run.data, max_scenes=max_scenes)
     if compare is None:  # one model: the row keeps the name eval has always printed
@@ -119,3 +161,5 @@ def eval_command(
         rules = " (Argoverse 2 rules: 6 s, K = 6 and 1, miss > 2 m)" if av2 else ""
         title = f"{split}: {scenes} scenes{rules}"
         console.print(metrics_table(title, rows, SHOWN_AV2 if av2 else SHOWN))
+        if overall is not None and compare is not None:
+            console.print(interval_table(overall, name_a, name_b))

@@ -129,7 +129,11 @@ def train(
     ] = None,
     precision: Annotated[
         str | None,
-        typer.Option(help="fp32 or bf16 (autocast; for GPUs).", show_default=TC.precision),
+        typer.Option(
+            help="fp32; bf16 (autocast, for GPUs and bf16 CPUs); fp64 (the same metrics on "
+            "every CPU kind, ~1.3x the time: make demo).",
+            show_default=TC.precision,
+        ),
     ] = None,
     recompute_memory: Annotated[
         bool | None,

@@ -63,8 +63,16 @@ class FTGN(nn.Module):
             agent_scene=rows // batch.max_nodes,
         )
 
+    @property
+    def dtype(self) -> torch.dtype:
+        """The parameters' float type: float32, or float64 for runs that must give the same
+        bits on every CPU (:attr:`TrainConfig.precision` ``fp64``)."""
+        return next(self.parameters()).dtype
+
     def forward(self, batch: Batch) -> ModelOutput:
-        """All outputs in batch order; the batch runs as size buckets (see :mod:`.buckets`)."""
+        """All outputs in batch order; the batch runs as size buckets (see :mod:`.buckets`).
+        The batch's float32 inputs are cast to the model's :attr:`dtype` first."""
+        batch = batch.to(dtype=self.dtype)
         groups = size_buckets(batch.num_nodes, self.config.size_buckets, self.config.hidden)
         if len(groups) == 1:
             return self._forward(batch)
@@ -117,7 +125,7 @@ class FTGN(nn.Module):
 
     def loss(self, batch: Batch, output: ModelOutput) -> dict[str, Tensor]:
         """Loss terms and their sum ``total`` (FTGN_SPEC §3.1); see :mod:`.losses`."""
-        return ftgn_loss(output, batch, self.config)
+        return ftgn_loss(output, batch.to(dtype=self.dtype), self.config)
 
 
 def build_model(config: ModelConfig) -> FTGN:

@@ -113,8 +113,8 @@ def report_data(
         "report_version": REPORT_VERSION, "split": split, "scenes": n, "k": ARGOVERSE_K,
         "models": [m.name for m in models], "baseline": BASELINE, "sources": sources,
         "compare": list(compare) if compare else None, "shown_metrics": list(SHOWN),
-        "overall": row("all scenes", np.ones(n, bool), per_scene, compare),
-        "slices": [slice_table(s, per_scene, compare) for s in slices(f)],
+        "overall": row("all scenes", np.ones(n, bool), per_scene, compare, SHOWN),
+        "slices": [slice_table(s, per_scene, compare, SHOWN) for s in slices(f)],
         "failures": {
             "counts": {name: failure_counts(c) for name, c in codes.items()},
             "scenes_with": {"lane change": int(f.lane_change.sum()),

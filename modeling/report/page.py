@@ -50,14 +50,15 @@ document.querySelectorAll('table.sortable').forEach(function (table) {
 """
 
 
-def num(x: float | None, cls: str = "n", se: float | None = None, signed: bool = False) -> str:
-    """A numeric cell, signed for a difference, with "± se" when given; its ``data-v`` sorts (a
-    missing value sorts as +inf)."""
+def num(x: float | None, cls: str = "n", interval: Mapping[str, float] | None = None,
+        signed: bool = False) -> str:  # fmt: skip
+    """A numeric cell, signed for a difference, with its "[low, high]" interval when given; its
+    ``data-v`` sorts (a missing value sorts as +inf)."""
     if x is None:
         return f'<td class="{cls}" data-v="Infinity">—</td>'
     text = f"{x:+.3f}" if signed else f"{x:.3f}"
-    if se is not None:
-        text += f" <small>± {se:.3f}</small>"
+    if interval is not None:
+        text += f" <small>[{interval['low']:+.3f}, {interval['high']:+.3f}]</small>"
     return f'<td class="{cls}" data-v="{x!r}">{text}</td>'
 
 
@@ -94,9 +95,9 @@ def metric_table(data: Mapping[str, Any], rows: list[dict[str, Any]], first: str
                  f'<td class="n" data-v="{r["scenes"]}">{r["scenes"]}</td>']  # fmt: skip
         for _, model, k in cols:
             if model == "difference":
-                d, se = r["difference"].get(k), r["difference_se"].get(k)
+                d, ci = r["difference"].get(k), r["difference_interval"].get(k)
                 cls = "n" if d is None or d == 0 else ("n better" if d < 0 else "n worse")
-                cells.append(num(d, cls, se, signed=True))
+                cells.append(num(d, cls, ci, signed=True))
             else:
                 cells.append(num(r["models"][model].get(k)))
         body.append("<tr>" + "".join(cells) + "</tr>")
@@ -172,9 +173,9 @@ def render_page(data: Mapping[str, Any]) -> str:
         "</li>" for i, m in enumerate(models)
     ) + f"<li><b>CV</b>: {escape(data['baseline'])}</li>"  # fmt: skip
     diff = (
-        "<p class='def'>B−A: B's mean minus A's (negative, green: B is better) ± the paired "
-        "standard error of the per-scene differences; a difference within about twice it is "
-        "noise.</p>"
+        "<p class='def'>B−A: B's mean minus A's (negative, green: B is better) and its "
+        "paired bootstrap 95% interval over the scenes (2,000 resamples of the scenes, the "
+        "same ones for A and B); an interval that holds 0 is noise.</p>"
     )
     parts = [
         f"<h1>FTGN evaluation report: {escape(data['split'])}, {data['scenes']} scenes</h1>",

@@ -3,8 +3,9 @@
 A slice assigns each scene one label; each row is a label's scene count and every model's mean
 of every metric over those scenes, in scene order (:class:`MetricAccumulator`), so the row that
 holds every scene equals ``ftgn eval``'s numbers bit for bit. With two models a row also holds
-their difference (second minus first: negative is better for every shown metric) and its paired
-standard error.
+their difference (second minus first: negative is better for every shown metric), its paired
+standard error and, for the shown metrics, its paired bootstrap 95% interval
+(:func:`~ftgn.modeling.intervals.paired_bootstrap`, as ``ftgn ablate`` gives it).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ftgn.modeling.intervals import paired_bootstrap
 from ftgn.modeling.metrics import F64, MetricAccumulator
 from ftgn.modeling.report.facts import Facts
 from ftgn.modeling.report.motion import MANEUVERS, SPEED_CHANGES
@@ -107,15 +109,29 @@ def difference(a: Mapping[str, float], b: Mapping[str, float]) -> dict[str, floa
 
 
 def row(label: str, mask: npt.NDArray[np.bool_], per_scene: PerScene,
-        compare: tuple[str, str] | None) -> dict[str, Any]:  # fmt: skip
+        compare: tuple[str, str] | None,
+        interval_metrics: Sequence[str] = ()) -> dict[str, Any]:  # fmt: skip
     """One table row: the label, the scene count, each model's means, and with ``compare``
-    (first, second model name) the second's means minus the first's."""
+    (first, second model name) the second's means minus the first's, with the paired standard
+    error of each and the bootstrap interval of each of ``interval_metrics``."""
     models = {name: mean_metrics(m, mask) for name, m in per_scene.items()}
     out: dict[str, Any] = {"slice": label, "scenes": int(mask.sum()), "models": models}
     if compare is not None:
+        a, b = per_scene[compare[0]], per_scene[compare[1]]
         out["difference"] = difference(models[compare[0]], models[compare[1]])
-        out["difference_se"] = paired_se(per_scene[compare[0]], per_scene[compare[1]], mask)
+        out["difference_se"] = paired_se(a, b, mask)
+        out["difference_interval"] = paired_intervals(a, b, mask, interval_metrics)
     return out
+
+
+def paired_intervals(a: Mapping[str, F64], b: Mapping[str, F64], mask: npt.NDArray[np.bool_],
+                     metrics: Sequence[str]) -> dict[str, dict[str, float]]:  # fmt: skip
+    """The paired bootstrap 95% interval of ``b - a`` of each of ``metrics`` both hold, over the
+    scenes ``mask`` selects (none for fewer than two scenes)."""
+    if int(mask.sum()) < 2:
+        return {}
+    return {k: paired_bootstrap(a[k][mask], b[k][mask]).as_dict()
+            for k in metrics if k in a and k in b}  # fmt: skip
 
 
 def paired_se(a: Mapping[str, F64], b: Mapping[str, F64],
@@ -132,9 +148,9 @@ def paired_se(a: Mapping[str, F64], b: Mapping[str, F64],
     return out
 
 
-def slice_table(s: Slice, per_scene: PerScene,
-                compare: tuple[str, str] | None = None) -> dict[str, Any]:  # fmt: skip
+def slice_table(s: Slice, per_scene: PerScene, compare: tuple[str, str] | None = None,
+                interval_metrics: Sequence[str] = ()) -> dict[str, Any]:  # fmt: skip
     """The rows of one slice, in label order; labels no scene has are left out."""
-    rows = [row(label, s.codes == i, per_scene, compare) for i, label in enumerate(s.labels)
-            if bool((s.codes == i).any())]  # fmt: skip
+    rows = [row(label, s.codes == i, per_scene, compare, interval_metrics)
+            for i, label in enumerate(s.labels) if bool((s.codes == i).any())]  # fmt: skip
     return {"name": s.name, "title": s.title, "definition": s.definition, "rows": rows}

@@ -3,13 +3,19 @@
 Run from the repository root: ``.venv/bin/python tests/data/golden/make_golden.py [--inputs]``.
 ``--inputs`` also rewrites ``inputs.tar.xz`` from ``ftgn-prep synth`` (seed 5, 40 scenes: the 10
 densest train files, 2 val, 2 test and both maps); ``--av2-only`` rewrites ``av2_digest.json``
-only. Only regenerate when a change of the outputs is intended, and say so in the commit.
+only; ``--float64`` rewrites only the float64 reference ``model64.npz`` and the float32 budgets
+``model_budget.json`` (measured in a child process under every kernel setting of this machine,
+and from the committed float32 fixture). Only regenerate when a change of the outputs is
+intended, and say so in the commit.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import os
+import platform
+import subprocess
 import sys
 import tarfile
 import tempfile
@@ -21,6 +27,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # tests/ for golden_lib
 
 from golden_lib import (
+    BUDGET_FACTOR,
     GOLDEN,
     INPUTS_TAR,
     MODEL_CONFIGS,
@@ -28,11 +35,14 @@ from golden_lib import (
     batch_arrays,
     build_av1_scenes,
     build_av2_scene,
+    float_outputs,
     golden_samples,
     model_outputs,
     scene_arrays,
     unpack_inputs,
 )
+
+from ftgn.modeling.kernel_settings import kernel_settings, setting_environ
 
 SHARED = Path(__file__).resolve().parents[4] / "shared" / "data"
 
@@ -68,7 +78,67 @@ def write_av2_digest() -> None:
     (GOLDEN / "av2_digest.json").write_text(json.dumps(digest, indent=1, sort_keys=True) + "\n")
 
 
+def golden_scenes_samples() -> list:  # type: ignore[type-arg]
+    with tempfile.TemporaryDirectory() as tmp:
+        return golden_samples(build_av1_scenes(unpack_inputs(Path(tmp))))
+
+
+def dump_float32(path: Path) -> None:
+    """This process's float32 outputs (run in a child under one kernel setting)."""
+    np.savez(path, **float_outputs(golden_scenes_samples(), torch.float32))
+
+
+def cpu_model() -> str:
+    """``model name`` of /proc/cpuinfo and the CPU's AVX-512 / AMX flags, as lscpu shows them."""
+    text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+    lines = text.splitlines()
+    name = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("model name")), "")
+    flags = next((ln.split(":", 1)[1].split() for ln in lines if ln.startswith("flags")), [])
+    wide = sorted(f for f in flags if f.startswith(("avx512", "amx")) or f == "avx2")
+    return f"{name or 'unknown'} ({' '.join(wide)})"
+
+
+def write_float64() -> None:
+    """``model64.npz`` (the float64 reference) and ``model_budget.json``: for each array,
+    :data:`BUDGET_FACTOR` times the largest float32-vs-float64 deviation measured here under
+    every kernel setting and in the committed float32 fixture (another CPU kind's)."""
+    reference = float_outputs(golden_scenes_samples(), torch.float64)
+    np.savez_compressed(GOLDEN / "model64.npz", **reference)
+    runs: dict[str, dict[str, np.ndarray]] = {}
+    fixture = dict(np.load(GOLDEN / "model.npz"))
+    runs["model.npz (Sapphire Rapids Xeon, AVX-512)"] = {
+        k: fixture[k.replace("/single", "/trajectories")] for k in reference
+    }
+    script = Path(__file__).resolve()
+    with tempfile.TemporaryDirectory() as tmp:
+        for setting in kernel_settings():
+            out = Path(tmp) / f"{len(runs)}.npz"
+            env = setting_environ(setting, dict(os.environ))
+            subprocess.run([sys.executable, str(script), "--dump-float32", str(out)], env=env,
+                           check=True)  # fmt: skip
+            runs[setting.name] = dict(np.load(out))
+    deviation = {
+        k: {name: float(np.abs(r[k].astype(np.float64) - ref).max()) for name, r in runs.items()}
+        for k, ref in reference.items()
+    }
+    budget = {
+        "factor": BUDGET_FACTOR,
+        "measured_on": platform.processor() or platform.machine(),
+        "cpu_model": cpu_model(),
+        "runs": list(runs),
+        "budget": {k: BUDGET_FACTOR * max(d.values()) for k, d in deviation.items()},
+        "deviation": deviation,
+    }
+    (GOLDEN / "model_budget.json").write_text(json.dumps(budget, indent=1, sort_keys=True) + "\n")
+
+
 def main() -> None:
+    if "--dump-float32" in sys.argv:
+        dump_float32(Path(sys.argv[sys.argv.index("--dump-float32") + 1]))
+        return
+    if "--float64" in sys.argv:
+        write_float64()
+        return
     if "--av2-only" in sys.argv:
         write_av2_digest()
         return
@@ -90,8 +160,7 @@ def main() -> None:
         f"{name}/{k}": v for name in MODEL_CONFIGS for k, v in model_outputs(name, samples).items()
     }
     np.savez_compressed(GOLDEN / "model.npz", **model)
-    cpu = {"cpu_capability": torch.backends.cpu.get_cpu_capability()}
-    (GOLDEN / "model_cpu.json").write_text(json.dumps(cpu, indent=1) + "\n")
+    write_float64()
     if SHARED.is_dir():
         write_av2_digest()
     print(f"{len(scenes)} scenes, {len(samples)} samples, {len(MODEL_CONFIGS)} model configs")

@@ -1,0 +1,153 @@
+"""``make bench-kernels``: ``make demo``'s table under every kernel setting of this machine.
+
+Each CPU kind sums float32 in its own order (torch's kernel set, MKL's and oneDNN's code paths,
+NumPy's SIMD dispatch); :mod:`ftgn.modeling.kernel_settings` makes one machine sum as the others
+would. This trains the demo's model (``configs/demo.json``, the Makefile's command) and scores it
+under each setting, and rebuilds the demo cache with every kernel lowered, then prints whether
+the printed tables and the shard bytes are the same. Results go to ``results/demo_kernels.json``;
+a rerun skips the settings already there for the same dataset version and config.
+
+Run ``make demo`` first (its ``demo/`` folder is reused): ``python -m bench.demo_kernels``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from ftgn.modeling.kernel_settings import kernel_settings, machine_record, setting_environ
+
+ROOT = Path(__file__).resolve().parents[1]
+SHOWN = ("minADE", "minFDE", "MR", "brier-minFDE")
+console = Console()
+
+
+def tree_digest(folder: Path) -> str:
+    """sha256 over every shard file of a cache version (path and bytes), the manifest left out
+    (it records the build's own paths)."""
+    h = hashlib.sha256()
+    for path in sorted(p for p in folder.rglob("*") if p.is_file()):
+        rel = path.relative_to(folder).as_posix()
+        if rel in ("manifest.json", "quarantine.jsonl") or rel.endswith(".lock"):
+            continue
+        h.update(rel.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
+def version_folder(cache: Path) -> Path:
+    return cache / (cache / "LATEST").read_text().strip()
+
+
+def run(cmd: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
+    if res.returncode:
+        raise SystemExit(f"{' '.join(cmd)} failed ({res.returncode}):\n{res.stdout}{res.stderr}")
+    return res
+
+
+def table_cells(metrics: dict[str, dict[str, float]]) -> dict[str, list[str]]:
+    """What ``ftgn eval`` prints: each model's shown metrics to 3 decimals."""
+    return {m: [f"{v[k]:.3f}" if k in v else "—" for k in SHOWN] for m, v in metrics.items()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--demo", type=Path, default=ROOT / "demo")
+    parser.add_argument("--config", type=Path, default=ROOT / "configs" / "demo.json")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "demo_kernels.json")
+    parser.add_argument("--only", default="", help="comma-separated setting names")
+    args = parser.parse_args()
+    bin_dir = Path(sys.executable).parent
+    cache, raw = args.demo / "cache", args.demo / "raw"
+    if not (cache / "LATEST").is_file():
+        raise SystemExit(f"{cache}: no demo cache; run make demo first")
+    version = (cache / "LATEST").read_text().strip()
+    config_text = args.config.read_text()
+    key = hashlib.sha256((version + config_text).encode()).hexdigest()[:16]
+    results: dict[str, Any] = json.loads(args.out.read_text()) if args.out.is_file() else {}
+    if results.get("key") != key:
+        results = {"key": key, "settings": {}}
+    results.pop("cpu", None)  # an earlier version's name for "machine"
+    results.update({
+        "command": "python -m bench.demo_kernels", "dataset_version": version,
+        "config": json.loads(config_text), "machine": machine_record(),
+        "what": "make demo's train + eval commands under each kernel setting; the cache rebuilt "
+                "with every kernel lowered",
+    })  # fmt: skip
+    wanted = {s for s in args.only.split(",") if s}
+    scratch = args.demo / "kernels"
+    for setting in kernel_settings():
+        if (wanted and setting.name not in wanted) or setting.name in results["settings"]:
+            continue
+        env = setting_environ(setting, dict(os.environ))
+        run_dir = scratch / setting.name
+        console.print(f"[bold]{setting.name}[/] {setting.env or ''}")
+        t0 = time.perf_counter()
+        run([str(bin_dir / "ftgn"), "train", "--cache", str(cache), "--out", str(run_dir),
+             "--config", str(args.config), "--val-max-scenes", "500", "--workers", "0",
+             "--overwrite"], env)  # fmt: skip
+        train_s = time.perf_counter() - t0
+        out = run([str(bin_dir / "ftgn"), "eval", "--checkpoint", str(run_dir / "last.pt"),
+                   "--cache", str(cache), "--split", "val", "--json"], env)  # fmt: skip
+        metrics = json.loads(out.stdout)
+        results["settings"][setting.name] = {
+            "env": setting.env, "train_s": round(train_s, 1), "metrics": metrics,
+            "table": table_cells(metrics), "date": datetime.now(UTC).isoformat(timespec="seconds"),
+        }  # fmt: skip
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(results, indent=1) + "\n")
+    if "cache" not in results and not wanted:
+        lowered = kernel_settings()[-1]
+        rebuilt = scratch / "cache-all-lowered"
+        shutil.rmtree(rebuilt, ignore_errors=True)
+        run([str(bin_dir / "ftgn-prep"), "build-cache", str(raw), "--maps", str(raw / "map_files"),
+             "--cache", str(rebuilt), "--workers", "2", "--augment-variants", "4"],
+            setting_environ(lowered, dict(os.environ)))  # fmt: skip
+        results["cache"] = {
+            "setting": lowered.name, "env": lowered.env,
+            "default_digest": tree_digest(version_folder(cache)),
+            "lowered_digest": tree_digest(version_folder(rebuilt)),
+            "same_version_id": version_folder(rebuilt).name == version,
+        }  # fmt: skip
+    tables = {name: r["table"] for name, r in results["settings"].items()}
+    first = next(iter(tables.values()), None)
+    results["identical_tables"] = all(t == first for t in tables.values())
+    if "cache" in results:
+        c = results["cache"]
+        results["identical_shards"] = c["default_digest"] == c["lowered_digest"]
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=1) + "\n")
+    show(results)
+
+
+def show(results: dict[str, Any]) -> None:
+    cpu = results["machine"]
+    table = Table(title=f"make demo's table under each kernel setting ({cpu['cpu_model']}, "
+                        f"{' '.join(cpu['cpu_flags'])}; {results['dataset_version']})")  # fmt: skip
+    table.add_column("setting")
+    for k in SHOWN:
+        table.add_column(f"FTGN {k}₆", justify="right")
+    table.add_column("train s", justify="right")
+    for name, r in results["settings"].items():
+        table.add_row(name, *r["table"]["FTGN"], f"{r['train_s']:.0f}")
+    console.print(table)
+    console.print(f"identical tables: {results['identical_tables']}")
+    if "identical_shards" in results:
+        console.print(f"identical shard bytes with every kernel lowered: "
+                      f"{results['identical_shards']}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
