@@ -35,11 +35,12 @@ def claim_run_dir(run_dir: Path, info: DistInfo, *, resuming: bool, overwrite: b
     found = previous_run(run_dir) if info.is_main else []
     if any_rank(bool(found) and not resuming and not overwrite, info):
         names = ", ".join(p.name for p in found[:6]) or "its files"
-        raise ConfigError(
-            f"holds a run already ({names}); continue it with --resume "
-            f"{run_dir / 'last.pt'}, or replace it with --overwrite",
-            path=run_dir,
-        )
+        last = run_dir / "last.pt"
+        if last.is_file():
+            raise ConfigError(f"holds a run already ({names}); continue it with --resume {last}, "
+                              "or replace it with --overwrite", path=run_dir)  # fmt: skip
+        raise ConfigError(f"holds a run that saved no checkpoint ({names}): nothing to resume; "
+                          "replace it with --overwrite", path=run_dir)  # fmt: skip
     if overwrite and not resuming:
         for path in found:
             path.unlink()

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import json
 import math
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,7 +31,7 @@ import torch
 from torch import Tensor, nn
 
 import ftgn
-from ftgn.errors import CheckpointError, ConfigError
+from ftgn.errors import CheckpointError, ConfigError, Interrupted
 from ftgn.modeling.checkpoints import (
     CHECKPOINT_FORMAT,
     check_dataset_version,
@@ -133,7 +135,8 @@ def train(
     write_run_config(run, cache_root=cache_root, split=split, val_split=val_split)
     run.log = RunLog(run_dir, resume_step=None if ckpt is None else run.step, enabled=info.is_main)
     try:
-        _loop(run, on_step_hook)
+        with StopRequest() as stop:
+            _loop(run, on_step_hook, stop)
     finally:
         run.log.close()
     if info.is_main:
@@ -143,7 +146,36 @@ def train(
                        finished=run.stream.epoch >= run.tc.epochs, history=run.history)  # fmt: skip
 
 
-def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None) -> None:
+class StopRequest:
+    """Ctrl-C during training, made safe: the first SIGINT asks the loop to stop after the step
+    it is in (a signal in the middle of an optimizer step would leave half-updated weights), the
+    loop saves ``last.pt`` and raises :class:`~ftgn.errors.Interrupted`; a second SIGINT stops at
+    once (``KeyboardInterrupt``), keeping the last periodic checkpoint. Installed only in the main
+    thread (a handler can be nowhere else) and where SIGINT is not ignored (a background job);
+    the previous handler is restored on exit."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+
+    def __enter__(self) -> StopRequest:
+        main = threading.current_thread() is threading.main_thread()
+        if main and signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # nohup: stays so
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.requested:  # the second Ctrl-C: now
+            raise KeyboardInterrupt
+        self.requested = True
+
+
+def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None,
+          stop: StopRequest | None = None) -> None:  # fmt: skip
     """The epochs: steps, log lines, stops, validations and checkpoints."""
     tc = run.tc
     total = planned_steps(run)
@@ -167,6 +199,12 @@ def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None) -> None:
                 on_step_hook(run.core, run.step)
             if run.step % tc.log_every == 0 or run.step == total:
                 log(run, window, epoch, total)
+            if stop is not None and any_rank(stop.requested, run.dist):
+                save(run, "last.pt")
+                raise Interrupted(
+                    f"interrupted at step {run.step}; saved {run.run_dir / 'last.pt'} (step "
+                    f"{run.step}); continue with --resume {run.run_dir / 'last.pt'}"
+                )
             stopped = should_stop(run, deadline)
             if stopped:
                 break
@@ -178,6 +216,10 @@ def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None) -> None:
         save(run, "last.pt")
         if epoch_done and epoch + 1 == tc.epochs:
             save(run, f"epoch-{epoch:03d}.pt")
+        if stop is not None and any_rank(stop.requested, run.dist):  # during validation
+            raise Interrupted(f"interrupted at step {run.step}; saved {run.run_dir / 'last.pt'} "
+                              f"(step {run.step}); continue with --resume "
+                              f"{run.run_dir / 'last.pt'}")  # fmt: skip
 
 
 def setup(

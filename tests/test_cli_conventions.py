@@ -414,7 +414,7 @@ def test_ctrl_c_stops_a_real_training_in_one_line(cache: Path, tmp_path: Path) -
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, (out, err)
-    assert err.strip() == "error: interrupted", err
+    assert err.strip().startswith("error: interrupted at step") and "\n" not in err.strip(), err
     assert "Traceback" not in out + err
 
 

@@ -1,0 +1,149 @@
+"""The README's measured tables, rendered from the results files that hold them.
+
+A README block between ``<!-- results: NAME -->`` and ``<!-- /results -->`` is :func:`render`
+of ``NAME``, made from a JSON file in ``results/`` that the measuring command wrote
+(``make bench-kernels``, ``make table1``, ...). ``python -m bench.results_tables`` rewrites every
+block of README.md from the files; ``tests/test_results_tables.py`` fails when a block and its file
+disagree, so a figure cannot go stale without the test saying so.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+SHOWN = ("minADE", "minFDE", "MR", "brier-minFDE")
+HEAD = "| " + " | ".join(f"{k}₆" for k in SHOWN) + " |"
+BLOCK = re.compile(r"(<!-- results: ([\w-]+) -->\n)(.*?)(<!-- /results -->)", re.S)
+PAPER_COMPONENTS = {1: "no temporal graph (VectorNet)", 7: "full FTGN, the paper's temporal loop"}
+
+
+def load(name: str) -> dict[str, Any]:
+    data: dict[str, Any] = json.loads((RESULTS / name).read_text())
+    return data
+
+
+def machine_line(machine: dict[str, Any]) -> str:
+    flags = " ".join(machine.get("cpu_flags", []))
+    return (f"{machine['cpu_model']}, {machine['cores']} cores ({flags}; torch kernel set "
+            f"{machine['torch_cpu_capability']})")  # fmt: skip
+
+
+def demo_table() -> str:
+    """``make demo``'s printed table, from the default setting of ``demo_kernels.json``."""
+    data = load("demo_kernels.json")
+    table = data["settings"]["default"]["table"]
+    lines = ["| model " + HEAD, "|---" * (len(SHOWN) + 1) + "|"]
+    for model, cells in table.items():
+        lines.append(f"| {model} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def demo_kernels() -> str:
+    """The demo's table under each kernel setting, and whether the shards matched."""
+    data = load("demo_kernels.json")
+    lines = [f"Measured by `make bench-kernels` on {machine_line(data['machine'])}, dataset "
+             f"version `{data['dataset_version']}`:", "",
+             "| setting | environment | FTGN " + HEAD + " training (s) |",
+             "|---" * (len(SHOWN) + 3) + "|"]  # fmt: skip
+    for name, r in data["settings"].items():
+        env = " ".join(f"`{k}={v}`" for k, v in r["env"].items()) or "—"
+        lines.append(f"| {name} | {env} | " + " | ".join(r["table"]["FTGN"])
+                     + f" | {r['train_s']:.0f} |")  # fmt: skip
+    lines.append("")
+    same = "identical" if data["identical_tables"] else "**not identical**"
+    lines.append(f"The printed tables are {same} under all {len(data['settings'])} settings.")
+    if "cache" in data:
+        c = data["cache"]
+        shards = "the same bytes" if data.get("identical_shards") else "**other bytes**"
+        lines.append(f"The cache rebuilt under `{c['setting']}` has {shards} in every shard.")
+    return "\n".join(lines) + "\n"
+
+
+def _mean_sd(m: dict[str, float]) -> str:
+    return f"{m['mean']:.3f} ± {m['sd']:.3f}" if m["seeds"] > 1 else f"{m['mean']:.3f}"
+
+
+def _interval(d: dict[str, float]) -> str:
+    sure = d["low"] > 0 or d["high"] < 0
+    text = f"{d['difference']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
+    return f"**{text}**" if sure else text
+
+
+def table1(file: str) -> Callable[[], str]:
+    """Table 1 of ``ftgn ablate --seeds`` (a results file): mean ± sd over seeds, then each
+    row's difference from the reference with its paired bootstrap 95% interval."""
+
+    def render() -> str:
+        data = load(file)
+        ref = data["reference"]
+        recipe = data["model"][ref]["train_config"]
+        model = data["model"][ref]["model_config"]
+        lines = [
+            f"`{data['command']}`, {data['date'][:10]}, on {machine_line(data['machine'])}; "
+            f"dataset version `{data['dataset_version'][:16]}`, {data['scenes']} val scenes, "
+            f"{data['seeds']} seeds per row (seeds {recipe['seed']}.."
+            f"{recipe['seed'] + data['seeds'] - 1}), width {model['hidden']}, "
+            f"{data['model'][ref]['steps']} steps of batch {recipe['batch_size']}, lr "
+            f"{recipe['lr']:g}, {recipe['precision']}. Mean ± sd over seeds:",
+            "",
+            "| row | " + HEAD.removeprefix("| "),
+            "|---" * (len(SHOWN) + 1) + "|",
+        ]
+        cv = data["constant velocity"]
+        lines.append("| constant velocity (K = 1) | "
+                     + " | ".join(f"{cv[k]:.3f}" if k in cv else "—" for k in SHOWN) + " |")  # fmt: skip
+        for name, r in data["rows"].items():
+            lines.append(f"| {name} | " + " | ".join(_mean_sd(r["metrics"][k]) for k in SHOWN)
+                         + " |")  # fmt: skip
+        lines += ["", f"Difference from row {ref} (negative: better) and its paired bootstrap 95% "
+                      f"interval over scenes and seeds ({data['resamples']} resamples; bold: the "
+                      "interval excludes 0):", "",
+                  "| row | " + " | ".join(f"Δ {k}₆" for k in SHOWN) + " |",
+                  "|---" * (len(SHOWN) + 1) + "|"]  # fmt: skip
+        for name, r in data["rows"].items():
+            if "vs_reference" in r:
+                lines.append(f"| {name} | "
+                             + " | ".join(_interval(r["vs_reference"][k]) for k in SHOWN) + " |")  # fmt: skip
+        return "\n".join(lines) + "\n"
+
+    return render
+
+
+BLOCKS: dict[str, Callable[[], str]] = {
+    "demo-table": demo_table,
+    "demo-kernels": demo_kernels,
+    "table1-demo": table1("table1_demo.json"),
+    "table1-dense": table1("table1_dense.json"),
+}
+
+
+def render(name: str) -> str:
+    if name not in BLOCKS:
+        raise KeyError(f"no results block {name!r}; known: {', '.join(BLOCKS)}")
+    return BLOCKS[name]()
+
+
+def blocks(text: str) -> list[tuple[str, str]]:
+    """(name, content) of every results block of a document."""
+    return [(m.group(2), m.group(3)) for m in BLOCK.finditer(text)]
+
+
+def rewrite(text: str) -> str:
+    return BLOCK.sub(lambda m: m.group(1) + render(m.group(2)) + m.group(4), text)
+
+
+def main() -> None:
+    for path in [Path(p) for p in sys.argv[1:]] or [ROOT / "README.md"]:
+        path.write_text(rewrite(path.read_text()))
+        print(f"rewrote the results blocks of {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,108 @@
+"""Ctrl-C during ``ftgn train``: a real SIGINT saves ``last.pt`` after the step it came in and
+says how to go on; a run folder without a checkpoint offers --overwrite, never a missing file."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ftgn.errors import ConfigError
+from ftgn.modeling.checkpoints import load_checkpoint
+from ftgn.modeling.distributed import DistInfo
+from ftgn.modeling.run_dir import claim_run_dir
+from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.config import CacheConfig
+
+FTGN = str(Path(sys.executable).parent / "ftgn")
+
+
+@pytest.fixture(scope="module")
+def cache(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("interrupt_cache")
+    build_cache(synth_raw, synth_raw / "map_files", root, config=CacheConfig(scenes_per_shard=8))
+    return root
+
+
+def steps_logged(run: Path) -> int:
+    path = run / "metrics.jsonl"
+    if not path.is_file():
+        return 0
+    return sum(1 for line in path.read_text().splitlines() if '"train"' in line)
+
+
+@pytest.mark.slow  # a real training process, stopped by a real SIGINT
+@pytest.mark.parametrize("workers", [0, 1])
+def test_sigint_saves_the_step_it_stopped_at(cache: Path, tmp_path: Path, workers: int) -> None:
+    run = tmp_path / "int"
+    cmd = [FTGN, "train", "--cache", str(cache), "--out", str(run), "--hidden", "16",
+           "--batch-size", "4", "--max-steps", "100000", "--checkpoint-every", "5",
+           "--workers", str(workers), "--val-split", "", "--threads", "1"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # as a terminal delivers it, also where the tests run in the
+                            # background (which starts children with SIGINT ignored)
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
+    deadline = time.monotonic() + 120
+    while steps_logged(run) < 7 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, out + err
+    ckpt = load_checkpoint(run / "last.pt")
+    step = int(ckpt["step"])
+    assert step >= 7 and steps_logged(run) == step  # saved the last step done, not step 5
+    assert f"interrupted at step {step}" in err and f"--resume {run / 'last.pt'}" in err
+    assert not list(run.glob("*.tmp*")), "a half-written checkpoint was left"
+    # Resume goes on from there.
+    more = [*cmd[:cmd.index("--max-steps") + 1], str(step + 2),
+            *cmd[cmd.index("--max-steps") + 2:], "--resume", str(run / "last.pt")]  # fmt: skip
+    res = subprocess.run(more, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert load_checkpoint(run / "last.pt")["step"] == step + 2
+
+
+def test_a_run_folder_without_a_checkpoint_offers_overwrite(tmp_path: Path) -> None:
+    """Killed before its first checkpoint: the folder holds logs only; the message must not
+    send the user to a last.pt that is not there."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({}))
+    (run / "metrics.jsonl").write_text("")
+    info = DistInfo(rank=0, world_size=1, local_rank=0)
+    with pytest.raises(ConfigError) as exc:
+        claim_run_dir(run, info, resuming=False, overwrite=False)
+    assert "no checkpoint" in str(exc.value) and "--overwrite" in str(exc.value)
+    assert "--resume" not in str(exc.value)
+    claim_run_dir(run, info, resuming=False, overwrite=True)
+    assert not (run / "metrics.jsonl").exists()
+
+
+def test_ctrl_c_handler_is_restored() -> None:
+    """Training puts its SIGINT handler back when it ends (a library call must not change the
+    process for good)."""
+    from ftgn.modeling.train import StopRequest
+
+    before = signal.getsignal(signal.SIGINT)
+    with StopRequest() as stop:
+        assert signal.getsignal(signal.SIGINT) != before
+        os.kill(os.getpid(), signal.SIGINT)  # the first: a request, no exception
+        time.sleep(0.01)
+        assert stop.requested
+        with pytest.raises(KeyboardInterrupt):  # the second: at once
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.5)
+    assert signal.getsignal(signal.SIGINT) == before
+    # A process started with SIGINT ignored (nohup, a background job) keeps ignoring it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with StopRequest():
+            assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
