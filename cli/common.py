@@ -149,8 +149,9 @@ def add_commands(app: typer.Typer, commands: dict[str, Callable[..., Any]]) -> N
 
 
 def make_app(name: str, help: str) -> typer.Typer:
-    """The one app factory of ``ftgn`` and ``ftgn-prep`` (commands: :func:`add_commands`)."""
-    return typer.Typer(
+    """The one app factory of ``ftgn`` and ``ftgn-prep`` (commands: :func:`add_commands`), with
+    ``--version``."""
+    app = typer.Typer(
         name=name,
         help=help,
         cls=FtgnGroup,
@@ -158,6 +159,27 @@ def make_app(name: str, help: str) -> typer.Typer:
         add_completion=False,
         pretty_exceptions_enable=False,
     )
+
+    @app.callback(help=help)
+    def root(
+        version: Annotated[
+            bool,
+            typer.Option("--version", help="Print the version and exit.", is_eager=True,
+                         callback=_print_version),
+        ] = False,
+    ) -> None:  # fmt: skip
+        del version
+
+    return app
+
+
+def _print_version(ctx: typer.Context, value: bool) -> None:
+    """``--version``: ``<tool> <version>``, then exit 0."""
+    if value:
+        from ftgn import __version__
+
+        typer.echo(f"{ctx.find_root().info_name} {__version__}")
+        raise typer.Exit(0)
 
 
 # ----------------------------------------------------------------------------- old spellings

@@ -457,3 +457,14 @@ def test_predict_refuses_an_h5_for_an_av2_cache_by_name(
     with pytest.raises(SequenceIdError, match="Argoverse 1 forecasting h5 stores integer"):
         write_forecasting_h5(tmp_path, {SCENARIO_ID: torch.zeros(6, 30, 2)})
     assert issubclass(SequenceIdError, FtgnError) and issubclass(SequenceIdError, ValueError)
+
+
+def test_both_tools_print_their_version() -> None:
+    import ftgn
+
+    for name, app in (("ftgn", ftgn_app), ("ftgn-prep", prep_app)):
+        r = CliRunner().invoke(app, ["--version"], prog_name=name)
+        assert r.exit_code == 0 and r.output.strip() == f"{name} {ftgn.__version__}", r.output
+    exe = Path(sys.executable).with_name("ftgn-prep")  # the installed script, as a user runs it
+    out = subprocess.run([str(exe), "--version"], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == f"ftgn-prep {ftgn.__version__}"

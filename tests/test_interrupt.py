@@ -106,3 +106,39 @@ def test_ctrl_c_handler_is_restored() -> None:
             assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, before)
+
+
+def test_resume_keeps_the_runs_settings_and_refuses_a_contradiction(
+    cache: Path, tmp_path: Path
+) -> None:
+    """A resumed run is the run it was: settings not given again stay the checkpoint's (threads
+    included), ones that may change do when given, a model or recipe option that contradicts
+    the checkpoint is refused (exit 2) naming both values."""
+    from typer.testing import CliRunner
+
+    from ftgn.cli.ftgn import app
+
+    run = tmp_path / "t2"
+    base = ["train", "--cache", str(cache), "--out", str(run), "--workers", "0",
+            "--val-split", ""]  # fmt: skip
+    first = CliRunner().invoke(app, [*base, "--hidden", "16", "--batch-size", "4", "--threads",
+                                     "1", "--max-steps", "2"])  # fmt: skip
+    assert first.exit_code == 0, first.output
+    resume = ["--resume", str(run / "last.pt")]
+    again = CliRunner().invoke(app, [*base, *resume, "--max-steps", "3"])
+    assert again.exit_code == 0, again.output
+    saved = load_checkpoint(run / "last.pt")
+    assert saved["step"] == 3 and saved["train_config"]["threads"] == 1
+    assert saved["model_config"]["hidden"] == 16 and saved["train_config"]["batch_size"] == 4
+    assert json.loads((run / "config.json").read_text())["train"]["threads"] == 1
+    for extra, words in ((["--hidden", "32"], "hidden 32 (checkpoint: 16)"),
+                         (["--row", "1"], "tg False (checkpoint: True)"),
+                         (["--lr", "0.5"], "lr 0.5 (checkpoint: 0.0001)"),
+                         (["--batch-size", "8"], "batch_size 8 (checkpoint: 4)")):  # fmt: skip
+        res = CliRunner().invoke(app, [*base, *resume, "--max-steps", "4", *extra])
+        assert res.exit_code == 2 and words in res.output, (extra, res.output)
+        assert load_checkpoint(run / "last.pt")["step"] == 3  # untouched
+    same = CliRunner().invoke(app, [*base, *resume, "--max-steps", "4", "--hidden", "16",
+                                    "--threads", "2"])  # fmt: skip
+    assert same.exit_code == 0, same.output
+    assert load_checkpoint(run / "last.pt")["train_config"]["threads"] == 2

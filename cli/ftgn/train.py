@@ -12,7 +12,7 @@ import typer
 
 from ftgn.cli.common import cache_to_read, cli_errors, console, existing_file
 from ftgn.cli.ftgn import launch
-from ftgn.cli.ftgn.configs import build_configs
+from ftgn.cli.ftgn.configs import build_configs, read_json, resume_configs, row_switches
 from ftgn.cli.ftgn.shared import AllowOtherVersion, check_split, make_reporter, naming_checkpoint
 from ftgn.errors import ConfigError
 from ftgn.modeling.checkpoints import load_checkpoint
@@ -185,26 +185,33 @@ def train(
             )
     if init_from is not None:
         existing_file(init_from, "checkpoint")
-    model_cfg, train_cfg = build_configs(
-        config,
-        row=row,
-        steps=scene_steps(CacheSplit(version, manifest, split)),
-        model={"hidden": hidden},
-        train={
-            "epochs": epochs,
-            "batch_size": batch_size,
-            "lr": lr,
-            "num_workers": workers,
-            "max_minutes": max_minutes,
-            "max_steps": max_steps,
-            "val_every": val_every,
-            "checkpoint_every": checkpoint_every,
-            "val_max_scenes": val_max_scenes,
-            "threads": threads,
-            "precision": precision,
-            "recompute_memory": recompute_memory,
-        },
-    )
+    train_options = {
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "lr": lr,
+        "num_workers": workers,
+        "max_minutes": max_minutes,
+        "max_steps": max_steps,
+        "val_every": val_every,
+        "checkpoint_every": checkpoint_every,
+        "val_max_scenes": val_max_scenes,
+        "threads": threads,
+        "precision": precision,
+        "recompute_memory": recompute_memory,
+    }
+    steps = scene_steps(CacheSplit(version, manifest, split))
+    model_cfg, train_cfg = build_configs(config, row=row, steps=steps, model={"hidden": hidden},
+                                         train=train_options)  # fmt: skip
+    if resume is not None:  # the run it was: its configs, with what may change where given
+        data = read_json(config)
+        model_given = {**(row_switches(row) if row is not None else {}),
+                       **data.get("model", {}), "hidden": hidden}  # fmt: skip
+        train_given = {**data.get("train", {}),
+                       **{k: v for k, v in train_options.items() if v is not None}}  # fmt: skip
+        with naming_checkpoint(resume):
+            model_cfg, train_cfg = resume_configs(
+                load_checkpoint(resume), path=resume, model=model_given, train=train_given
+            )
     if nproc > 1 and not launch.under_torchrun():
         raise typer.Exit(launch.relaunch(nproc))
     init = None if init_from is None else planned_init(init_from, init_modules, model_cfg)
