@@ -50,12 +50,11 @@ def demo_kernels() -> str:
     data = load("demo_kernels.json")
     lines = [f"Measured by `make bench-kernels` on {machine_line(data['machine'])}, dataset "
              f"version `{data['dataset_version']}`:", "",
-             "| setting | environment | FTGN " + HEAD + " training (s) |",
-             "|---" * (len(SHOWN) + 3) + "|"]  # fmt: skip
+             "| setting | environment | FTGN " + HEAD,
+             "|---" * (len(SHOWN) + 2) + "|"]  # fmt: skip
     for name, r in data["settings"].items():
         env = " ".join(f"`{k}={v}`" for k, v in r["env"].items()) or "—"
-        lines.append(f"| {name} | {env} | " + " | ".join(r["table"]["FTGN"])
-                     + f" | {r['train_s']:.0f} |")  # fmt: skip
+        lines.append(f"| {name} | {env} | " + " | ".join(r["table"]["FTGN"]) + " |")
     lines.append("")
     same = "identical" if data["identical_tables"] else "**not identical**"
     lines.append(f"The printed tables are {same} under all {len(data['settings'])} settings.")

@@ -236,8 +236,8 @@ def setup(
             field="batch_size",
         )
     device = device_for(info)
-    core = build_model(model_config).recompute_memory(tc.recompute_memory)
-    core = core.to(device=device, dtype=tc.dtype)
+    core = build_model(model_config, dtype=tc.dtype).recompute_memory(tc.recompute_memory)
+    core = core.to(device=device)
     stream = ShardStream(
         cache, seed=tc.seed, rank=info.rank, world_size=info.world_size, shuffle=True,
         buffer_size=tc.shuffle_buffer, augment=tc.augment and cache.num_variants > 0,

@@ -8,6 +8,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -15,6 +17,7 @@ from typer.testing import CliRunner
 
 from ftgn.cli.ftgn import app
 from ftgn.modeling.hashes import params_hash
+from ftgn.modeling.kernel_settings import KernelSetting, kernel_settings, setting_environ
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.runlog import HASHES, METRICS, read_jsonl, tensorboard_available
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
@@ -222,3 +225,20 @@ def test_demo_table_is_the_same_twice(cache_root: Path, tmp_path: Path) -> None:
     assert set(got) == set(want)
     for model, metrics in want.items():
         assert got[model] == pytest.approx(metrics, rel=1e-9, abs=1e-9), model
+
+
+@pytest.mark.slow  # the small demo again in a child process per setting (~12 s each)
+@pytest.mark.parametrize("setting", kernel_settings()[1:], ids=lambda s: s.name)
+def test_demo_table_under_every_kernel_setting(setting: KernelSetting) -> None:
+    """The small demo's numbers (float64 training) are the golden ones to 1e-9 under each kernel
+    setting: as on a CPU kind whose kernels sum in another order (float32 moved them by 1e-7
+    after 3 steps, and by ~5% after make demo's 200)."""
+    env = {k: v for k, v in setting_environ(setting, dict(os.environ)).items()
+           if k != "FTGN_UPDATE_GOLDEN"}  # fmt: skip
+    res = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k",
+         "test_demo_table_is_the_same_twice", str(Path(__file__))],
+        env=env, capture_output=True, text=True, cwd=ROOT,
+    )  # fmt: skip
+    assert res.returncode == 0, f"{setting.name} {setting.env}:\n{res.stdout[-3000:]}{res.stderr}"
+    assert "1 passed" in res.stdout, res.stdout[-500:]

@@ -128,8 +128,21 @@ class FTGN(nn.Module):
         return ftgn_loss(output, batch.to(dtype=self.dtype), self.config)
 
 
-def build_model(config: ModelConfig) -> FTGN:
-    return FTGN(config)
+def build_model(config: ModelConfig, dtype: torch.dtype | None = None) -> FTGN:
+    """The model of ``config``, its weights drawn in ``dtype`` (default: torch's, float32).
+
+    A float64 model is drawn in float64, not drawn in float32 and widened: float32 draws
+    (``uniform_``'s scaling) round differently in torch's vectorized and scalar kernels by an
+    ulp, and 200 training steps grow that to a few percent of minFDE; float64 draws differ by
+    1e-17 at most, which stays near 1e-11."""
+    if dtype is None:
+        return FTGN(config)
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(dtype)
+    try:
+        return FTGN(config)
+    finally:
+        torch.set_default_dtype(previous)
 
 
 def count_parameters(model: nn.Module) -> int:
