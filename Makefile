@@ -56,7 +56,7 @@ DENSE ?= dense
 DENSE_SCENES ?= 5000
 RESULTS := results
 
-table1: $(STAMP) ## Table 1 rows 1, 7 and 7-residual, 3 seeds each, 1,000 steps (configs/table1.json) on the demo cache, with intervals (run make demo first).
+table1: $(STAMP) ## Table 1 rows 1, 7 and 7-residual, 3 seeds each, 500 steps (configs/table1.json) on the demo cache, with intervals (run make demo first).
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1$(STAGED) --rows 1,7,7-residual --seeds 3 --reference 1 --config configs/table1.json --workers 0 $(STAGE_FLAG)
 	@mkdir -p $(RESULTS) && cp $(DEMO)/table1$(STAGED)/ablation.json $(RESULTS)/table1_demo$(STAGED).json
 

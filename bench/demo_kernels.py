@@ -68,6 +68,13 @@ def main() -> None:
     parser.add_argument("--config", type=Path, default=ROOT / "configs" / "demo.json")
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "demo_kernels.json")
     parser.add_argument("--only", default="", help="comma-separated setting names")
+    parser.add_argument(
+        "--cost-steps",
+        type=int,
+        default=0,
+        help="also time N demo steps in fp32 and fp64 (interleaved pairs)",
+    )
+    parser.add_argument("--cost-pairs", type=int, default=3)
     args = parser.parse_args()
     bin_dir = Path(sys.executable).parent
     cache, raw = args.demo / "cache", args.demo / "raw"
@@ -121,6 +128,9 @@ def main() -> None:
             "lowered_digest": tree_digest(version_folder(rebuilt)),
             "same_version_id": version_folder(rebuilt).name == version,
         }  # fmt: skip
+    if args.cost_steps:
+        results["cost"] = precision_cost(bin_dir, cache, args.config, scratch, args.cost_steps,
+                                         args.cost_pairs)  # fmt: skip
     tables = {name: r["table"] for name, r in results["settings"].items()}
     first = next(iter(tables.values()), None)
     results["identical_tables"] = all(t == first for t in tables.values())
@@ -130,6 +140,32 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(results, indent=1) + "\n")
     show(results)
+
+
+def precision_cost(bin_dir: Path, cache: Path, config: Path, scratch: Path, steps: int,
+                   pairs: int) -> dict[str, Any]:  # fmt: skip
+    """Seconds a step of the demo's training in fp32 and in fp64, pairs run back to back
+    (fp32 first, then fp64) so that the machine's drift hits both alike; median of each
+    run's steps after the first 5 (warm-up), from the run's own log."""
+    data = json.loads(config.read_text())
+    out: dict[str, Any] = {"steps": steps, "pairs": pairs, "fp32_s": [], "fp64_s": []}
+    for _ in range(pairs):
+        for precision in ("fp32", "fp64"):
+            data["train"].update(precision=precision, max_steps=steps)
+            cfg = scratch / f"cost-{precision}.json"
+            cfg.parent.mkdir(parents=True, exist_ok=True)
+            cfg.write_text(json.dumps(data))
+            run_dir = scratch / f"cost-{precision}"
+            run([str(bin_dir / "ftgn"), "train", "--cache", str(cache), "--out", str(run_dir),
+                 "--config", str(cfg), "--val-split", "", "--workers", "0", "--overwrite"],
+                dict(os.environ))  # fmt: skip
+            rates = [json.loads(line)["scenes_per_s"]
+                     for line in (run_dir / "metrics.jsonl").read_text().splitlines()
+                     if '"train"' in line][5:]  # fmt: skip
+            per_step = sorted(data["train"]["batch_size"] / r for r in rates)
+            out[f"{precision}_s"].append(round(per_step[len(per_step) // 2], 4))
+    out["ratio"] = [round(b / a, 3) for a, b in zip(out["fp32_s"], out["fp64_s"], strict=True)]
+    return out
 
 
 def show(results: dict[str, Any]) -> None:
@@ -144,6 +180,9 @@ def show(results: dict[str, Any]) -> None:
         table.add_row(name, *r["table"]["FTGN"], f"{r['train_s']:.0f}")
     console.print(table)
     console.print(f"identical tables: {results['identical_tables']}")
+    if "cost" in results:
+        c = results["cost"]
+        console.print(f"a demo step: fp32 {c['fp32_s']} s, fp64 {c['fp64_s']} s (x{c['ratio']})")
     if "identical_shards" in results:
         console.print(f"identical shard bytes with every kernel lowered: "
                       f"{results['identical_shards']}")  # fmt: skip

@@ -65,6 +65,18 @@ def demo_kernels() -> str:
     return "\n".join(lines) + "\n"
 
 
+def demo_cost() -> str:
+    """A demo training step in fp32 and in fp64 (``--cost-steps`` of ``make bench-kernels``)."""
+    data = load("demo_kernels.json")
+    c = data["cost"]
+    lines = ["| precision | median step (s), each pair |", "|---|---|"]
+    for p in ("fp32", "fp64"):
+        lines.append(f"| {p} | " + ", ".join(f"{v:.3f}" for v in c[f"{p}_s"]) + " |")
+    lines += ["", f"fp64 / fp32: {', '.join(f'{r:.2f}' for r in c['ratio'])} (steps 6 to "
+                  f"{c['steps']} of each run, {c['pairs']} pairs, on {machine_line(data['machine'])})."]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 def _mean_sd(m: dict[str, float]) -> str:
     return f"{m['mean']:.3f} ± {m['sd']:.3f}" if m["seeds"] > 1 else f"{m['mean']:.3f}"
 
@@ -118,6 +130,7 @@ def table1(file: str) -> Callable[[], str]:
 BLOCKS: dict[str, Callable[[], str]] = {
     "demo-table": demo_table,
     "demo-kernels": demo_kernels,
+    "demo-cost": demo_cost,
     "table1-demo": table1("table1_demo.json"),
     "table1-dense": table1("table1_dense.json"),
 }

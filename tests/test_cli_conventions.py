@@ -468,3 +468,24 @@ def test_both_tools_print_their_version() -> None:
     exe = Path(sys.executable).with_name("ftgn-prep")  # the installed script, as a user runs it
     out = subprocess.run([str(exe), "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == f"ftgn-prep {ftgn.__version__}"
+
+
+def test_workers_zero_means_in_process_everywhere(tmp_path: Path) -> None:
+    """Every command with --workers takes 0 (in this process); synth's files are the same bytes
+    with 0 workers as with 2."""
+    for app in APPS.values():
+        for info in app.registered_commands:
+            fn = inspect.unwrap(info.callback)  # type: ignore[arg-type]
+            hint = get_type_hints(fn, include_extras=True).get("workers")
+            if hint is None or get_origin(hint) is not Annotated:
+                continue
+            option = next(m for m in get_args(hint)[1:] if isinstance(m, OptionInfo))
+            assert option.min == 0, info.name
+    trees = {}
+    for n in (0, 2):
+        raw = tmp_path / f"w{n}"
+        r = invoke("ftgn-prep", ["synth", raw, "--scenes", "6", "--seed", "1", "--workers", str(n)])
+        assert r.exit_code == 0, r.output
+        trees[n] = {p.relative_to(raw).as_posix(): p.read_bytes() for p in sorted(raw.rglob("*"))
+                    if p.is_file() and p.name != "ftgn-synth.json"}  # fmt: skip
+    assert trees[0] == trees[2] and len(trees[0]) > 6

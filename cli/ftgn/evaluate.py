@@ -36,7 +36,7 @@ def model_names(checkpoint: Path, compare: Path | None) -> tuple[str, str]:
 
 def report(
     out: Path, runs: list[tuple[str, Path, Trained]], *, split: str, batch_size: int,
-    max_scenes: int | None, worst: int,
+    max_scenes: int | None, worst: int, overwrite: bool = False,
 ) -> dict[str, Any]:  # fmt: skip
     """Write the report folder; returns its overall row (the models' means ``ftgn eval``
     prints and, with two, their difference)."""
@@ -49,7 +49,7 @@ def report(
     ]  # fmt: skip
     data = report_data(scenes, models, split=split, worst_k=worst,
                        sources={name: str(path) for name, path, _ in runs})  # fmt: skip
-    page = write_report(out, data, models[0], data_split)
+    page = write_report(out, data, models[0], data_split, overwrite=overwrite)
     console.print(f"[green]wrote[/] {page} and {out / 'report.json'}")
     overall: dict[str, Any] = data["overall"]
     return overall
@@ -124,10 +124,13 @@ def eval_command(
         typer.Option(min=0, metavar="K", help="With --report: draw the K worst scenes by minFDE₆."),
     ] = 24,
     allow_other_version: AllowOtherVersion = False,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="With --report: replace the report DIR holds.")
+    ] = False,
 ) -> None:
     """Score a checkpoint with minADE/minFDE/MR/brier-minFDE (K = 6, 2 m; AV2 caches: AV2's rules, K = 1 too)."""
     if report_dir is not None:
-        check_report_dir(report_dir)
+        check_report_dir(report_dir, overwrite=overwrite)
     run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
     av2 = metric_set_of(run.data) == "av2"
     name_a, name_b = model_names(checkpoint, compare)
@@ -139,7 +142,7 @@ def eval_command(
     rows: dict[str, dict[str, float]]
     if report_dir is not None:
         overall = report(report_dir, runs, split=split, batch_size=batch_size,
-                         max_scenes=max_scenes, worst=worst)  # fmt: skip
+                         max_scenes=max_scenes, worst=worst, overwrite=overwrite)  # fmt: skip
         rows = dict(overall["models"])
         if not baseline:
             rows.pop(BASELINE)

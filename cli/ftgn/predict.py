@@ -38,7 +38,7 @@ def submission_format(cache: str, wanted: str) -> str:
     return "av2" if manifest.get("format") == "av2" else "av1"
 
 
-def check_out(out: Path, fmt: str) -> None:
+def check_out(out: Path, fmt: str, *, overwrite: bool = False) -> None:
     suffix = SUBMISSION_SUFFIX[fmt]
     if out.suffix != suffix:
         what = "Argoverse 2 challenge parquet" if fmt == "av2" else "Argoverse 1 forecasting h5"
@@ -47,6 +47,8 @@ def check_out(out: Path, fmt: str) -> None:
         )
     if out.is_dir():
         raise ConfigError(f"is a folder; expected the {suffix} file to write", path=out)
+    if out.exists() and not overwrite:
+        raise ConfigError("exists; pass --overwrite to replace it", path=out)
 
 
 @cli_errors
@@ -70,10 +72,13 @@ def predict_command(
         typer.Option(min=1, help="Exactly the first N scenes of the split.", show_default="all"),
     ] = None,
     allow_other_version: AllowOtherVersion = False,
+    overwrite: Annotated[
+        bool, typer.Option("--overwrite", help="Replace --out if it exists.")
+    ] = False,
 ) -> None:
     """Write the benchmark submission file for a split (AV1 h5 or AV2 parquet)."""
     fmt = submission_format(cache, format)
-    check_out(out, fmt)
+    check_out(out, fmt, overwrite=overwrite)
     run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
     steps = run.model.config.future_steps
     if fmt == "av2" and steps != AV2_STEPS:

@@ -49,7 +49,9 @@ def synth(
     workers: Annotated[
         int,
         typer.Option(
-            min=1, help="Processes generating scenes; the files are the same bytes for any number."
+            min=0,
+            help="Processes generating scenes; 0 = in this process (as everywhere in ftgn). The "
+            "files are the same bytes for any number.",
         ),
     ] = 1,
 ) -> None:

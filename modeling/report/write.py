@@ -39,9 +39,9 @@ def draw_failure(scene: SceneRecord, preds: np.ndarray, probs: np.ndarray, title
     fig.savefig(out)
 
 
-def check_report_dir(out: Path) -> None:
-    """A report goes into a new or empty folder, or replaces a report: never into a folder that
-    holds anything else."""
+def check_report_dir(out: Path, *, overwrite: bool = False) -> None:
+    """A report goes into a new or empty folder, or replaces a report with ``overwrite``: never
+    into a folder that holds anything else."""
     if out.exists() and not out.is_dir():
         raise ConfigError(f"{out} is a file; --report wants a folder", field="report")
     if out.is_dir():
@@ -52,6 +52,9 @@ def check_report_dir(out: Path) -> None:
                 "or one holding a report to replace",
                 field="report",
             )
+        if (out / "report.json").exists() and not overwrite:
+            raise ConfigError(f"{out} holds a report already; pass --overwrite to replace it",
+                              field="report")  # fmt: skip
 
 
 def render_gallery(out: Path, data: dict[str, Any], model: ModelScenes, cache: CacheSplit) -> None:
@@ -67,9 +70,11 @@ def render_gallery(out: Path, data: dict[str, Any], model: ModelScenes, cache: C
         draw_failure(cache.scene(g["index"]), preds, probs, title, out / g["image"])
 
 
-def write_report(out: Path, data: dict[str, Any], model: ModelScenes, cache: CacheSplit) -> Path:
-    """The report folder ``out`` for ``data``; returns the page's path."""
-    check_report_dir(out)
+def write_report(out: Path, data: dict[str, Any], model: ModelScenes, cache: CacheSplit, *,
+                 overwrite: bool = False) -> Path:  # fmt: skip
+    """The report folder ``out`` for ``data`` (replacing a report there with ``overwrite``);
+    returns the page's path."""
+    check_report_dir(out, overwrite=overwrite)
     out.mkdir(parents=True, exist_ok=True)
     render_gallery(out, data, model, cache)
     write_json_atomic(out / "report.json", data)

@@ -1,5 +1,6 @@
-"""Ctrl-C during ``ftgn train``: a real SIGINT saves ``last.pt`` after the step it came in and
-says how to go on; a run folder without a checkpoint offers --overwrite, never a missing file."""
+"""A run's lifecycle from the command line: a real SIGINT saves `last.pt` after the step it came
+in and says how to go on; a run folder without a checkpoint offers --overwrite; resume keeps the
+run's settings; outputs are never replaced without --overwrite."""
 
 from __future__ import annotations
 
@@ -142,3 +143,30 @@ def test_resume_keeps_the_runs_settings_and_refuses_a_contradiction(
                                     "--threads", "2"])  # fmt: skip
     assert same.exit_code == 0, same.output
     assert load_checkpoint(run / "last.pt")["train_config"]["threads"] == 2
+
+
+@pytest.mark.slow  # trains one step, predicts and reports twice
+def test_outputs_are_not_replaced_without_overwrite(cache: Path, tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from ftgn.cli.ftgn import app
+
+    run = tmp_path / "run"
+    r = CliRunner().invoke(app, ["train", "--cache", str(cache), "--out", str(run), "--hidden",
+                                 "16", "--batch-size", "4", "--max-steps", "1", "--workers", "0",
+                                 "--val-split", ""])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    ck = ["--checkpoint", str(run / "last.pt"), "--cache", str(cache)]
+    preds = tmp_path / "preds.h5"
+    for args, target in ((["predict", *ck, "--out", str(preds), "--max-scenes", "2"], preds),
+                         (["eval", *ck, "--split", "val", "--max-scenes", "2", "--report",
+                           str(tmp_path / "report"), "--worst", "1"],
+                          tmp_path / "report" / "report.json")):  # fmt: skip
+        first = CliRunner().invoke(app, args)
+        assert first.exit_code == 0, first.output
+        before = target.stat().st_mtime_ns
+        again = CliRunner().invoke(app, args)
+        assert again.exit_code == 2 and "--overwrite" in again.output, again.output
+        assert target.stat().st_mtime_ns == before  # untouched
+        replaced = CliRunner().invoke(app, [*args, "--overwrite"])
+        assert replaced.exit_code == 0, replaced.output
