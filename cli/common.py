@@ -11,11 +11,13 @@ environment is wrong (a bad input, a corrupt cache or checkpoint, a lock held, a
 from __future__ import annotations
 
 import functools
+import importlib
 import sys
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, ParamSpec, TypeVar
+from typing import Annotated, Any, ClassVar, ParamSpec, TypeVar
 
 import typer
 from rich.console import Console
@@ -142,19 +144,90 @@ class FtgnCommand(TyperCommand):
         return pieces
 
 
+@dataclass(frozen=True)
+class LazyCommand:
+    """A command whose module is imported only when the command runs (or its own help shows):
+    ``ftgn --help`` then imports no torch. ``summary`` is the line the tool's help lists
+    (tests/test_cli_conventions.py holds it to the function's docstring)."""
+
+    module: str
+    function: str
+    summary: str
+    prepare: Callable[[], object] | None = None
+    """Run before the module is imported (``ftgn``: the OpenMP defaults, before torch loads)."""
+
+    def load(self) -> Callable[..., Any]:
+        if self.prepare is not None:
+            self.prepare()
+        fn: Callable[..., Any] = getattr(importlib.import_module(self.module), self.function)
+        return fn
+
+
+class LazyGroup(FtgnGroup):
+    """A group of :class:`LazyCommand` s: listed from their summaries, built on first use."""
+
+    lazy: ClassVar[dict[str, LazyCommand]] = {}
+    _listing = False
+
+    @property  # type: ignore[override]
+    def commands(self) -> dict[str, Any]:
+        """Every command, each built (for code that walks them all: the tests)."""
+        for name in self.lazy:
+            self._build(name)
+        return self._commands
+
+    @commands.setter
+    def commands(self, value: dict[str, Any]) -> None:
+        self._commands = dict(value)
+
+    def list_commands(self, ctx: Any) -> list[str]:
+        return [*self._commands, *(n for n in self.lazy if n not in self._commands)]
+
+    def get_command(self, ctx: Any, cmd_name: str) -> Any:
+        if cmd_name in self._commands or cmd_name not in self.lazy:
+            return self._commands.get(cmd_name)
+        if self._listing:  # the tool's own help: the summary, no import
+            return TyperCommand(cmd_name, help=self.lazy[cmd_name].summary)
+        return self._build(cmd_name)
+
+    def _build(self, name: str) -> Any:
+        if name not in self._commands:
+            sub = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+            sub.command(name, cls=FtgnCommand)(self.lazy[name].load())
+            self._commands[name] = typer.main.get_command(sub)
+        return self._commands[name]
+
+    def format_help(self, ctx: Any, formatter: Any) -> None:
+        self._listing = True
+        try:
+            super().format_help(ctx, formatter)
+        finally:
+            self._listing = False
+
+
+def command_functions(app: typer.Typer) -> dict[str, Callable[..., Any]]:
+    """``name → function`` of every command of ``app``, lazy ones imported."""
+    out = {str(info.name): info.callback for info in app.registered_commands
+           if info.callback is not None}  # fmt: skip
+    lazy: dict[str, LazyCommand] = getattr(app.info.cls, "lazy", {})
+    return {**out, **{name: spec.load() for name, spec in lazy.items()}}
+
+
 def add_commands(app: typer.Typer, commands: dict[str, Callable[..., Any]]) -> None:
     """Register ``name → function`` as :class:`FtgnCommand` commands of ``app``."""
     for name, fn in commands.items():
         app.command(name, cls=FtgnCommand)(fn)
 
 
-def make_app(name: str, help: str) -> typer.Typer:
-    """The one app factory of ``ftgn`` and ``ftgn-prep`` (commands: :func:`add_commands`), with
-    ``--version``."""
+def make_app(name: str, help: str, lazy: dict[str, LazyCommand] | None = None) -> typer.Typer:
+    """The one app factory of ``ftgn`` and ``ftgn-prep`` (commands: ``lazy``, or
+    :func:`add_commands`), with ``--version``."""
+    group = FtgnGroup if lazy is None else type("Lazy" + FtgnGroup.__name__, (LazyGroup,),
+                                                {"lazy": dict(lazy)})  # fmt: skip
     app = typer.Typer(
         name=name,
         help=help,
-        cls=FtgnGroup,
+        cls=group,
         no_args_is_help=True,
         add_completion=False,
         pretty_exceptions_enable=False,

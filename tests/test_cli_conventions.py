@@ -150,16 +150,16 @@ def test_negative_counts_are_refused_everywhere() -> None:
     own annotations (``typer.Option(min=...)``)."""
     checked = set()
     for app in APPS.values():
-        for info in app.registered_commands:
-            fn = inspect.unwrap(info.callback)  # type: ignore[arg-type]
+        for command, callback in common.command_functions(app).items():
+            fn = inspect.unwrap(callback)
             for name, hint in get_type_hints(fn, include_extras=True).items():
                 if get_origin(hint) is not Annotated:
                     continue
                 base, *meta = get_args(hint)
                 option = next((m for m in meta if isinstance(m, OptionInfo)), None)
                 if option is not None and {int, float} & {base, *get_args(base)}:
-                    assert option.min in (0, 1), (info.name, name)
-                    checked.add((info.name, name))
+                    assert option.min in (0, 1), (command, name)
+                    checked.add((command, name))
     assert {("build-cache", "workers"), ("train", "workers"), ("ablate", "workers"),
             ("synth", "scenes"), ("info", "max_scenes"), ("eval", "max_scenes"),
             ("predict", "max_scenes"), ("render", "t")} <= checked  # fmt: skip
@@ -474,13 +474,12 @@ def test_workers_zero_means_in_process_everywhere(tmp_path: Path) -> None:
     """Every command with --workers takes 0 (in this process); synth's files are the same bytes
     with 0 workers as with 2."""
     for app in APPS.values():
-        for info in app.registered_commands:
-            fn = inspect.unwrap(info.callback)  # type: ignore[arg-type]
-            hint = get_type_hints(fn, include_extras=True).get("workers")
+        for command, callback in common.command_functions(app).items():
+            hint = get_type_hints(inspect.unwrap(callback), include_extras=True).get("workers")
             if hint is None or get_origin(hint) is not Annotated:
                 continue
             option = next(m for m in get_args(hint)[1:] if isinstance(m, OptionInfo))
-            assert option.min == 0, info.name
+            assert option.min == 0, command
     trees = {}
     for n in (0, 2):
         raw = tmp_path / f"w{n}"
@@ -489,3 +488,22 @@ def test_workers_zero_means_in_process_everywhere(tmp_path: Path) -> None:
         trees[n] = {p.relative_to(raw).as_posix(): p.read_bytes() for p in sorted(raw.rglob("*"))
                     if p.is_file() and p.name != "ftgn-synth.json"}  # fmt: skip
     assert trees[0] == trees[2] and len(trees[0]) > 6
+
+
+def test_ftgn_help_imports_no_torch_and_lists_each_docstring() -> None:
+    """``ftgn --help`` and ``--version`` import no torch and run nothing (the OpenMP sample
+    included); each command's listed line opens its docstring."""
+    probe = ("import sys; from ftgn.cli.ftgn import app\n"
+             "try:\n    app(['--help'])\nexcept SystemExit:\n    pass\n"
+             "print('torch' in sys.modules, 'OMP_WAIT_POLICY' in __import__('os').environ)")  # fmt: skip
+    env = {k: v for k, v in os.environ.items() if k not in ("OMP_WAIT_POLICY", "KMP_BLOCKTIME")}
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True, env={**env, "COLUMNS": "80"}).stdout  # fmt: skip
+    assert out.strip().splitlines()[-1] == "False False", out
+    from ftgn.cli.ftgn import COMMANDS
+
+    for name, spec in COMMANDS.items():
+        assert name in out
+        fn = common.command_functions(ftgn_app)[name]
+        doc = " ".join((inspect.getdoc(inspect.unwrap(fn)) or "").split())
+        assert doc.startswith(spec.summary.rstrip(".")), (name, spec.summary, doc[:80])

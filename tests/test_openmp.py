@@ -16,6 +16,7 @@ from ftgn.cli.ftgn.openmp import PASSIVE, apply_thread_defaults, busy_cores
 
 PROBE = (
     "import ftgn.cli.ftgn, os\n"
+    "ftgn.cli.ftgn.COMMANDS['train'].load()\n"  # what running `ftgn train` does first
     "import torch\n"
     "print(os.environ.get('OMP_WAIT_POLICY'), os.environ.get('KMP_BLOCKTIME'))\n"
 )
@@ -67,7 +68,8 @@ def test_busy_cores_sees_a_competitor() -> None:
 
 @needs_proc
 def test_cli_chooses_before_torch_loads() -> None:
-    """OpenMP reads its settings when torch loads it: the entry must set them before that."""
+    """OpenMP reads its settings when torch loads it: a command sets them before its module (and
+    torch) loads; importing the CLI alone sets nothing."""
     spy = (
         "import os, sys\n"
         "seen = []\n"
@@ -77,6 +79,8 @@ def test_cli_chooses_before_torch_loads() -> None:
         "            seen.append(os.environ.get('OMP_WAIT_POLICY'))\n"
         "sys.meta_path.insert(0, Spy())\n"
         "import ftgn.cli.ftgn\n"
+        "assert 'OMP_WAIT_POLICY' not in os.environ and 'torch' not in sys.modules\n"
+        "ftgn.cli.ftgn.COMMANDS['eval'].load()\n"
         "print(seen)\n"
     )
     with competitor():

@@ -54,7 +54,8 @@ def import_official(
         bool, typer.Option("--overwrite", help="Replace the file that --out names.")
     ] = False,
 ) -> None:
-    """Convert by name (every tensor mapped, none left over, shapes checked) and write --out."""
+    """Convert official FTGN weights to an ftgn checkpoint: by name (every tensor mapped, none
+    left over, shapes checked), written to --out."""
     if row not in OFFICIAL_ROWS:
         raise ConfigError(
             f"row {row}: the official model always has the goal heads, so it is row 6 or 7",
