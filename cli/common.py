@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import importlib
+import inspect
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -58,12 +59,14 @@ def cli_errors(fn: Callable[P, R]) -> Callable[P, R]:
     operating-system error (disk full, permission denied) one line and exit 1, Ctrl-C one line
     and exit 130; none of them shows a traceback."""
 
+    options = set(inspect.signature(fn).parameters)
+
     @functools.wraps(fn)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return fn(*args, **kwargs)
         except FtgnError as exc:
-            print_error(str(exc))
+            print_error(option_message(exc, options))
             raise typer.Exit(exc.exit_code) from None
         except KeyboardInterrupt:
             print_error("interrupted")
@@ -75,6 +78,16 @@ def cli_errors(fn: Callable[P, R]) -> Callable[P, R]:
             raise typer.Exit(1) from None
 
     return wrapper
+
+
+def option_message(exc: FtgnError, options: set[str]) -> str:
+    """The error's line, a usage error about one of the command's own options naming it as
+    typed (``--scene: ...``, not ``field 'scene': ...``)."""
+    name = (exc.field or "").replace("-", "_")
+    if isinstance(exc, ConfigError) and name in options and exc.row is None:
+        where = f"{exc.path}: " if exc.path is not None else ""
+        return f"{where}--{name.replace('_', '-')}: {exc.reason}"
+    return str(exc)
 
 
 def _is(exc: BaseException, name: str) -> bool:

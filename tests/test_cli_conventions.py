@@ -507,3 +507,16 @@ def test_ftgn_help_imports_no_torch_and_lists_each_docstring() -> None:
         fn = common.command_functions(ftgn_app)[name]
         doc = " ".join((inspect.getdoc(inspect.unwrap(fn)) or "").split())
         assert doc.startswith(spec.summary.rstrip(".")), (name, spec.summary, doc[:80])
+
+
+def test_a_bad_option_value_is_named_as_typed(cache: Path, tmp_path: Path) -> None:
+    """A usage error about one of the command's options names the option (``--scene``), not the
+    config field behind it."""
+    r = invoke("ftgn-prep", ["render", "--cache", cache, "--split", "val", "--scene", "nope",
+                             "--out", tmp_path / "x.png"])  # fmt: skip
+    assert r.exit_code == 2 and "--scene: no scene with id 'nope'" in r.output, r.output
+    r = invoke("ftgn-prep", ["view", "--cache", cache, "--name", "v", "--split", "nope"])
+    assert r.exit_code == 2 and "field '" not in r.output, r.output
+    r = invoke("ftgn-prep", ["render", "--cache", cache, "--split", "nope", "--scene", "0",
+                             "--out", tmp_path / "x.png"])  # fmt: skip
+    assert r.exit_code == 2 and "--split: no split 'nope'" in r.output, r.output
