@@ -520,3 +520,14 @@ def test_a_bad_option_value_is_named_as_typed(cache: Path, tmp_path: Path) -> No
     r = invoke("ftgn-prep", ["render", "--cache", cache, "--split", "nope", "--scene", "0",
                              "--out", tmp_path / "x.png"])  # fmt: skip
     assert r.exit_code == 2 and "--split: no split 'nope'" in r.output, r.output
+
+
+def test_build_cache_says_what_a_wrong_folder_is(cache: Path, tmp_path: Path) -> None:
+    """One split's data/ folder, one split's folder, or a cache, given as the raw root: the
+    error says which it is and what to pass instead."""
+    raw = tmp_path / "raw"
+    assert invoke("ftgn-prep", ["synth", raw, "--scenes", "4", "--seed", "2"]).exit_code == 0
+    for given, words in ((raw / "val" / "data", "one split's data/ folder"),
+                         (raw / "val", "one split's folder"), (cache, "is an ftgn cache")):  # fmt: skip
+        r = invoke("ftgn-prep", ["build-cache", given, "--cache", tmp_path / "c"])
+        assert r.exit_code == 2 and words in r.output and "release root RAW" in r.output, r.output
