@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,12 @@ class RunSummary:
     steps: int
     best_min_fde: float | None
     best_step: int | None
+    hidden: int | None = None
+    lr: float | None = None
+    batch_size: int | None = None
+    precision: str = "fp32"
+    date: str = ""
+    """When the run last wrote its log (UTC, minutes)."""
 
 
 def table1_row(model: dict[str, Any]) -> str:
@@ -55,7 +62,12 @@ def summarize(run_dir: Path) -> RunSummary:
         vals = json.loads((run_dir / "history.json").read_text())
         steps = max((int(v["step"]) for v in vals), default=0)
     best = min(vals, key=lambda v: float(v["minFDE"]), default=None)
+    model, train = config.get("model", {}), config.get("train", {})
+    log = run_dir / METRICS if (run_dir / METRICS).is_file() else run_dir / "config.json"
+    when = datetime.fromtimestamp(log.stat().st_mtime, UTC).strftime("%m-%d %H:%M")
     return RunSummary(
+        hidden=model.get("hidden"), lr=train.get("lr"), batch_size=train.get("batch_size"),
+        precision=str(train.get("precision", "fp32")), date=when,
         path=run_dir, row=table1_row(config.get("model", {})), config_hash=recipe_hash(config),
         dataset_version=str(config.get("dataset_version", "")), steps=steps,
         best_min_fde=None if best is None else float(best["minFDE"]),

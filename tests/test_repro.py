@@ -164,12 +164,20 @@ def test_cli_plot_and_runs(validated: Path, base: Path, tmp_path: Path) -> None:
     assert res.exit_code == 0
     res = CliRunner().invoke(app, ["runs", str(validated.parent)], env={"COLUMNS": "200"})
     assert res.exit_code == 0, res.output
-    row = next(line for line in res.output.splitlines() if line.strip("│ ").startswith("val"))
-    best = min(r["minFDE"] for r in read_jsonl(validated / METRICS) if r["kind"] == "val")
+    row = next(line for line in res.output.splitlines() if line.strip().startswith("val "))
+    best = [r for r in read_jsonl(validated / METRICS) if r["kind"] == "val"]
+    at = min(best, key=lambda r: r["minFDE"])
     config = json.loads((validated / "config.json").read_text())
-    cells = [c.strip() for c in row.strip("│ ").split("│")]
-    assert cells[:2] == ["val", "7"] and cells[3] == config["dataset_version"][:16]
-    assert cells[4] == str(STEPS) and cells[5] == f"{best:.3f}"
+    cells = row.split()
+    assert cells[:2] == ["val", "7"] and cells[2] == str(config["model"]["hidden"])
+    assert cells[3] == f"{config['train']['lr']:g}" and cells[4] == str(
+        config["train"]["batch_size"]
+    )
+    assert cells[5:9] == ["fp32", str(STEPS), f"{at['minFDE']:.3f}", str(at["step"])]
+    assert cells[9] == config["dataset_version"][:12] and len(cells) == 13  # a date and a time
+    narrow = CliRunner().invoke(app, ["runs", str(validated.parent)], env={"COLUMNS": "80"})
+    assert max(len(line) for line in narrow.output.splitlines()) <= 80
+    assert "val " in narrow.output and config["dataset_version"][:8] in narrow.output
 
 
 # -- the demo: a fixed number of steps, the same table every time (issue #13 §4) ------------
