@@ -9,6 +9,7 @@ import inspect
 import io
 import json
 import os
+import re
 import shlex
 import signal
 import subprocess
@@ -531,3 +532,19 @@ def test_build_cache_says_what_a_wrong_folder_is(cache: Path, tmp_path: Path) ->
                          (raw / "val", "one split's folder"), (cache, "is an ftgn cache")):  # fmt: skip
         r = invoke("ftgn-prep", ["build-cache", given, "--cache", tmp_path / "c"])
         assert r.exit_code == 2 and words in r.output and "release root RAW" in r.output, r.output
+
+
+def test_train_progress_keeps_the_count_and_eta_at_80_columns() -> None:
+    """On an 80-column terminal the bar, "10/20", the elapsed time and the ETA stay; the losses
+    shrink to their sum."""
+    out = io.StringIO()
+    reporter = RichReporter(Console(file=out, force_terminal=True, width=80))
+    reporter.on_start(20, 0)
+    reporter.on_step(StepInfo(epoch=0, step=10, scenes_per_s=57.0, progress=0.5,
+                              losses={"traj": 1.2, "goal": 2.3, "score": 1.7, "total": 5.2}))  # fmt: skip
+    reporter.progress.refresh()
+    reporter.stop()
+    plain = re.sub(r"\x1b\[[0-9;?]*[a-zA-Z]", "", out.getvalue())
+    line = [ln for ln in plain.splitlines() if "10/20" in ln][-1]
+    assert "━" in line and "ETA" in line and re.search(r"\d:\d\d:\d\d", line), line
+    assert "loss 5.200" in line and "57 scenes/s" in line and len(line) <= 80, line

@@ -20,7 +20,7 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
-from rich.table import Table
+from rich.table import Column, Table
 
 from ftgn.cli.common import PlainLog, cache_to_read, console, interactive
 from ftgn.errors import CheckpointError, ConfigError
@@ -120,15 +120,19 @@ class RichReporter(Reporter):
     validation."""
 
     def __init__(self, out: Console | None = None) -> None:
+        # The step count and the times never shrink; the losses text is cut first (a narrow
+        # terminal showed neither bar nor count nor ETA when it came before them).
+        fixed = Column(no_wrap=True)
         self.progress = Progress(
-            TextColumn("[progress.description]{task.description}"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[info]}"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
+            BarColumn(bar_width=16),
+            MofNCompleteColumn(table_column=fixed),
+            TimeElapsedColumn(table_column=fixed),
+            TextColumn("ETA", table_column=fixed),
+            TimeRemainingColumn(table_column=fixed),
+            TextColumn("{task.fields[info]}",
+                       table_column=Column(no_wrap=True, overflow="ellipsis", ratio=1)),
             console=out or console,
-        )
+        )  # fmt: skip
         self.task: TaskID | None = None
 
     def on_start(self, total_steps: int, done_steps: int) -> None:
@@ -140,10 +144,13 @@ class RichReporter(Reporter):
     def on_step(self, info: StepInfo) -> None:
         if self.task is None:
             return
+        losses = loss_text(info.losses)
+        if self.progress.console.width < WIDE_PROGRESS and "total" in info.losses:
+            losses = f"loss {info.losses['total']:.3f}"  # the sum only, on a narrow terminal
         self.progress.update(
             self.task,
             completed=info.step,
-            info=f"epoch {info.epoch} | {loss_text(info.losses)} | {info.scenes_per_s:.0f} scenes/s",
+            info=f"epoch {info.epoch} | {losses} | {info.scenes_per_s:.0f} scenes/s",
         )
 
     def on_eval(self, epoch: int, metrics: dict[str, float]) -> None:
@@ -153,6 +160,10 @@ class RichReporter(Reporter):
 
     def stop(self) -> None:
         self.progress.stop()
+
+
+WIDE_PROGRESS = 120
+"""Terminal columns from which the progress line shows every loss term, not their sum only."""
 
 
 class PlainReporter(Reporter):
