@@ -145,9 +145,22 @@ class FtgnGroup(TyperGroup):
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
+NARROW_HELP = 100
+"""Below this many terminal columns a command's help is Click's plain two-column list (full flag
+names, the text beside or under them) instead of Rich's boxed table, whose flag, metavar and
+default columns left the text 17 characters at 80 columns."""
+
+
 class FtgnCommand(TyperCommand):
     """A command whose hidden arguments (an old positional spelling) stay out of the usage line
-    too, not only out of the help's table."""
+    too, not only out of the help's table; its help is plain on a narrow terminal."""
+
+    def format_help(self, ctx: Any, formatter: Any) -> None:
+        if console.width < NARROW_HELP:
+            formatter.width = console.width
+            super(TyperCommand, self).format_help(ctx, formatter)  # Click's own
+            return
+        super().format_help(ctx, formatter)
 
     def collect_usage_pieces(self, ctx: Any) -> list[str]:
         pieces = [self.options_metavar] if self.options_metavar else []

@@ -548,3 +548,20 @@ def test_train_progress_keeps_the_count_and_eta_at_80_columns() -> None:
     line = [ln for ln in plain.splitlines() if "10/20" in ln][-1]
     assert "━" in line and "ETA" in line and re.search(r"\d:\d\d:\d\d", line), line
     assert "loss 5.200" in line and "57 scenes/s" in line and len(line) <= 80, line
+
+
+@pytest.mark.slow  # a process per command: the console reads COLUMNS when it starts
+def test_every_help_reads_at_80_columns() -> None:
+    """At 80 columns each command's help is the plain list: full flag names, no line cut or over
+    80, the text beside or under its flag."""
+    for tool, app in APPS.items():
+        exe = Path(sys.executable).with_name(tool)
+        for name, command in get_command(app).commands.items():  # type: ignore[attr-defined]
+            res = subprocess.run([str(exe), name, "--help"], capture_output=True, text=True,
+                                 env={**os.environ, "COLUMNS": "80"}, check=True)  # fmt: skip
+            assert max(len(line) for line in res.stdout.splitlines()) <= 80, (tool, name)
+            assert "…" not in res.stdout and "╭" not in res.stdout, (tool, name)
+            for param in command.params:
+                if param.param_type_name == "option" and not param.hidden:
+                    for flag in param.opts:
+                        assert flag in res.stdout, (tool, name, flag)
