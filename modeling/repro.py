@@ -66,6 +66,24 @@ def first_divergence(
     return None
 
 
+def recorded_version(config: dict[str, Any]) -> str:
+    """The cache version the run trained on: its recorded cache when that is the version folder,
+    else the version's folder under that root (not the root's LATEST, which a later build may
+    have moved on); an error naming both when that folder is not there."""
+    where, version = str(config["cache"]), str(config.get("dataset_version", ""))
+    if "://" in where or not version:
+        return where
+    root = Path(where)
+    folder = root / f"v-{version[:16]}"
+    if root.name == folder.name or not (root / "LATEST").is_file():
+        return where
+    if not (folder / "manifest.json").is_file():
+        raise ConfigError(f"the run trained on dataset version v-{version[:16]}, which this "
+                          "cache root no longer holds; pass --cache with that version",
+                          path=root)  # fmt: skip
+    return str(folder)
+
+
 def repro(
     run_dir: Path, *, steps: int | None = None, cache: str | None = None,
     threads: int | None = None, num_workers: int | None = None,
@@ -88,7 +106,8 @@ def repro(
     )  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="ftgn-repro-") as scratch:
         out = Path(scratch) / "run"
-        train(cache_root=cache or config["cache"], split=config["split"], val_split=None,
+        root = cache or recorded_version(config)
+        train(cache_root=root, split=config["split"], val_split=None,
               run_dir=out, model_config=model_config, train_config=tc)  # fmt: skip
         replayed = read_jsonl(out / HASHES)
     names = list(build_model(model_config).state_dict())

@@ -170,3 +170,24 @@ def test_outputs_are_not_replaced_without_overwrite(cache: Path, tmp_path: Path)
         assert target.stat().st_mtime_ns == before  # untouched
         replaced = CliRunner().invoke(app, [*args, "--overwrite"])
         assert replaced.exit_code == 0, replaced.output
+
+
+@pytest.mark.slow  # builds two versions into one root, trains and replays two steps
+def test_repro_opens_the_runs_own_version(synth_raw: Path, tmp_path: Path) -> None:
+    """Another version built into the same root moves LATEST; repro still replays the run on
+    the version it trained on."""
+    from ftgn.modeling.model import ModelConfig
+    from ftgn.modeling.repro import repro
+    from ftgn.modeling.train import TrainConfig, train
+
+    root = tmp_path / "cache"
+    build_cache(synth_raw, synth_raw / "map_files", root, config=CacheConfig(scenes_per_shard=8))
+    first = (root / "LATEST").read_text().strip()
+    run = tmp_path / "run"
+    train(cache_root=root, split="train", val_split=None, run_dir=run,
+          model_config=ModelConfig(hidden=16),
+          train_config=TrainConfig(batch_size=4, max_steps=2, num_workers=0, threads=1))  # fmt: skip
+    build_cache(synth_raw, synth_raw / "map_files", root, config=CacheConfig(scenes_per_shard=4))
+    assert (root / "LATEST").read_text().strip() != first
+    result = repro(run, steps=2)
+    assert result.divergence is None, result.divergence
