@@ -206,6 +206,10 @@ def test_rerun_replaces_the_report(world: dict[str, Path], tmp_path: Path) -> No
     r = CliRunner().invoke(app, ["eval", "--checkpoint", str(world["a"]), "--cache",
                                  str(world["cache"]), "--split", "train", "--report", str(out),
                                  "--worst", "2", "--max-scenes", "9"])  # fmt: skip
+    assert r.exit_code == 2 and "--overwrite" in r.output  # never replaced silently
+    r = CliRunner().invoke(app, ["eval", "--checkpoint", str(world["a"]), "--cache",
+                                 str(world["cache"]), "--split", "train", "--report", str(out),
+                                 "--worst", "2", "--max-scenes", "9", "--overwrite"])  # fmt: skip
     assert r.exit_code == 0, r.output
     d = json.loads((out / "report.json").read_text())
     assert d["scenes"] == 9 and d["compare"] is None

@@ -214,3 +214,21 @@ def test_stop_threshold_is_the_index_one() -> None:
     roll = np.stack([np.zeros(FUT), (STOP_SPEED_MPS * 1.5 + 1.0) * t], axis=1)
     assert one(creep) == motion.STOP
     assert one(roll) == motion.STRAIGHT
+
+
+def test_count_bins_come_from_the_scenes() -> None:
+    """A dense set (every scene over 41 agents, as the real samples are) still splits into
+    quartile bins, none empty; one value gives one bin."""
+    from ftgn.modeling.report.slices import count_edges
+
+    rng = np.random.default_rng(0)
+    agents = rng.integers(45, 120, 288).astype(np.float64)
+    edges = count_edges(agents)
+    assert len(edges) == 3 and all(e > agents.min() for e in edges)
+    codes = bin_codes(agents, edges)
+    assert sorted(set(codes.tolist())) == [0, 1, 2, 3]
+    assert min(np.bincount(codes)) >= 288 // 8
+    labels = bin_labels(edges, integer=True, low=float(agents.min()))
+    assert labels[0].startswith("45–") and labels[-1].startswith("≥ ")
+    assert count_edges(np.full(10, 7.0)) == ()
+    assert bin_labels((), integer=True, low=7.0) == ("≥ 7",)

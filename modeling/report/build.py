@@ -23,9 +23,8 @@ from ftgn.modeling.report.failures import (
     worst,
 )
 from ftgn.modeling.report.slices import (
-    AGENT_EDGES,
-    LANE_EDGES,
     SPEED_EDGES_MPS,
+    count_bins,
     row,
     slice_table,
     slices,
@@ -54,8 +53,6 @@ def definitions() -> dict[str, Any]:
         "max_accel_mps2": motion.MAX_ACCEL_MPS2,
         "miss_threshold_m": MISS_THRESHOLD_M,
         "speed_bin_edges_mps": list(SPEED_EDGES_MPS),
-        "agent_bin_edges": list(AGENT_EDGES),
-        "lane_bin_edges": list(LANE_EDGES),
         "failure_kinds": DEFINITIONS,
     }
 
@@ -121,7 +118,8 @@ def report_data(
                             "data defect": int(f.defect.sum())},
             "worst": gallery,
         },
-        "definitions": definitions(),
+        "definitions": {**definitions(), "agent_bin_edges": list(count_bins(f)[0]),
+                        "lane_bin_edges": list(count_bins(f)[1])},
     }  # fmt: skip
     safe: dict[str, Any] = json_safe(out)
     return safe

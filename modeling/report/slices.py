@@ -25,10 +25,26 @@ from ftgn.modeling.report.motion import MANEUVERS, SPEED_CHANGES
 
 SPEED_EDGES_MPS: tuple[float, ...] = (2.0, 5.0, 10.0, 15.0)
 """AGENT speed at the last observed step: bins [0, 2), [2, 5), [5, 10), [10, 15), >= 15 m/s."""
-AGENT_EDGES: tuple[float, ...] = (11.0, 21.0, 41.0)
-"""Agents in the scene: 1-10, 11-20, 21-40, >= 41."""
-LANE_EDGES: tuple[float, ...] = (21.0, 41.0, 81.0)
-"""Lanes in the scene: 0-20, 21-40, 41-80, >= 81."""
+COUNT_QUANTILES = (0.25, 0.5, 0.75)
+"""Agents and lanes in the scene are binned at the report's own quartiles (rounded up to whole
+counts): a fixed set of edges left a real, denser set in one bin (every scene ">= 41 agents")."""
+
+
+def count_edges(counts: npt.ArrayLike) -> tuple[float, ...]:
+    """Bin edges of whole counts at :data:`COUNT_QUANTILES` of ``counts``: distinct, each above
+    the smallest count (so no bin is empty by construction); () for a single value."""
+    values = np.asarray(counts, np.float64)
+    if values.size == 0:
+        return ()
+    low = float(values.min())
+    edges = sorted({float(np.ceil(q)) for q in np.quantile(values, COUNT_QUANTILES)})
+    return tuple(e for e in edges if e > low)
+
+
+def count_bins(facts: Facts) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """(agent edges, lane edges) of a report's scenes."""
+    return count_edges(facts.agents), count_edges(facts.lanes)
+
 
 PerScene = Mapping[str, Mapping[str, F64]]
 """Model name -> metric -> (S,) per-scene values, scenes in evaluation order."""
@@ -73,6 +89,9 @@ def slices(facts: Facts) -> list[Slice]:
     """The report's slices of ``facts``' scenes, with their definitions in words."""
     cities = tuple(sorted(set(facts.city)))
     speed = bin_labels(SPEED_EDGES_MPS, "m/s")
+    agent_edges, lane_edges = count_bins(facts)
+    agent_low = float(np.min(facts.agents)) if len(facts.agents) else 0.0
+    lane_low = float(np.min(facts.lanes)) if len(facts.lanes) else 0.0
     return [
         Slice(name="city", title="City", definition="the city of the scene's map",
               codes=np.array([cities.index(c) for c in facts.city], np.int64), labels=cities),
@@ -86,13 +105,15 @@ def slices(facts: Facts) -> list[Slice]:
               definition="final W-step speed of the future minus the last W-step observed speed",
               codes=facts.speed_change.astype(np.int64), labels=SPEED_CHANGES),
         Slice(name="agents", title="Agents in the scene",
-              definition="agent nodes (tracks with >= 2 observed points), binned",
-              codes=bin_codes(facts.agents.astype(np.float64), AGENT_EDGES),
-              labels=bin_labels(AGENT_EDGES, integer=True, low=1)),
+              definition="agent nodes (tracks with >= 2 observed points), binned at the "
+                         "quartiles of these scenes",
+              codes=bin_codes(facts.agents.astype(np.float64), agent_edges),
+              labels=bin_labels(agent_edges, integer=True, low=agent_low)),
         Slice(name="lanes", title="Lanes in the scene",
-              definition="lane nodes (centerlines in the scene), binned",
-              codes=bin_codes(facts.lanes.astype(np.float64), LANE_EDGES),
-              labels=bin_labels(LANE_EDGES, integer=True)),
+              definition="lane nodes (centerlines in the scene), binned at the quartiles of "
+                         "these scenes",
+              codes=bin_codes(facts.lanes.astype(np.float64), lane_edges),
+              labels=bin_labels(lane_edges, integer=True, low=lane_low)),
     ]  # fmt: skip
 
 
