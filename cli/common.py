@@ -448,3 +448,14 @@ class PlainLog:
         text = " | ".join([f"{self.unit} {done}/{self.total} ({pct:.0f}%)", *parts,
                            f"ETA {self.eta(done)}"])  # fmt: skip
         self.out.print(text, highlight=False, soft_wrap=True, markup=False)
+
+
+Radius = Annotated[
+    float | None,
+    typer.Option(min=1.0, help="Draw a square of this many metres around the AGENT's last "
+                 "observed point.", show_default="framed on the AGENT's track and predictions"),
+]  # fmt: skip
+"""``render``'s framing (both tools)."""
+WholeScene = Annotated[
+    bool, typer.Option("--whole-scene", help="Frame every agent of the scene instead.")
+]

@@ -96,10 +96,3 @@ class VersionMismatchError(CacheError):
 
 class LockedError(CacheError):
     """Another build holds the cache root's lock."""
-
-
-class Interrupted(FtgnError):
-    """Ctrl-C (SIGINT) stopped a command that kept what it had done: the message says what was
-    saved and how to go on (exit 130, as a shell reports a program stopped by Ctrl-C)."""
-
-    exit_code = 130

@@ -31,7 +31,7 @@ import torch
 from torch import Tensor, nn
 
 import ftgn
-from ftgn.errors import CheckpointError, ConfigError, Interrupted
+from ftgn.errors import CheckpointError, ConfigError, FtgnError
 from ftgn.modeling.checkpoints import (
     CHECKPOINT_FORMAT,
     check_dataset_version,
@@ -59,6 +59,15 @@ from ftgn.modeling.runlog import RunLog
 from ftgn.modeling.train_config import TrainConfig, resumed_config
 from ftgn.pipeline.cache.reader import CacheSplit, open_cache
 from ftgn.pipeline.config import from_dict, to_dict
+
+
+class Interrupted(FtgnError):
+    """Ctrl-C (SIGINT) stopped training after a step, and ``last.pt`` holds that step: the
+    message says where and how to go on (exit 130, as a shell reports a program stopped by
+    Ctrl-C). Defined here, not in ``ftgn.errors``: that module is code the shard writer imports,
+    hashed into every dataset version id."""
+
+    exit_code = 130
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -62,37 +62,7 @@ def detect_format(raw: Path) -> str:
         next(raw.glob(f"{d}/data/*.csv"), None) or next(raw.glob(f"{d}/*.csv"), None)
         for d in set(AV1_SPLIT_DIRS.values())
     )
-    if not av1 and not av2:
-        hint = misplaced_input_hint(raw)
-        if hint:
-            raise ConfigError(hint, path=raw)
     if av1 == av2:
         what = "both AV1 CSV and AV2 parquet inputs" if av1 else "no AV1 CSV or AV2 parquet inputs"
         raise ConfigError(f"cannot detect the input format: {what}; pass --format", path=raw)
     return "av2" if av2 else "av1"
-
-
-def misplaced_input_hint(raw: Path) -> str | None:
-    """What a folder given as the release root RAW is instead, when it is a recognizable other
-    thing: an ftgn cache, one split's ``data/`` folder or one split's folder; else None."""
-    if (
-        (raw / "LATEST").is_file()
-        or next(raw.glob("v-*/manifest.json"), None)
-        or (raw / "manifest.json").is_file()
-    ):
-        return (
-            "is an ftgn cache (it holds a manifest); build-cache reads raw Argoverse data: "
-            "pass the release root RAW (RAW/train/data/*.csv, RAW/val/data/*.csv)"
-        )
-    if next(raw.glob("*.csv"), None) is not None:
-        in_data = raw.name == "data"
-        split, root = (raw.parent.name, raw.parent.parent) if in_data else (raw.name, raw.parent)
-        return (f"holds CSVs itself: this is one split's {'data/ ' if in_data else ''}folder; "
-                f"pass the release root RAW (RAW/{split}/data/*.csv), here {root}")  # fmt: skip
-    if next(raw.glob("data/*.csv"), None) is not None:
-        return (f"holds data/*.csv: this is one split's folder; pass the release root RAW "
-                f"(RAW/{raw.name}/data/*.csv), here {raw.parent}")  # fmt: skip
-    if next(raw.glob("scenario_*.parquet"), None) or next(raw.glob("*/scenario_*.parquet"), None):
-        return ("holds Argoverse 2 scenarios itself: this is one split's folder or one scenario's; "
-                "pass the release root RAW (RAW/train/<id>/scenario_<id>.parquet)")  # fmt: skip
-    return None

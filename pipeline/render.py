@@ -36,7 +36,10 @@ KIND_STYLE: dict[int, tuple[str, str, float, int]] = {
 }
 """Agent kind → (legend label, colour, line width, z order). Each agent line's ``gid`` is
 ``agent:<label>``, so a test can read back which kind an artist draws."""
-PAD_M = 15.0
+PAD_M = 10.0
+"""Metres drawn around what a drawing is framed on."""
+EDGE_WIDTH, EDGE_ALPHA = 0.4, 0.35
+"""The temporal edges, drawn light under the tracks."""
 
 
 def augmented_points(
@@ -144,9 +147,13 @@ def draw_scene(
     augment: AugmentParams | None = None,
     augment_min_vectors: int = 3,
     title: str | None = None,
+    radius: float | None = None,
+    whole_scene: bool = False,
 ) -> Figure:
     """One scene as a :class:`~matplotlib.figure.Figure` (see :func:`render_scene`); every colour
-    drawn has its legend entry."""
+    drawn has its legend entry. Framed on the AGENT (its history, future and predictions, with
+    :data:`PAD_M` around), or a square of ``radius`` m around its last observed point, or with
+    ``whole_scene`` on every agent."""
     t_obs = int(scene.obs_time_s.shape[0])
     t = t_obs - 1 if t is None else t
     if not 0 <= t < t_obs:
@@ -159,9 +166,11 @@ def draw_scene(
     ax = fig.add_subplot()
     _draw_lanes(ax, scene, lane_xy)
     segs = edge_segments(scene, agent_xy, lane_xy, t)
+    # light: on a dense real scene the AGENT's edge star would hide its track otherwise
     ax.add_collection(
-        LineCollection(list(segs), colors=EDGE_COLOUR, linewidths=0.6, alpha=0.8, zorder=2)
-    )
+        LineCollection(list(segs), colors=EDGE_COLOUR, linewidths=EDGE_WIDTH, alpha=EDGE_ALPHA,
+                       zorder=2)
+    )  # fmt: skip
     _draw_agents(ax, scene, agent_xy, t)
     kinds = {int(k) for k in scene.agent_kind.tolist()}
     handles = [
@@ -179,7 +188,8 @@ def draw_scene(
         Line2D([], [], ls="", marker="o", markersize=6, markerfacecolor="none",
                markeredgecolor=OBSERVED_RING, label=f"observed at t={t}"),
     ]  # fmt: skip
-    extent = [agent_xy]
+    agent = agent_xy[scene.agent_offsets[0] : scene.agent_offsets[1]]
+    extent = [agent_xy if whole_scene else agent]
     if future_xy.shape[0]:
         ax.plot(future_xy[:, 0], future_xy[:, 1], "--", color=AGENT_RED, lw=1.6, zorder=5)
         handles.append(Line2D([], [], color=AGENT_RED, ls="--", lw=1.6, label="AGENT future"))
@@ -196,6 +206,8 @@ def draw_scene(
     pts = np.concatenate(extent)
     lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
     centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2 + PAD_M
+    if radius is not None and not whole_scene:
+        centre, half = agent[-1].astype(np.float64), float(radius)
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
     ax.set_aspect("equal", adjustable="box")
@@ -217,6 +229,8 @@ def render_scene(
     augment: AugmentParams | None = None,
     augment_min_vectors: int = 3,
     title: str | None = None,
+    radius: float | None = None,
+    whole_scene: bool = False,
 ) -> Path:
     """Draw one scene to a PNG.
 
@@ -226,7 +240,8 @@ def render_scene(
     """
     fig = draw_scene(
         scene, t=t, predictions=predictions, probabilities=probabilities, augment=augment,
-        augment_min_vectors=augment_min_vectors, title=title,
+        augment_min_vectors=augment_min_vectors, title=title, radius=radius,
+        whole_scene=whole_scene,
     )  # fmt: skip
     return _save(fig, out_png)
 

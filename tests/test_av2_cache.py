@@ -51,10 +51,8 @@ def test_detect_format(av2_dir: Path, tiny_root: Path, tmp_path: Path) -> None:
     copy_scenario(av2_dir, tmp_path / "raw" / "val")
     assert detect_format(tmp_path / "raw") == "av2"
     assert detect_format(tiny_root) == "av1"
-    with pytest.raises(ConfigError, match="one split's folder or one scenario's"):
-        detect_format(tmp_path / "raw" / "val")  # a split folder, not the release root
     with pytest.raises(ConfigError, match="cannot detect"):
-        detect_format(tmp_path)  # nothing recognizable
+        detect_format(tmp_path / "raw" / "val")
 
 
 def test_format_is_config_and_enters_the_version_id() -> None:

@@ -163,3 +163,29 @@ def test_cli_inspect_png(synth_raw: Path, tmp_path: Path) -> None:
     r = CliRunner().invoke(app(), ["inspect", str(csv), "--png", str(png), "--t", "10"])
     assert r.exit_code == 0, r.output
     assert png.stat().st_size > MIN_PNG_BYTES
+
+
+def test_framed_on_the_agent_by_default(val: CacheSplit) -> None:
+    """The default frame holds the AGENT's history and future with 10 m around them, not the
+    whole scene; --radius is a square around its last observed point; --whole-scene every
+    agent. Edges are drawn light."""
+    from ftgn.pipeline.render import EDGE_ALPHA, draw_scene
+
+    scene = max((val.scene(i) for i in range(len(val))), key=lambda s: np.ptp(s.agent_xy, 0).max())
+    agent = scene.agent_points(0)
+    pts = np.concatenate([agent, scene.future_xy])
+
+    def limits(**kw: object) -> tuple[tuple[float, float], tuple[float, float]]:
+        ax = draw_scene(scene, **kw).axes[0]  # type: ignore[arg-type]
+        return ax.get_xlim(), ax.get_ylim()
+
+    (x0, x1), (y0, y1) = limits()
+    assert x0 <= pts[:, 0].min() - 9.9 and x1 >= pts[:, 0].max() + 9.9
+    assert y0 <= pts[:, 1].min() - 9.9 and y1 >= pts[:, 1].max() + 9.9
+    (wx0, wx1), _ = limits(whole_scene=True)
+    assert wx1 - wx0 > x1 - x0  # the whole scene is wider than the AGENT's frame
+    assert wx0 <= scene.agent_xy[:, 0].min() and wx1 >= scene.agent_xy[:, 0].max()
+    (rx0, rx1), (ry0, ry1) = limits(radius=30.0)
+    assert (rx0, rx1) == pytest.approx((agent[-1, 0] - 30, agent[-1, 0] + 30))
+    assert (ry0, ry1) == pytest.approx((agent[-1, 1] - 30, agent[-1, 1] + 30))
+    assert EDGE_ALPHA <= 0.4

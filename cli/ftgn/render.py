@@ -9,7 +9,7 @@ import numpy as np
 import torch
 import typer
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.common import Radius, WholeScene, cli_errors, console
 from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
 from ftgn.errors import ConfigError
 from ftgn.modeling.collate import Sample, collate
@@ -40,9 +40,11 @@ def render_command(
     scene: Annotated[str, typer.Option(help="Scene id, or an index into the split.")],
     out: Annotated[Path, typer.Option(help="Output PNG.")],
     split: Annotated[str, typer.Option(help="Split to look in.")] = "val",
+    radius: Radius = None,
+    whole_scene: WholeScene = False,
     allow_other_version: AllowOtherVersion = False,
 ) -> None:
-    """Draw one scene with the K predicted trajectories."""
+    """Draw one scene with the K predicted trajectories, framed on the AGENT."""
     run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
     model, data = run.model, run.data
     record = data.scene(scene_index(data, scene))
@@ -57,5 +59,7 @@ def render_command(
         predictions=preds,
         probabilities=probs,
         title=f"{split} {record.scene_id}: {model.config.num_modes} predictions",
+        radius=radius,
+        whole_scene=whole_scene,
     )
     console.print(f"[green]wrote[/] {out}")

@@ -63,6 +63,10 @@ def load_config(
     if input_format not in (None, "auto"):
         data["format"] = input_format
     elif "format" not in data:
+        if raw is not None:
+            hint = misplaced_input_hint(Path(raw))
+            if hint is not None:
+                raise ConfigError(hint, path=raw)
         data["format"] = detect_format(raw) if raw is not None else "av1"
     defaults = to_dict(get_format(data["format"]).default_scene_config())
     data["scene"] = {**defaults, **data.get("scene", {})}
@@ -267,3 +271,33 @@ def build_cache(
     console.print(
         f"[green]{state_word}[/] {report.scenes} scenes in {report.seconds:.1f} s → {report.version_root}"
     )
+
+
+def misplaced_input_hint(raw: Path) -> str | None:
+    """What a folder given as the release root RAW is instead, when it holds no split folder of
+    inputs but is a recognizable other thing: an ftgn cache, one split's ``data/`` folder or one
+    split's folder; else None (``detect_format`` then says what it looked for)."""
+    if not raw.is_dir() or any(next(raw.glob(f"{d}/*"), None) and (raw / d).is_dir()
+                               for d in ("train", "val", "test", "test_obs")):  # fmt: skip
+        return None
+    if (
+        (raw / "LATEST").is_file()
+        or next(raw.glob("v-*/manifest.json"), None)
+        or (raw / "manifest.json").is_file()
+    ):
+        return (
+            "is an ftgn cache (it holds a manifest); build-cache reads raw Argoverse data: "
+            "pass the release root RAW (RAW/train/data/*.csv, RAW/val/data/*.csv)"
+        )
+    if next(raw.glob("*.csv"), None) is not None:
+        in_data = raw.name == "data"
+        split, root = (raw.parent.name, raw.parent.parent) if in_data else (raw.name, raw.parent)
+        return (f"holds CSVs itself: this is one split's {'data/ ' if in_data else ''}folder; "
+                f"pass the release root RAW (RAW/{split}/data/*.csv), here {root}")  # fmt: skip
+    if next(raw.glob("data/*.csv"), None) is not None:
+        return (f"holds data/*.csv: this is one split's folder; pass the release root RAW "
+                f"(RAW/{raw.name}/data/*.csv), here {raw.parent}")  # fmt: skip
+    if next(raw.glob("scenario_*.parquet"), None) or next(raw.glob("*/scenario_*.parquet"), None):
+        return ("holds Argoverse 2 scenarios itself: this is one split's folder or one "
+                "scenario's; pass the release root RAW (RAW/train/<id>/scenario_<id>.parquet)")  # fmt: skip
+    return None

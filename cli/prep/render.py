@@ -10,6 +10,8 @@ import typer
 from ftgn.cli.common import (
     CacheToRead,
     LegacyRoot,
+    Radius,
+    WholeScene,
     cache_option,
     cache_to_read,
     cli_errors,
@@ -66,9 +68,12 @@ def render(
     split: Annotated[
         str | None, typer.Option(help="Split to look in.", show_default="val first, then all")
     ] = None,
+    radius: Radius = None,
+    whole_scene: WholeScene = False,
     root: LegacyRoot = None,
 ) -> None:
-    """Draw lanes, agents, the AGENT's future and the edges at frame t of one cached scene."""
+    """Draw lanes, agents, the AGENT's future and the edges at frame t of one cached scene,
+    framed on the AGENT."""
     from ftgn.pipeline.render import render_scene
 
     command = "ftgn-prep render"
@@ -87,7 +92,8 @@ def render(
     suffix = "" if variant is None else f"-v{variant}"
     path = render_scene(
         record, out or Path(f"scene-{record.scene_id}{suffix}.png"), t=t, augment=params,
-        augment_min_vectors=data.config.augment.min_vectors_for_offset,
+        augment_min_vectors=data.config.augment.min_vectors_for_offset, radius=radius,
+        whole_scene=whole_scene,
     )  # fmt: skip
     console.print(
         f"[green]wrote[/] {path} ({data.split} scene {i}, id {record.scene_id})", highlight=False

@@ -20,21 +20,12 @@ from ftgn.pipeline.records import SceneRecord
 from ftgn.pipeline.render import draw_scene
 
 REPORT_FILES = ("report.json", "index.html", "worst")
-ZOOM_PAD_M = 10.0
-"""The gallery frames the AGENT's history, its ground truth and the predictions, this much
-around them (``ftgn render`` frames every agent, where a failure is a few pixels)."""
 
 
 def draw_failure(scene: SceneRecord, preds: np.ndarray, probs: np.ndarray, title: str,
                  out: Path) -> None:  # fmt: skip
-    """``ftgn render``'s drawing of one scene, framed on the AGENT."""
+    """``ftgn render``'s drawing of one scene, framed on the AGENT (its default)."""
     fig = draw_scene(scene, predictions=preds, probabilities=probs, title=title)
-    pts = np.concatenate([scene.agent_points(0), scene.future_xy, preds.reshape(-1, 2)])
-    lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
-    centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2 + ZOOM_PAD_M
-    ax = fig.axes[0]
-    ax.set_xlim(centre[0] - half, centre[0] + half)
-    ax.set_ylim(centre[1] - half, centre[1] + half)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out)
 
