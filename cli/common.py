@@ -433,11 +433,18 @@ class PlainLog:
 
     def eta(self, done: int) -> str:
         """The remaining time at the rate of this log so far; ``?`` before any progress."""
+        if done >= self.total:
+            return clock(0.0)
         gained = done - self.start_done
         if gained <= 0:
             return "?"
         elapsed = time.perf_counter() - self.t0
         return clock(elapsed / gained * max(self.total - done, 0))
+
+    def skip(self, count: int) -> None:
+        """``count`` units done without work (a resumed build's reused shards): they count as
+        done but not toward the rate, so the ETA is not the reused part's near-zero time."""
+        self.start_done += count
 
     def line(self, done: int, *parts: str) -> None:
         """Print ``<unit> done/total (p%) | parts | ETA`` when due."""

@@ -191,3 +191,25 @@ def test_repro_opens_the_runs_own_version(synth_raw: Path, tmp_path: Path) -> No
     assert (root / "LATEST").read_text().strip() != first
     result = repro(run, steps=2)
     assert result.divergence is None, result.divergence
+
+
+def test_a_finished_build_leaves_no_lock_and_a_resume_no_false_eta(
+    synth_raw: Path, tmp_path: Path
+) -> None:
+    """No ``.lock`` in a finished version; a rebuild that reuses every shard prints no ETA
+    made from the reused shards' near-zero time."""
+    from typer.testing import CliRunner
+
+    from ftgn.cli.prep import app as prep
+
+    root = tmp_path / "cache"
+    build_cache(synth_raw, synth_raw / "map_files", root, config=CacheConfig(scenes_per_shard=8))
+    version = root / (root / "LATEST").read_text().strip()
+    assert not (version / ".lock").exists()
+    args = ["build-cache", str(synth_raw), "--maps", str(synth_raw / "map_files"), "--cache",
+            str(root), "--scenes-per-shard", "8", "--workers", "0"]  # fmt: skip
+    res = CliRunner().invoke(prep, args)
+    assert res.exit_code == 0, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.startswith("scenes ")]
+    assert lines and all("ETA ?" in ln or "(100%)" in ln for ln in lines), lines
+    assert not (version / ".lock").exists()

@@ -116,6 +116,8 @@ class BuildProgress:
             dt = max(time.perf_counter() - self.t0, 1e-9)
             self.rate = f"{self.built / dt:,.0f} scenes/s"
         self.done += files
+        if result.reused and self.log is not None:
+            self.log.skip(files)
         if self.task is not None:
             self.bar.update(self.task, rate=self.rate)
             self.bar.advance(self.task, files)
@@ -269,7 +271,8 @@ def build_cache(
             console.print(f"  {q['reason']}", highlight=False)
     state_word = "up to date" if report.up_to_date else "built"
     console.print(
-        f"[green]{state_word}[/] {report.scenes} scenes in {report.seconds:.1f} s → {report.version_root}"
+        f"[green]{state_word}[/] {report.scenes} scene{'' if report.scenes == 1 else 's'} in "
+        f"{report.seconds:.1f} s → {report.version_root}"
     )
 
 

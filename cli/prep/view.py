@@ -48,7 +48,7 @@ def view(
     sample: Annotated[
         float | None,
         typer.Option(
-            help="Keep this fraction (0 < F <= 1) of the scenes: those whose hash of (--seed, scene id) falls below it; the same for everyone.",
+            help="Keep this fraction F of the scenes: those whose hash of (--seed, scene id) falls below it; the same for everyone. F = 0 is refused (a view of no scene).",
             min=0.0,
             max=1.0,
             show_default="1 (all)",

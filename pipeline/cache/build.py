@@ -21,7 +21,7 @@ from pathlib import Path
 from ftgn.errors import CacheError, VersionMismatchError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.indexer import build_index, intact_index
-from ftgn.pipeline.cache.lock import BuildLock
+from ftgn.pipeline.cache.lock import LOCK_FILE, BuildLock
 from ftgn.pipeline.cache.plan import BuildPlan, plan_build
 from ftgn.pipeline.cache.pool import Runner, run_local
 from ftgn.pipeline.cache.store import LocalStore
@@ -100,6 +100,9 @@ def build_cache(
                                 plan.tasks, report.results, base, workers,
                                 source_hashes=plan.source_hashes)  # fmt: skip
         mf.write_manifest(plan.version_root, {**base, "index": index}, report.results)
+        # A finished version keeps no lock file (removed while still held: a build that opened
+        # it meanwhile is refused as usual, and one after finds the version up to date).
+        (plan.version_root / LOCK_FILE).unlink(missing_ok=True)
     report.seconds = time.perf_counter() - t0
     return report
 
