@@ -66,6 +66,27 @@ def first_divergence(
     return None
 
 
+def replay_plan(config: dict[str, Any], steps: int, *, threads: int | None,
+                num_workers: int | None,
+                default: tuple[int | None, int]) -> list[tuple[int, int | None, int]]:  # fmt: skip
+    """(stop at step, threads, loader workers) of each part of the replay: the run's recorded
+    segments (each invocation of it, resumes included) up to ``steps``, each with the threads
+    and workers it ran with, unless ``threads`` / ``num_workers`` are given for all. A run of
+    before segments were recorded is one part."""
+    segments = sorted(config.get("segments") or [], key=lambda g: int(g["from_step"]))
+    if not segments:
+        return [(steps, threads or default[0], default[1] if num_workers is None else num_workers)]
+    parts = []
+    for i, seg in enumerate(segments):
+        start = int(seg["from_step"])
+        if start >= steps:
+            break
+        stop = int(segments[i + 1]["from_step"]) if i + 1 < len(segments) else steps
+        parts.append((min(stop, steps), threads or int(seg["threads"]) or default[0],
+                      int(seg["num_workers"]) if num_workers is None else num_workers))  # fmt: skip
+    return parts
+
+
 def recorded_version(config: dict[str, Any]) -> str:
     """The cache version the run trained on: its recorded cache when that is the version folder,
     else the version's folder under that root (not the root's LATEST, which a later build may
@@ -100,15 +121,18 @@ def repro(
     model_config = from_dict(ModelConfig, config["model"])
     saved = from_dict(TrainConfig, config["train"])
     used = threads or saved.threads or int(config.get("threads_used", 0)) or None
-    tc = dataclasses.replace(
-        saved, max_steps=k, max_minutes=None, checkpoint_every=None, threads=used,
-        num_workers=saved.num_workers if num_workers is None else num_workers,
-    )  # fmt: skip
+    parts = replay_plan(config, k, threads=threads, num_workers=num_workers,
+                        default=(used, saved.num_workers))  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="ftgn-repro-") as scratch:
         out = Path(scratch) / "run"
         root = cache or recorded_version(config)
-        train(cache_root=root, split=config["split"], val_split=None,
-              run_dir=out, model_config=model_config, train_config=tc)  # fmt: skip
+        for i, (stop, part_threads, workers) in enumerate(parts):
+            tc = dataclasses.replace(saved, max_steps=stop, max_minutes=None,
+                                     checkpoint_every=None, threads=part_threads,
+                                     num_workers=workers)  # fmt: skip
+            train(cache_root=root, split=config["split"], val_split=None, run_dir=out,
+                  model_config=model_config, train_config=tc,
+                  resume=out / "last.pt" if i else None)  # fmt: skip
         replayed = read_jsonl(out / HASHES)
     names = list(build_model(model_config).state_dict())
     return ReproResult(

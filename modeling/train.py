@@ -286,10 +286,27 @@ def write_run_config(
         config = {"model": to_dict(run.model_config), "train": to_dict(run.tc),
                   "dataset_version": run.cache.version_id, "cache": _location(cache_root),
                   "split": split, "val_split": val_split, "world_size": run.dist.world_size,
-                  "threads_used": torch.get_num_threads()}  # fmt: skip
+                  "threads_used": torch.get_num_threads(),
+                  "segments": run_segments(run, torch.get_num_threads())}  # fmt: skip
         if run.init_from is not None:
             config["init_from"] = run.init_from
         (run.run_dir / "config.json").write_text(json.dumps(config, indent=1))
+
+
+def run_segments(run: Run, threads: int) -> list[dict[str, Any]]:
+    """Each invocation of the run so far: the step it started from and the threads and loader
+    workers it ran with (``ftgn repro`` replays each part as it ran). A resumed run adds one to
+    the segments its ``config.json`` lists; a new run starts the list."""
+    path = run.run_dir / "config.json"
+    earlier: list[dict[str, Any]] = []
+    if run.step > 0 and path.is_file():
+        try:
+            earlier = [g for g in json.loads(path.read_text()).get("segments", [])
+                       if int(g["from_step"]) < run.step]  # fmt: skip
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+            earlier = []
+    return [*earlier, {"from_step": run.step, "threads": threads,
+                       "num_workers": run.tc.num_workers}]  # fmt: skip
 
 
 def _location(cache_root: str | Path) -> str:

@@ -213,3 +213,28 @@ def test_a_finished_build_leaves_no_lock_and_a_resume_no_false_eta(
     lines = [ln for ln in res.output.splitlines() if ln.startswith("scenes ")]
     assert lines and all("ETA ?" in ln or "(100%)" in ln for ln in lines), lines
     assert not (version / ".lock").exists()
+
+
+@pytest.mark.slow  # trains 3 + 3 steps, then replays them
+def test_repro_replays_each_segment_as_it_ran(cache: Path, tmp_path: Path) -> None:
+    """A run resumed with other threads is replayed in the same two parts, each with its own
+    threads, and matches bit for bit."""
+    from ftgn.modeling.model import ModelConfig
+    from ftgn.modeling.repro import replay_plan, repro
+    from ftgn.modeling.train import TrainConfig, train
+
+    run = tmp_path / "run"
+    tc = TrainConfig(batch_size=4, max_steps=3, num_workers=0, threads=1)
+    train(cache_root=cache, split="train", val_split=None, run_dir=run,
+          model_config=ModelConfig(hidden=16), train_config=tc)  # fmt: skip
+    train(cache_root=cache, split="train", val_split=None, run_dir=run,
+          model_config=ModelConfig(hidden=16), resume=run / "last.pt",
+          train_config=TrainConfig(**{**tc.__dict__, "max_steps": 6, "threads": 2}))  # fmt: skip
+    config = json.loads((run / "config.json").read_text())
+    assert [(g["from_step"], g["threads"]) for g in config["segments"]] == [(0, 1), (3, 2)]
+    assert replay_plan(config, 6, threads=None, num_workers=None, default=(None, 0)) == [
+        (3, 1, 0), (6, 2, 0)]  # fmt: skip
+    assert replay_plan(config, 2, threads=None, num_workers=None, default=(None, 0)) == [
+        (2, 1, 0)]  # fmt: skip
+    result = repro(run)
+    assert result.steps == 6 and result.divergence is None, result.divergence
