@@ -107,6 +107,17 @@ def check_dataset_version(
         return False
     raise VersionMismatchError(
         f"checkpoint was trained on dataset version {trained_on[:16]}, the cache is "
-        f"{cache.version_id[:16]}; pass --allow-other-version to use it anyway",
+        f"{cache.version_id[:16]}; {_matching_version(cache, trained_on)}",
         path=cache.root,
     )
+
+
+def _matching_version(cache: CacheSplit, trained_on: str) -> str:
+    """What to pass instead: the trained-on version's folder beside the opened one, where the
+    cache root holds it; else --allow-other-version."""
+    root = str(cache.root)
+    if "://" not in root:
+        folder = Path(root).parent / f"v-{trained_on[:16]}"
+        if (folder / "manifest.json").is_file():
+            return f"that version is {folder}: pass --cache {folder}"
+    return "pass --allow-other-version to use it anyway"

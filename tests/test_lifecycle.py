@@ -238,3 +238,28 @@ def test_repro_replays_each_segment_as_it_ran(cache: Path, tmp_path: Path) -> No
         (2, 1, 0)]  # fmt: skip
     result = repro(run)
     assert result.steps == 6 and result.divergence is None, result.divergence
+
+
+def test_version_mismatch_names_the_matching_folder(synth_raw: Path, tmp_path: Path) -> None:
+    """A checkpoint used with a root whose newest version is another: the error names the
+    folder of the version it was trained on."""
+    from typer.testing import CliRunner
+
+    from ftgn.cli.ftgn import app
+    from ftgn.modeling.model import ModelConfig
+    from ftgn.modeling.train import TrainConfig, train
+
+    root = tmp_path / "cache"
+    build_cache(synth_raw, synth_raw / "map_files", root, config=CacheConfig(scenes_per_shard=8))
+    first = root / (root / "LATEST").read_text().strip()
+    run = tmp_path / "run"
+    train(cache_root=root, split="train", val_split=None, run_dir=run,
+          model_config=ModelConfig(hidden=16),
+          train_config=TrainConfig(batch_size=4, max_steps=1, num_workers=0, threads=1))  # fmt: skip
+    build_cache(synth_raw, synth_raw / "map_files", root, config=CacheConfig(scenes_per_shard=4))
+    res = CliRunner().invoke(app, ["eval", "--checkpoint", str(run / "last.pt"), "--cache",
+                                   str(root), "--max-scenes", "2"])  # fmt: skip
+    assert res.exit_code != 0 and f"pass --cache {first}" in res.output, res.output
+    ok = CliRunner().invoke(app, ["eval", "--checkpoint", str(run / "last.pt"), "--cache",
+                                  str(first), "--max-scenes", "2"])  # fmt: skip
+    assert ok.exit_code == 0, ok.output
