@@ -1,7 +1,7 @@
 """``make bench``: speed, size and memory of ftgn on generated data of both profiles; prints tables.
 
 Usage: ``python -m bench.run [--scenes N] [--dense-scenes N] [--profiles demo,dense]
-[--only pipeline,loader,model,busy,scale,views,av2]``. Every section runs on each synth profile (``ftgn-prep
+[--only pipeline,loader,model,busy,scale,views,av2,cli]``. Every section runs on each synth profile (``ftgn-prep
 synth --profile``); each printed row names its profile and each table the load average. Data and scratch
 caches live in ``.bench/`` (reused between runs). Numbers are for this machine; nothing here is
 asserted: targets are printed beside the measurements.
@@ -94,7 +94,9 @@ def main() -> None:
         "--profiles", default="demo,dense", help="synth profiles to run every section on"
     )
     parser.add_argument(
-        "--only", default="pipeline,loader,model,busy,scale,views,av2", help="sections to run"
+        "--only",
+        default="pipeline,loader,model,busy,scale,views,av2,cli",
+        help="sections to run",
     )
     parser.add_argument("--work", type=Path, default=Path(".bench"))
     parser.add_argument(
@@ -109,13 +111,18 @@ def main() -> None:
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}"
     )
     results: dict[str, list[tuple[str, str, str]]] = {}
-    for profile in args.profiles.split(","):
+    for profile in args.profiles.split(",") if sections - {"cli", "av2"} else []:
         scenes = args.scenes if profile == "demo" else args.dense_scenes
         console.print(f"[bold]profile {profile}[/] ({scenes:,} scenes; load {_load()})")
         for title, rows in run_profile(profile, scenes, sections, args.work):
             labelled = [(f"{profile}: {m}", v, n) for m, v, n in rows]
             results[f"{profile}: {title}"] = labelled
             show(f"{title} — profile {profile} (load {_load()})", labelled)
+    if "cli" in sections:  # no data: the tools' start-up
+        from bench import cli_bench
+
+        results["cli"] = cli_bench.bench_cli_startup()
+        show(f"command-line start-up (load {_load()})", results["cli"])
     if "av2" in sections:  # its own data, once: AV2 build-cache next to AV1 (demo profile)
         from bench import av2_bench
 

@@ -502,12 +502,16 @@ def test_ftgn_help_imports_no_torch_and_lists_each_docstring() -> None:
                          check=True, env={**env, "COLUMNS": "80"}).stdout  # fmt: skip
     assert out.strip().splitlines()[-1] == "False False", out
     from ftgn.cli.ftgn import COMMANDS
+    from ftgn.cli.prep import COMMANDS as PREP_COMMANDS
 
-    for name, spec in COMMANDS.items():
+    for name in COMMANDS:
         assert name in out
-        fn = common.command_functions(ftgn_app)[name]
-        doc = " ".join((inspect.getdoc(inspect.unwrap(fn)) or "").split())
-        assert doc.startswith(spec.summary.rstrip(".")), (name, spec.summary, doc[:80])
+    for app, commands in ((ftgn_app, COMMANDS), (prep_app, PREP_COMMANDS)):
+        functions = common.command_functions(app)
+        assert set(functions) == set(commands)
+        for name, spec in commands.items():
+            doc = " ".join((inspect.getdoc(inspect.unwrap(functions[name])) or "").split())
+            assert doc.startswith(spec.summary.rstrip(".")), (name, spec.summary, doc[:80])
 
 
 def test_a_bad_option_value_is_named_as_typed(cache: Path, tmp_path: Path) -> None:
