@@ -53,21 +53,19 @@ ablate: $(STAMP) ## Train and score the paper's Table 1 rows on the demo cache (
 	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/ablate$(STAGED) --config configs/ablate.json --max-steps 200 --workers 0 $(STAGE_FLAG)
 
 DENSE ?= dense
-DENSE_SCENES ?= 5000
+DENSE_SCENES ?= 4000
 RESULTS := results
 
-table1: $(STAMP) ## Table 1 rows 1, 7 and 7-residual, 3 seeds each, 500 steps (configs/table1.json) on the demo cache, with intervals (run make demo first).
-	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1$(STAGED) --rows 1,7,7-residual --seeds 3 --reference 1 --config configs/table1.json --workers 0 $(STAGE_FLAG)
-	@mkdir -p $(RESULTS) && cp $(DEMO)/table1$(STAGED)/ablation.json $(RESULTS)/table1_demo$(STAGED).json
+table1: $(STAMP) ## Table 1 rows 1, 7 and 7-residual, 3 seeds each, 500 steps (configs/table1.json) on the demo cache, with intervals (run make demo first): results/table1_demo.json.
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --out $(DEMO)/table1$(STAGED) --rows 1,7,7-residual --seeds 3 --reference 1 --config configs/table1.json --workers 0 $(STAGE_FLAG) --results $(RESULTS)/table1_demo$(STAGED).json
 
 $(DENSE)/raw/.complete: | $(STAMP)
 	$(BIN)/ftgn-prep synth $(DENSE)/raw --profile dense --scenes $(DENSE_SCENES) --seed 0 --workers $(DEMO_WORKERS)
 	@touch $@
 
-table1-dense: $(STAMP) $(DENSE)/raw/.complete ## The same Table 1 comparison on a dense-profile cache (synth --profile dense, 5,000 scenes).
+table1-dense: $(STAMP) $(DENSE)/raw/.complete ## make table1's runs (reused, or trained) scored on a dense-profile val split (synth --profile dense, 4,000 scenes): results/table1_dense.json.
 	$(BIN)/ftgn-prep build-cache $(DENSE)/raw --maps $(DENSE)/raw/map_files --cache $(DENSE)/cache --workers $(DEMO_WORKERS) --augment-variants 4
-	$(BIN)/ftgn ablate --cache $(DENSE)/cache --out $(DENSE)/table1$(STAGED) --rows 1,7,7-residual --seeds 3 --reference 1 --config configs/table1.json --workers 0 $(STAGE_FLAG)
-	@mkdir -p $(RESULTS) && cp $(DENSE)/table1$(STAGED)/ablation.json $(RESULTS)/table1_dense$(STAGED).json
+	$(BIN)/ftgn ablate --cache $(DEMO)/cache --val-cache $(DENSE)/cache --out $(DEMO)/table1$(STAGED) --rows 1,7,7-residual --seeds 3 --reference 1 --config configs/table1.json --workers 0 $(STAGE_FLAG) --results $(RESULTS)/table1_dense$(STAGED).json
 
 table1-two-stage: $(STAMP) ## make table1 with TWO_STAGE=1: the paper's pretrained-VectorNet recipe.
 	$(MAKE) table1 TWO_STAGE=1

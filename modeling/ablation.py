@@ -3,8 +3,9 @@
 Each (row, seed) is one training run in its own folder. A rerun of the same command picks up
 where the last one stopped: a finished run is scored again from its saved per-scene values, an
 interrupted one resumes from its ``last.pt`` (bit for bit, as ``ftgn train --resume``), and only
-the missing ones start. Per-scene metrics of each run are kept (``val_scenes.npz``) so the
-comparison (:mod:`.intervals`) is recomputed without evaluating again.
+the missing ones start. Per-scene metrics of each run are kept (``scores-<version>-val-<n>.npz``,
+one file per scored split) so the comparison (:mod:`.intervals`) is recomputed without
+evaluating again.
 """
 
 from __future__ import annotations
@@ -25,8 +26,6 @@ from ftgn.pipeline.config import to_dict
 
 RESIDUAL = "-residual"
 """Row suffix: the row with ftgn's residual temporal loop (``tg_residual``), e.g. ``7-residual``."""
-SCORES = "val_scenes.npz"
-"""Per-scene metrics of a run's ``last.pt`` on the scored split, in a run folder."""
 
 
 @dataclass(frozen=True, order=True)
@@ -115,17 +114,24 @@ def scores_key(params_hash: str, split: str, max_scenes: int | None) -> str:
     return f"{params_hash}:{split}:{max_scenes or 'all'}"
 
 
+def scores_path(run_dir: Path, key: str) -> Path:
+    """Where the scores ``key`` names are kept: one file per scored split and scene count."""
+    _, split, count = key.split(":", 2)
+    return run_dir / f"scores-{split.replace('/', '-')}-{count}.npz"
+
+
 def save_scores(run_dir: Path, key: str, ids: list[str], metrics: dict[str, F64]) -> None:
-    """``val_scenes.npz`` of ``run_dir``: the scores :func:`scores_key` ``key`` names."""
-    tmp = run_dir / f".{SCORES}.tmp.npz"
+    """The scores :func:`scores_key` ``key`` names, in the run folder (:func:`scores_path`)."""
+    path = scores_path(run_dir, key)
+    tmp = path.with_name(f".{path.name}.tmp.npz")
     arrays: dict[str, Any] = {f"metric/{k}": v for k, v in metrics.items()}
     np.savez(tmp, key=np.array(key), scene_ids=np.array(ids), **arrays)
-    tmp.replace(run_dir / SCORES)
+    tmp.replace(path)
 
 
 def load_scores(run_dir: Path, key: str) -> tuple[list[str], dict[str, F64]] | None:
     """The saved scores ``key`` names, or None (none saved, or of other weights or scenes)."""
-    path = run_dir / SCORES
+    path = scores_path(run_dir, key)
     if not path.is_file():
         return None
     with np.load(path) as data:

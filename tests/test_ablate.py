@@ -75,7 +75,8 @@ def test_seeds_intervals_and_rerun(cache: Path, tmp_path: Path) -> None:
     # The saved per-scene scores are what ftgn eval averages.
     run = run_folder(out, RowSpec(7, True), 1, 2)
     ckpt = load_checkpoint(run / "last.pt")
-    saved = load_scores(run, ablation.scores_key(ckpt["params_hash"], "val", 3))
+    version = open_cache(cache, "val").version_id[:16]
+    saved = load_scores(run, ablation.scores_key(ckpt["params_hash"], f"{version}/val", 3))
     assert saved is not None
     model = model_from_checkpoint(ckpt).eval()
     want = evaluate(model, open_cache(cache, "val"), max_scenes=3)
@@ -145,3 +146,23 @@ def test_eval_compare_prints_the_interval(cache: Path, tmp_path: Path) -> None:
                                     "--json"])  # fmt: skip
     # The compared model's means are the ones eval prints for it alone, bit for bit.
     assert json.loads(both.output)["row-1/last.pt"] == json.loads(single.output)["FTGN"]
+
+
+@pytest.mark.slow  # trains two tiny runs, then scores them on a second cache
+def test_scored_on_another_cache(cache: Path, synth_raw: Path, tmp_path: Path) -> None:
+    """--val-cache scores the same runs on another cache's val split (the runs are reused, not
+    trained again), into its own results file."""
+    other = tmp_path / "other"
+    build_cache(synth_raw, synth_raw / "map_files", other, config=CacheConfig(scenes_per_shard=4))
+    out = tmp_path / "ab"
+    ablate(cache, out, "--rows", "1,7")
+    results = tmp_path / "results" / "t.json"
+    text = ablate(cache, out, "--rows", "1,7", "--val-cache", str(other), "--results",
+                  str(results))  # fmt: skip
+    assert text.count("(done)") == 2
+    data = json.loads(results.read_text())
+    version = open_cache(other, "val").version_id
+    assert data["dataset_version"] == version and data["val_cache"] == str(other)
+    assert data["train_dataset_version"] == open_cache(cache, "train").version_id
+    assert (out / f"ablation-{version[:16]}.json").read_text() == results.read_text()
+    assert json.loads((out / "ablation.json").read_text())["dataset_version"] != version

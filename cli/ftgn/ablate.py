@@ -125,6 +125,24 @@ def ablate(
             help="The paper's recipe: row 1 first, then every row with a temporal graph starts from row 1's VectorNet.",
         ),
     ] = False,
+    val_cache: Annotated[
+        str | None,
+        typer.Option(
+            metavar="ROOT",
+            help="Score on this cache's val split instead (e.g. a dense-profile one): the runs "
+            "train on --cache as always, and are reused.",
+            show_default="--cache",
+        ),
+    ] = None,
+    results_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--results",
+            metavar="FILE",
+            help="Also write the results JSON to FILE.",
+            show_default="none",
+        ),
+    ] = None,
 ) -> None:
     """Train each Table 1 row with the same recipe and seeds, score it on val, print the table.
 
@@ -136,7 +154,8 @@ def ablate(
     ref = wanted[0] if reference is None else _reference(reference, wanted)
     if out.exists() and not out.is_dir():
         raise ConfigError("is a file; expected a folder for the runs", path=out)
-    val = open_split(cache, "val")
+    scored_on = val_cache or cache
+    val = open_split(scored_on, "val")
     train_split = open_split(cache, "train")
     steps = scene_steps(train_split)
     per_scene: dict[str, list[dict[str, F64]]] = {}
@@ -167,7 +186,7 @@ def ablate(
                           resume=run / "last.pt" if state == "resume" else None)  # fmt: skip
                 finally:
                     reporter.stop()
-            ids, metrics = _scores(run, cache, val_max_scenes)
+            ids, metrics = _scores(run, scored_on, val_max_scenes, other=val_cache is not None)
             if scene_ids is not None and ids != scene_ids:
                 raise ConfigError("scored other scenes than the rows before it", path=run)
             scene_ids = ids
@@ -177,19 +196,25 @@ def ablate(
     results = {
         "command": shlex.join(["ftgn", *sys.argv[1:]]) if sys.argv[0].endswith("ftgn") else
         "ftgn ablate", "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        "machine": machine_record(), "cache": str(cache), "dataset_version": val.version_id,
+        "machine": machine_record(), "cache": str(cache), "val_cache": str(scored_on),
+        "train_dataset_version": train_split.version_id, "dataset_version": val.version_id,
         "split": "val", "scenes": n, "seeds": seeds, "reference": ref.name,
         "two_stage": two_stage, "resamples": RESAMPLES, "level": 0.95,
         "model": {spec.name: _model_record(out, spec, seeds) for spec in wanted},
         "rows": compare_models(per_scene, ref.name, SHOWN),
         "constant velocity": {k: float(np.mean(baseline[k])) for k in SHOWN if k in baseline},
     }  # fmt: skip
-    (out / "ablation.json").write_text(json.dumps(results, indent=1))
+    name = "ablation.json" if val_cache is None else f"ablation-{val.version_id[:16]}.json"
+    text = json.dumps(results, indent=1) + "\n"
+    (out / name).write_text(text)
+    if results_file is not None:
+        results_file.parent.mkdir(parents=True, exist_ok=True)
+        results_file.write_text(text)
     recipe = ", two-stage" if two_stage else ""
-    title = f"Table 1 on {cache} (val, {n} scenes, {seeds} seed{'s' * (seeds > 1)}{recipe})"
+    title = f"Table 1 on {scored_on} (val, {n} scenes, {seeds} seed{'s' * (seeds > 1)}{recipe})"
     console.print(metrics_by_row(title, results, wanted))
     console.print(differences_by_row(results, wanted, ref))
-    console.print(f"saved to {out / 'ablation.json'}")
+    console.print(f"saved to {out / name}" + (f" and {results_file}" if results_file else ""))
 
 
 def _reference(name: str, wanted: list[RowSpec]) -> RowSpec:
@@ -199,14 +224,17 @@ def _reference(name: str, wanted: list[RowSpec]) -> RowSpec:
     return spec
 
 
-def _scores(run: Path, cache: str, max_scenes: int | None) -> tuple[list[str], dict[str, F64]]:
-    """The per-scene scores of ``run``'s last.pt, saved in the run folder after the first time."""
+def _scores(run: Path, cache: str, max_scenes: int | None, *, other: bool
+            ) -> tuple[list[str], dict[str, F64]]:  # fmt: skip
+    """The per-scene scores of ``run``'s last.pt on ``cache``'s val split (``other``: a cache
+    the run did not train on), saved in the run folder after the first time."""
     ckpt = load_checkpoint(run / "last.pt")
-    key = scores_key(str(ckpt["params_hash"]), "val", max_scenes)
+    version = open_split(cache, "val").version_id
+    key = scores_key(str(ckpt["params_hash"]), f"{version[:16]}/val", max_scenes)
     saved = load_scores(run, key)
     if saved is not None:
         return saved
-    trained = open_trained(run / "last.pt", cache, "val", allow_other_version=False)
+    trained = open_trained(run / "last.pt", cache, "val", allow_other_version=other)
     ids, metrics = scene_scores(trained.model, trained.data, max_scenes=max_scenes)
     save_scores(run, key, ids, metrics)
     return ids, metrics
