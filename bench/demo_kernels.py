@@ -82,14 +82,20 @@ def main() -> None:
         raise SystemExit(f"{cache}: no demo cache; run make demo first")
     version = (cache / "LATEST").read_text().strip()
     config_text = args.config.read_text()
-    key = hashlib.sha256((version + config_text).encode()).hexdigest()[:16]
+    machine = machine_record()  # another machine's settings are not this one's
+    where = f"{machine['cpu_model']} {' '.join(machine['cpu_flags'])}"
+    key = hashlib.sha256((version + config_text + where).encode()).hexdigest()[:16]
     results: dict[str, Any] = json.loads(args.out.read_text()) if args.out.is_file() else {}
+    legacy = hashlib.sha256((version + config_text).encode()).hexdigest()[:16]
+    same_machine = results.get("machine", {}).get("cpu_model") == machine["cpu_model"]
+    if results.get("key") == legacy and same_machine:  # keyed before the machine was
+        results["key"] = key
     if results.get("key") != key:
         results = {"key": key, "settings": {}}
     results.pop("cpu", None)  # an earlier version's name for "machine"
     results.update({
         "command": "python -m bench.demo_kernels", "dataset_version": version,
-        "config": json.loads(config_text), "machine": machine_record(),
+        "config": json.loads(config_text), "machine": machine,
         "what": "make demo's train + eval commands under each kernel setting; the cache rebuilt "
                 "with every kernel lowered",
     })  # fmt: skip

@@ -110,8 +110,11 @@ VOLATILE = ("num_workers", "log_every", "checkpoint_every", "threads")
 
 
 def scores_key(params_hash: str, split: str, max_scenes: int | None) -> str:
-    """What a run's saved scores are of: its weights, the split, how many scenes."""
-    return f"{params_hash}:{split}:{max_scenes or 'all'}"
+    """What a run's saved scores are of: its weights, the split, how many scenes, and the ftgn
+    version that scored them (a fixed metric is not served stale scores)."""
+    import ftgn
+
+    return f"{params_hash}+{ftgn.__version__}:{split}:{max_scenes or 'all'}"
 
 
 def scores_path(run_dir: Path, key: str) -> Path:

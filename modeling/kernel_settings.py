@@ -7,6 +7,12 @@ and NumPy its SIMD dispatch (``NPY_DISABLE_CPU_FEATURES``, which reaches scene b
 setting below makes this machine sum as another CPU kind would, so one machine can check that a
 result does not hang on the CPU kind (the golden tests, ``make demo``'s table). Each variable is
 read when its library loads: a setting applies to a new process only.
+
+Not every setting changes something on every machine: on the AMD EPYC (AVX-512) that measured
+``tests/data/golden/model_budget.json``, torch's and MKL's settings changed the float32 outputs
+of the golden models, while ``ONEDNN_MAX_CPU_ISA`` and NumPy's dispatch changed none (the CPU
+model path runs through MKL and torch's own kernels there) and ``aten=avx512`` is the default.
+They stay in the list: another torch build or CPU kind may route through them.
 """
 
 from __future__ import annotations

@@ -74,8 +74,12 @@ def replay_plan(config: dict[str, Any], steps: int, *, threads: int | None,
     and workers it ran with, unless ``threads`` / ``num_workers`` are given for all. A run of
     before segments were recorded is one part."""
     segments = sorted(config.get("segments") or [], key=lambda g: int(g["from_step"]))
+    whole = (threads or default[0], default[1] if num_workers is None else num_workers)
     if not segments:
-        return [(steps, threads or default[0], default[1] if num_workers is None else num_workers)]
+        return [(steps, *whole)]
+    if int(segments[0]["from_step"]) > 0:  # begun before segments were recorded: one part
+        first = {"from_step": 0, "threads": whole[0] or 0, "num_workers": whole[1]}
+        segments = [first, *segments]
     parts = []
     for i, seg in enumerate(segments):
         start = int(seg["from_step"])

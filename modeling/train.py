@@ -158,24 +158,29 @@ def train(
 class StopRequest:
     """Ctrl-C during training, made safe: the first SIGINT asks the loop to stop after the step
     it is in (a signal in the middle of an optimizer step would leave half-updated weights), the
-    loop saves ``last.pt`` and raises :class:`~ftgn.errors.Interrupted`; a second SIGINT stops at
+    loop saves ``last.pt`` and raises :class:`Interrupted`; a second SIGINT stops at
     once (``KeyboardInterrupt``), keeping the last periodic checkpoint. Installed only in the main
     thread (a handler can be nowhere else) and where SIGINT is not ignored (a background job);
     the previous handler is restored on exit."""
 
     def __init__(self) -> None:
         self.requested = False
+        self._installed = False
         self._previous: Any = None
 
     def __enter__(self) -> StopRequest:
         main = threading.current_thread() is threading.main_thread()
-        if main and signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:  # nohup: stays so
+        # a background job starts with SIGINT ignored: it stays so
+        if main and signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
             self._previous = signal.signal(signal.SIGINT, self._handle)
+            self._installed = True
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        if self._installed:  # the previous handler may be None (set outside Python)
+            signal.signal(signal.SIGINT,
+                          signal.SIG_DFL if self._previous is None else self._previous)  # fmt: skip
+            self._installed = False
 
     def _handle(self, signum: int, frame: object) -> None:
         if self.requested:  # the second Ctrl-C: now
@@ -208,15 +213,15 @@ def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None,
                 on_step_hook(run.core, run.step)
             if run.step % tc.log_every == 0 or run.step == total:
                 log(run, window, epoch, total)
+            stopped = should_stop(run, deadline)
+            if stopped:  # a Ctrl-C on the last step: the run is done, not interrupted
+                break
             if stop is not None and any_rank(stop.requested, run.dist):
                 save(run, "last.pt")
                 raise Interrupted(
                     f"interrupted at step {run.step}; saved {run.run_dir / 'last.pt'} (step "
                     f"{run.step}); continue with --resume {run.run_dir / 'last.pt'}"
                 )
-            stopped = should_stop(run, deadline)
-            if stopped:
-                break
             if tc.checkpoint_every is not None and run.step % tc.checkpoint_every == 0:
                 save(run, "last.pt")
         epoch_done = run.stream.epoch > epoch
@@ -225,7 +230,8 @@ def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None,
         save(run, "last.pt")
         if epoch_done and epoch + 1 == tc.epochs:
             save(run, f"epoch-{epoch:03d}.pt")
-        if stop is not None and any_rank(stop.requested, run.dist):  # during validation
+        finished = stopped or run.stream.epoch >= tc.epochs
+        if not finished and stop is not None and any_rank(stop.requested, run.dist):
             raise Interrupted(f"interrupted at step {run.step}; saved {run.run_dir / 'last.pt'} "
                               f"(step {run.step}); continue with --resume "
                               f"{run.run_dir / 'last.pt'}")  # fmt: skip

@@ -16,7 +16,8 @@ equal to the official model; these fixtures keep that true through refactors and
   reproduces to ~1e-13, so the model's math is checked tightly on any machine;
 - ``model_budget.json``: per array, how far float32 may lie from ``model64.npz``
   (:data:`BUDGET_FACTOR` times the deviation measured under every kernel setting of the machine
-  that wrote it and in ``model.npz``), since each CPU kind rounds float32 sums its own way.
+  that wrote it), since each CPU kind rounds float32 sums its own way; ``model.npz``, computed
+  on another CPU kind, is held to it as a cross-CPU check.
 """
 
 from __future__ import annotations
@@ -47,6 +48,9 @@ BUDGET_FACTOR = 4.0
 """Float32 budget over the largest deviation measured: across the kernel settings and CPU kinds
 measured, one array's float32-vs-float64 deviation varied up to ~3x (losses, with four values,
 up to 28x: their budget floor is :data:`FLOAT32_RTOL`)."""
+RELATIVE_KEYS = ("grad_norms", "losses")
+"""Arrays of values of very different sizes (a gradient norm per parameter, the loss terms):
+their float32 budget is per element, relative to each value, not of the array's largest."""
 FLOAT32_RTOL = 1e-5
 """Relative floor of every float32 budget (of the array's largest magnitude): ~100 float32 ulps."""
 FLOAT64_RTOL = 1e-10

@@ -19,6 +19,7 @@ from golden_lib import (
     FLOAT64_RTOL,
     GOLDEN,
     MODEL_CONFIGS,
+    RELATIVE_KEYS,
     array_digest,
     batch_arrays,
     build_av1_scenes,
@@ -37,8 +38,11 @@ POSITION_ATOL_M = 1e-5
 """Scene coordinates: float32 of a float64 computation; a faithful change keeps them to 1e-5 m."""
 MODEL64 = dict(np.load(GOLDEN / "model64.npz"))
 """The float64 reference (``golden_lib``): what the model computes, on any CPU kind."""
-BUDGET = json.loads((GOLDEN / "model_budget.json").read_text())["budget"]
+_BUDGETS = json.loads((GOLDEN / "model_budget.json").read_text())
+BUDGET = _BUDGETS["budget"]
 """How far float32 may lie from :data:`MODEL64`, per array (measured; see ``golden_lib``)."""
+RELATIVE_BUDGET = _BUDGETS["relative_budget"]
+"""The same per element, relative to each value, for :data:`RELATIVE_KEYS`."""
 
 
 def float32_budget(key: str) -> float:
@@ -56,11 +60,14 @@ def check_against_float64(name: str, got: dict[str, np.ndarray], dtype: torch.dt
             continue
         want = MODEL64[f"{name}/{key}"]
         assert value.shape == want.shape, f"{name} {key}: shape {value.shape}, golden {want.shape}"
+        scale = float(np.abs(want).max())
         if dtype == torch.float64:
-            atol = FLOAT64_RTOL * float(np.abs(want).max())
+            rtol, atol = 0.0, FLOAT64_RTOL * scale
+        elif key in RELATIVE_KEYS:  # each value to its own measured relative budget
+            rtol, atol = max(RELATIVE_BUDGET[f"{name}/{key}"], FLOAT32_RTOL), 1e-7 * scale
         else:
-            atol = float32_budget(f"{name}/{key}")
-        np.testing.assert_allclose(value, want, rtol=0, atol=atol, err_msg=f"{name} {key}")
+            rtol, atol = 0.0, float32_budget(f"{name}/{key}")
+        np.testing.assert_allclose(value, want, rtol=rtol, atol=atol, err_msg=f"{name} {key}")
 
 
 @pytest.fixture(scope="module")
@@ -137,8 +144,9 @@ def test_model_outputs_losses_and_gradients(
 
 @pytest.mark.parametrize("name", list(MODEL_CONFIGS))
 def test_float32_fixture_is_the_float64_model(name: str) -> None:
-    """``model.npz``, the float32 outputs checked equal to the official model's, lies within the
-    budget of the float64 reference: the two fixtures are one model."""
+    """``model.npz``, the float32 outputs checked equal to the official model's, computed on
+    another CPU kind (a Sapphire Rapids Xeon) than the budgets were measured on, lies within
+    them: the two fixtures are one model, and the budgets hold across CPU kinds."""
     fixture = np.load(GOLDEN / "model.npz")
     got = {k.split("/", 1)[1]: fixture[k] for k in fixture.files if k.startswith(f"{name}/")}
     got["single"] = got["trajectories"]

@@ -46,14 +46,16 @@ def test_sigint_saves_the_step_it_stopped_at(cache: Path, tmp_path: Path, worker
            "--batch-size", "4", "--max-steps", "100000", "--checkpoint-every", "5",
            "--workers", str(workers), "--val-split", "", "--threads", "1"]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            # as a terminal delivers it, also where the tests run in the
+                            # its own process group, SIGINT not ignored: a terminal's Ctrl-C
+                            # reaches the loader workers too, also where the tests run in the
                             # background (which starts children with SIGINT ignored)
+                            start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     deadline = time.monotonic() + 120
     while steps_logged(run) < 7 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)
     assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)  # the whole group, as a terminal's Ctrl-C
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, out + err
     ckpt = load_checkpoint(run / "last.pt")

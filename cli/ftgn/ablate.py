@@ -9,7 +9,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 from rich.table import Table
 
@@ -28,14 +27,14 @@ from ftgn.modeling.ablation import (
     seeded,
 )
 from ftgn.modeling.checkpoints import load_checkpoint
-from ftgn.modeling.evaluate import constant_velocity_scenes, scene_count, scene_scores
+from ftgn.modeling.evaluate import constant_velocity_metrics, scene_count, scene_scores
 from ftgn.modeling.init_from import DEFAULT_MODULES, InitPlan, plan_init
 from ftgn.modeling.intervals import RESAMPLES, compare_models
 from ftgn.modeling.kernel_settings import machine_record
 from ftgn.modeling.metrics import F64
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.steps import scene_steps
-from ftgn.modeling.train import train
+from ftgn.modeling.train import Interrupted, train
 from ftgn.modeling.train_config import TrainConfig
 
 PAPER_TABLE1 = {
@@ -149,9 +148,9 @@ def ablate(
     Rerun the same command to go on where it stopped: finished runs are kept, an interrupted
     one resumes from its last.pt."""
     wanted = parse_rows(rows)
+    ref = wanted[0] if reference is None else _reference(reference, wanted)
     if two_stage:  # row 1 is the first stage: trained first, and scored with the others
         wanted = [RowSpec(1), *(r for r in wanted if r != RowSpec(1))]
-    ref = wanted[0] if reference is None else _reference(reference, wanted)
     if out.exists() and not out.is_dir():
         raise ConfigError("is a file; expected a folder for the runs", path=out)
     scored_on = val_cache or cache
@@ -180,7 +179,7 @@ def ablate(
                     init = first_stage(run_folder(out, RowSpec(1), k, seeds) / "last.pt", model_cfg)
                 reporter = make_reporter()
                 try:
-                    train(cache_root=cache, split="train", val_split=None, run_dir=run,
+                    _train(cache_root=cache, split="train", val_split=None, run_dir=run,
                           model_config=model_cfg, train_config=train_cfg,
                           overwrite=overwrite or state == "new", reporter=reporter, init=init,
                           resume=run / "last.pt" if state == "resume" else None)  # fmt: skip
@@ -192,7 +191,7 @@ def ablate(
             scene_ids = ids
             per_scene.setdefault(spec.name, []).append(metrics)
     n = scene_count(val, val_max_scenes)
-    baseline = constant_velocity_scenes([val.scene(i) for i in range(n)], scene_steps(val))
+    baseline = constant_velocity_metrics(val, max_scenes=val_max_scenes)  # the cache's rules
     results = {
         "command": shlex.join(["ftgn", *sys.argv[1:]]) if sys.argv[0].endswith("ftgn") else
         "ftgn ablate", "date": datetime.now(UTC).isoformat(timespec="seconds"),
@@ -202,7 +201,7 @@ def ablate(
         "two_stage": two_stage, "resamples": RESAMPLES, "level": 0.95,
         "model": {spec.name: _model_record(out, spec, seeds) for spec in wanted},
         "rows": compare_models(per_scene, ref.name, SHOWN),
-        "constant velocity": {k: float(np.mean(baseline[k])) for k in SHOWN if k in baseline},
+        "constant velocity": {k: baseline[k] for k in SHOWN if k in baseline},
     }  # fmt: skip
     name = "ablation.json" if val_cache is None else f"ablation-{val.version_id[:16]}.json"
     text = json.dumps(results, indent=1) + "\n"
@@ -217,11 +216,26 @@ def ablate(
     console.print(f"saved to {out / name}" + (f" and {results_file}" if results_file else ""))
 
 
+def _train(**kwargs: Any) -> None:
+    """:func:`train`, with a Ctrl-C's advice for ablate: rerun the command (not --resume)."""
+    try:
+        train(**kwargs)
+    except Interrupted as exc:
+        saved = exc.reason.split("; continue with", 1)[0]
+        raise Interrupted(
+            f"{saved}; rerun the same ftgn ablate command to go on: finished "
+            "runs are kept, this one resumes"
+        ) from None
+
+
 def _reference(name: str, wanted: list[RowSpec]) -> RowSpec:
-    (spec,) = parse_rows(name)
-    if spec not in wanted:
-        raise ConfigError(f"row {name!r} is not among --rows", field="reference")
-    return spec
+    try:
+        specs = parse_rows(name)
+    except ConfigError as exc:
+        raise ConfigError(exc.reason, field="reference") from None
+    if len(specs) != 1 or specs[0] not in wanted:
+        raise ConfigError(f"{name!r}; expected one of --rows", field="reference")
+    return specs[0]
 
 
 def _scores(run: Path, cache: str, max_scenes: int | None, *, other: bool

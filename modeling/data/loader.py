@@ -9,6 +9,7 @@ epoch moves the stream to the next.
 from __future__ import annotations
 
 import ctypes
+import signal
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -52,7 +53,10 @@ def keep_freed_memory() -> bool:
 
 
 def init_worker(_worker_id: int) -> None:
-    """The loader's ``worker_init_fn``: see :func:`keep_freed_memory`."""
+    """The loader's ``worker_init_fn``: see :func:`keep_freed_memory`; and Ctrl-C is the main
+    process's to handle: a terminal sends SIGINT to the whole process group, and a worker that
+    died of it would fail the batch the main process waits for before it can save and stop."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     keep_freed_memory()
 
 

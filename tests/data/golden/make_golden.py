@@ -4,8 +4,7 @@ Run from the repository root: ``.venv/bin/python tests/data/golden/make_golden.p
 ``--inputs`` also rewrites ``inputs.tar.xz`` from ``ftgn-prep synth`` (seed 5, 40 scenes: the 10
 densest train files, 2 val, 2 test and both maps); ``--av2-only`` rewrites ``av2_digest.json``
 only; ``--float64`` rewrites only the float64 reference ``model64.npz`` and the float32 budgets
-``model_budget.json`` (measured in a child process under every kernel setting of this machine,
-and from the committed float32 fixture). Only regenerate when a change of the outputs is
+``model_budget.json`` (measured in a child process under every kernel setting of this machine). Only regenerate when a change of the outputs is
 intended, and say so in the commit.
 """
 
@@ -31,6 +30,7 @@ from golden_lib import (
     GOLDEN,
     INPUTS_TAR,
     MODEL_CONFIGS,
+    RELATIVE_KEYS,
     array_digest,
     batch_arrays,
     build_av1_scenes,
@@ -101,14 +101,11 @@ def cpu_model() -> str:
 def write_float64() -> None:
     """``model64.npz`` (the float64 reference) and ``model_budget.json``: for each array,
     :data:`BUDGET_FACTOR` times the largest float32-vs-float64 deviation measured here under
-    every kernel setting and in the committed float32 fixture (another CPU kind's)."""
+    every kernel setting (absolute, and per element for :data:`RELATIVE_KEYS`). The committed
+    float32 fixture, another CPU kind's, stays out: its own test checks it against these."""
     reference = float_outputs(golden_scenes_samples(), torch.float64)
     np.savez_compressed(GOLDEN / "model64.npz", **reference)
-    runs: dict[str, dict[str, np.ndarray]] = {}
-    fixture = dict(np.load(GOLDEN / "model.npz"))
-    runs["model.npz (Sapphire Rapids Xeon, AVX-512)"] = {
-        k: fixture[k.replace("/single", "/trajectories")] for k in reference
-    }
+    runs: dict[str, dict[str, np.ndarray]] = {}  # the committed model.npz stays out: its test
     script = Path(__file__).resolve()
     with tempfile.TemporaryDirectory() as tmp:
         for setting in kernel_settings():
@@ -121,8 +118,15 @@ def write_float64() -> None:
         k: {name: float(np.abs(r[k].astype(np.float64) - ref).max()) for name, r in runs.items()}
         for k, ref in reference.items()
     }
+    relative = {
+        k: {name: float(np.max(np.abs(r[k].astype(np.float64) - ref) / np.maximum(np.abs(ref),
+                                                                                   1e-12)))
+            for name, r in runs.items()}
+        for k, ref in reference.items() if k.endswith(RELATIVE_KEYS)
+    }  # fmt: skip
     budget = {
         "factor": BUDGET_FACTOR,
+        "relative_budget": {k: BUDGET_FACTOR * max(d.values()) for k, d in relative.items()},
         "measured_on": platform.processor() or platform.machine(),
         "cpu_model": cpu_model(),
         "runs": list(runs),
