@@ -265,3 +265,34 @@ def test_version_mismatch_names_the_matching_folder(synth_raw: Path, tmp_path: P
     ok = CliRunner().invoke(app, ["eval", "--checkpoint", str(run / "last.pt"), "--cache",
                                   str(first), "--max-scenes", "2"])  # fmt: skip
     assert ok.exit_code == 0, ok.output
+
+
+@pytest.mark.slow  # synthesizes 400 scenes, builds, is stopped by a real SIGINT, resumes
+def test_sigint_stops_a_build_that_a_rerun_resumes(tmp_path: Path) -> None:
+    """Ctrl-C (to the process group) during build-cache: one line, exit 130, no shard a reader
+    would accept half-written; the rerun reuses the finished shards and verify passes."""
+    prep = str(Path(sys.executable).parent / "ftgn-prep")
+    raw, cache = tmp_path / "raw", tmp_path / "cache"
+    subprocess.run([prep, "synth", str(raw), "--scenes", "400", "--seed", "3"], check=True,
+                   capture_output=True)  # fmt: skip
+    cmd = [prep, "build-cache", str(raw), "--maps", str(raw / "map_files"), "--cache", str(cache),
+           "--workers", "0", "--scenes-per-shard", "2"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and proc.poll() is None:
+        shards = list(cache.glob("v-*/train/shard-*"))
+        if len([s for s in shards if not s.name.startswith(".")]) >= 3:
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, "the build ended before it could be interrupted"
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, out + err
+    assert err.strip().startswith("error: interrupted") and "Traceback" not in err, err
+    assert not list(cache.glob("v-*/manifest.json")), "an interrupted build wrote a manifest"
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout + again.stderr
+    verify = subprocess.run([prep, "verify", "--cache", str(cache)], capture_output=True, text=True)
+    assert verify.returncode == 0 and verify.stdout.startswith("ok "), verify.stdout + verify.stderr
