@@ -46,6 +46,50 @@ def tree_digest(folder: Path) -> str:
     return h.hexdigest()
 
 
+def train_and_score(bin_dir: Path, cache: Path, config: Path, run_dir: Path,
+                    env: dict[str, str], shown_env: dict[str, str]) -> dict[str, Any]:  # fmt: skip
+    """``make demo``'s train and eval commands on ``cache`` with ``env``: its record."""
+    t0 = time.perf_counter()
+    run([str(bin_dir / "ftgn"), "train", "--cache", str(cache), "--out", str(run_dir),
+         "--config", str(config), "--val-max-scenes", "500", "--workers", "0", "--overwrite"],
+        env)  # fmt: skip
+    train_s = time.perf_counter() - t0
+    out = run([str(bin_dir / "ftgn"), "eval", "--checkpoint", str(run_dir / "last.pt"),
+               "--cache", str(cache), "--split", "val", "--json"], env)  # fmt: skip
+    metrics = json.loads(out.stdout)
+    return {"env": shown_env, "train_s": round(train_s, 1), "metrics": metrics,
+            "table": table_cells(metrics), "cache": str(cache),
+            "date": datetime.now(UTC).isoformat(timespec="seconds")}  # fmt: skip
+
+
+def array_differences(a: Path, b: Path) -> dict[str, Any]:
+    """Which shard arrays of two builds differ, in how many shards, and for the scenes' float
+    fields by how much at most (``a`` and ``b``: version folders of the same inputs)."""
+    import numpy as np
+
+    from ftgn.pipeline.cache.reader import open_cache
+
+    files: dict[str, int] = {}
+    for path in sorted(p for p in a.rglob("*") if p.is_file() and "c" in p.relative_to(a).parts):
+        rel = path.relative_to(a).parts
+        other = b / path.relative_to(a)
+        if not other.is_file() or other.read_bytes() != path.read_bytes():
+            array = rel[rel.index("c") - 1]  # split/shard/<array>/c/<chunk key...>
+            files[array] = files.get(array, 0) + 1
+    scenes: dict[str, dict[str, float]] = {}
+    for split in ("train", "val", "test"):
+        sa, sb = open_cache(a, split), open_cache(b, split)
+        for i in range(len(sa)):
+            ra, rb = sa.scene(i), sb.scene(i)
+            for field in ("rotation_rad", "origin_city_xy", "agent_xy", "lane_xy", "future_xy"):
+                va, vb = np.asarray(getattr(ra, field)), np.asarray(getattr(rb, field))
+                if va.tobytes() != vb.tobytes():
+                    d = scenes.setdefault(field, {"scenes": 0, "max_abs": 0.0})
+                    d["scenes"] += 1
+                    d["max_abs"] = max(d["max_abs"], float(np.abs(va - vb).max()))
+    return {"shards_per_array": files, "scenes_per_field": scenes}
+
+
 def version_folder(cache: Path) -> Path:
     return cache / (cache / "LATEST").read_text().strip()
 
@@ -75,6 +119,11 @@ def main() -> None:
         help="also time N demo steps in fp32 and fp64 (interleaved pairs)",
     )
     parser.add_argument("--cost-pairs", type=int, default=3)
+    parser.add_argument(
+        "--train-on-rebuilt",
+        action="store_true",
+        help="also train and score the demo on the cache rebuilt with every kernel lowered",
+    )
     args = parser.parse_args()
     bin_dir = Path(sys.executable).parent
     cache, raw = args.demo / "cache", args.demo / "raw"
@@ -105,20 +154,10 @@ def main() -> None:
         if (wanted and setting.name not in wanted) or setting.name in results["settings"]:
             continue
         env = setting_environ(setting, dict(os.environ))
-        run_dir = scratch / setting.name
         console.print(f"[bold]{setting.name}[/] {setting.env or ''}")
-        t0 = time.perf_counter()
-        run([str(bin_dir / "ftgn"), "train", "--cache", str(cache), "--out", str(run_dir),
-             "--config", str(args.config), "--val-max-scenes", "500", "--workers", "0",
-             "--overwrite"], env)  # fmt: skip
-        train_s = time.perf_counter() - t0
-        out = run([str(bin_dir / "ftgn"), "eval", "--checkpoint", str(run_dir / "last.pt"),
-                   "--cache", str(cache), "--split", "val", "--json"], env)  # fmt: skip
-        metrics = json.loads(out.stdout)
-        results["settings"][setting.name] = {
-            "env": setting.env, "train_s": round(train_s, 1), "metrics": metrics,
-            "table": table_cells(metrics), "date": datetime.now(UTC).isoformat(timespec="seconds"),
-        }  # fmt: skip
+        results["settings"][setting.name] = train_and_score(
+            bin_dir, cache, args.config, scratch / setting.name, env, setting.env
+        )
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(results, indent=1) + "\n")
     if "cache" not in results and not wanted:
@@ -137,6 +176,20 @@ def main() -> None:
     if args.cost_steps:
         results["cost"] = precision_cost(bin_dir, cache, args.config, scratch, args.cost_steps,
                                          args.cost_pairs)  # fmt: skip
+    rebuilt_cache = scratch / "cache-all-lowered"
+    if args.train_on_rebuilt and "cache=all-lowered" not in results["settings"]:
+        if not (rebuilt_cache / "LATEST").is_file():
+            raise SystemExit("no rebuilt cache yet: run without --train-on-rebuilt first")
+        results["settings"]["cache=all-lowered"] = train_and_score(
+            bin_dir, rebuilt_cache, args.config, scratch / "on-rebuilt", dict(os.environ), {}
+        )  # fmt: skip
+        args.out.write_text(json.dumps(results, indent=1) + "\n")
+    if "cache" in results and "differences" not in results["cache"]:
+        rebuilt = scratch / "cache-all-lowered"
+        if (rebuilt / "LATEST").is_file():
+            results["cache"]["differences"] = array_differences(
+                version_folder(cache), version_folder(rebuilt)
+            )
     tables = {name: r["table"] for name, r in results["settings"].items()}
     first = next(iter(tables.values()), None)
     results["identical_tables"] = all(t == first for t in tables.values())
@@ -192,6 +245,8 @@ def show(results: dict[str, Any]) -> None:
     if "identical_shards" in results:
         console.print(f"identical shard bytes with every kernel lowered: "
                       f"{results['identical_shards']}")  # fmt: skip
+        if "differences" in results["cache"]:
+            console.print(f"differences: {results['cache']['differences']}")
 
 
 if __name__ == "__main__":

@@ -54,14 +54,27 @@ def demo_kernels() -> str:
              "|---" * (len(SHOWN) + 2) + "|"]  # fmt: skip
     for name, r in data["settings"].items():
         env = " ".join(f"`{k}={v}`" for k, v in r["env"].items()) or "—"
+        if name.startswith("cache="):
+            env = "default kernels, trained on the cache rebuilt with every kernel lowered"
         lines.append(f"| {name} | {env} | " + " | ".join(r["table"]["FTGN"]) + " |")
     lines.append("")
     same = "identical" if data["identical_tables"] else "**not identical**"
     lines.append(f"The printed tables are {same} under all {len(data['settings'])} settings.")
     if "cache" in data:
         c = data["cache"]
-        shards = "the same bytes" if data.get("identical_shards") else "**other bytes**"
-        lines.append(f"The cache rebuilt under `{c['setting']}` has {shards} in every shard.")
+        if data.get("identical_shards"):
+            lines.append(f"The cache rebuilt under `{c['setting']}` has the same bytes in every "
+                         "shard.")  # fmt: skip
+        else:
+            diff = c.get("differences", {})
+            arrays = ", ".join(f"`{a}` ({n} shards)" for a, n in
+                               diff.get("shards_per_array", {}).items())  # fmt: skip
+            fields = "; ".join(f"`{f}` in {d['scenes']} scenes by at most {d['max_abs']:.1e}"
+                               for f, d in diff.get("scenes_per_field", {}).items())  # fmt: skip
+            lines.append(f"The cache rebuilt under `{c['setting']}` (the same version id) is not "
+                         f"byte-identical: only {arrays or 'see the results file'} differ "
+                         f"({fields}): NumPy's AVX-512 and AVX2 float64 trigonometry differ in "
+                         "the last bit.")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
