@@ -70,8 +70,8 @@ table1-dense: $(STAMP) $(DENSE)/raw/.complete ## make table1's runs (reused, or 
 table1-two-stage: $(STAMP) ## make table1 with TWO_STAGE=1: the paper's pretrained-VectorNet recipe.
 	$(MAKE) table1 TWO_STAGE=1
 
-bench-kernels: $(STAMP) ## make demo's train + eval under every kernel setting of this machine (run make demo first; ~40 min): results/demo_kernels.json.
-	$(BIN)/python -m bench.demo_kernels --demo $(DEMO)
+bench-kernels: $(STAMP) ## make demo's train + eval under every kernel setting of this machine, the cache rebuilt with every kernel lowered, the fp64 cost (run make demo first; ~60 min): results/demo_kernels.json.
+	$(BIN)/python -m bench.demo_kernels --demo $(DEMO) --cost-steps 60 --train-on-rebuilt
 
 test: $(STAMP) ## Run the whole test suite (what CI runs).
 	$(BIN)/pytest -q

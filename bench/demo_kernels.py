@@ -173,7 +173,7 @@ def main() -> None:
             "lowered_digest": tree_digest(version_folder(rebuilt)),
             "same_version_id": version_folder(rebuilt).name == version,
         }  # fmt: skip
-    if args.cost_steps:
+    if args.cost_steps and "cost" not in results:
         results["cost"] = precision_cost(bin_dir, cache, args.config, scratch, args.cost_steps,
                                          args.cost_pairs)  # fmt: skip
     rebuilt_cache = scratch / "cache-all-lowered"
