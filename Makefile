@@ -42,8 +42,8 @@ demo: $(STAMP) $(DEMO)/raw/.complete ## Synthesize demo data, build + verify the
 	$(BIN)/ftgn-prep stats --cache $(DEMO)/cache --png $(DEMO)/stats.png
 	$(BIN)/ftgn-prep verify --cache $(DEMO)/cache
 	$(BIN)/ftgn-prep render --cache $(DEMO)/cache --split val --scene 0 --out $(DEMO)/scene.png
-	# A fixed number of steps (configs/demo.json: 200, 2 threads), not minutes: the same model,
-	# and the same table below, on any machine of the same CPU kind, however busy.
+	# A fixed number of steps (configs/demo.json: 200, 2 threads, float64), not minutes: the same
+	# model, and the same table below, on any machine and CPU kind, however busy.
 	$(BIN)/ftgn train --cache $(DEMO)/cache --out $(DEMO)/run --config configs/demo.json --val-max-scenes 500 --workers 0 --overwrite
 	$(BIN)/ftgn eval --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --split val
 	$(BIN)/ftgn render --checkpoint $(DEMO)/run/last.pt --cache $(DEMO)/cache --scene 0 --out $(DEMO)/predictions.png
