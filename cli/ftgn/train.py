@@ -131,7 +131,7 @@ def train(
         str | None,
         typer.Option(
             help="fp32; bf16 (autocast, for GPUs and bf16 CPUs); fp64 (the same metrics on "
-            "every CPU kind, ~1.3x the time: make demo).",
+            "every CPU kind, slower: make demo; README 'make demo').",
             show_default=TC.precision,
         ),
     ] = None,
