@@ -50,7 +50,7 @@ def demo_kernels() -> str:
     data = load("demo_kernels.json")
     lines = [f"Measured by `make bench-kernels` on {machine_line(data['machine'])}, dataset "
              f"version `{data['dataset_version']}`:", "",
-             "| setting | environment | FTGN " + HEAD,
+             "| setting | environment | " + " | ".join(f"FTGN {k}₆" for k in SHOWN) + " |",
              "|---" * (len(SHOWN) + 2) + "|"]  # fmt: skip
     for name, r in data["settings"].items():
         env = " ".join(f"`{k}={v}`" for k, v in r["env"].items()) or "—"
@@ -100,15 +100,18 @@ def _interval(d: dict[str, float]) -> str:
     return f"**{text}**" if sure else text
 
 
-def table1(file: str) -> Callable[[], str]:
+def table1(file: str, *, means: bool = True) -> Callable[[], str]:
     """Table 1 of ``ftgn ablate --seeds`` (a results file): mean ± sd over seeds, then each
-    row's difference from the reference with its paired bootstrap 95% interval."""
+    row's difference from the reference with its paired bootstrap 95% interval (``means``
+    False: the differences only, for a second reference over the same runs)."""
 
     def render() -> str:
         data = load(file)
         ref = data["reference"]
         recipe = data["model"][ref]["train_config"]
         model = data["model"][ref]["model_config"]
+        if not means:
+            return "\n".join(["`" + data["command"] + "`:", "", *differences(data, ref)]) + "\n"
         lines = [
             f"`{data['command']}`, {data['date'][:10]}, on {machine_line(data['machine'])}; "
             f"dataset version `{data['dataset_version'][:16]}`, {data['scenes']} val scenes, "
@@ -126,18 +129,24 @@ def table1(file: str) -> Callable[[], str]:
         for name, r in data["rows"].items():
             lines.append(f"| {name} | " + " | ".join(_mean_sd(r["metrics"][k]) for k in SHOWN)
                          + " |")  # fmt: skip
-        lines += ["", f"Difference from row {ref} (negative: better) and its paired bootstrap 95% "
-                      f"interval over scenes and seeds ({data['resamples']} resamples; bold: the "
-                      "interval excludes 0):", "",
-                  "| row | " + " | ".join(f"Δ {k}₆" for k in SHOWN) + " |",
-                  "|---" * (len(SHOWN) + 1) + "|"]  # fmt: skip
-        for name, r in data["rows"].items():
-            if "vs_reference" in r:
-                lines.append(f"| {name} | "
-                             + " | ".join(_interval(r["vs_reference"][k]) for k in SHOWN) + " |")  # fmt: skip
+        lines += ["", *differences(data, ref)]
         return "\n".join(lines) + "\n"
 
     return render
+
+
+def differences(data: dict[str, Any], ref: str) -> list[str]:
+    """Each row's difference from ``ref`` with its interval, as table lines."""
+    lines = [f"Difference from row {ref} (negative: better) and its paired bootstrap 95% "
+             f"interval over scenes and seeds ({data['resamples']} resamples; bold: the "
+             "interval excludes 0):", "",
+             "| row | " + " | ".join(f"Δ {k}₆" for k in SHOWN) + " |",
+             "|---" * (len(SHOWN) + 1) + "|"]  # fmt: skip
+    for name, r in data["rows"].items():
+        if "vs_reference" in r:
+            lines.append(f"| {name} | "
+                         + " | ".join(_interval(r["vs_reference"][k]) for k in SHOWN) + " |")  # fmt: skip
+    return lines
 
 
 BLOCKS: dict[str, Callable[[], str]] = {
@@ -146,6 +155,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "demo-cost": demo_cost,
     "table1-demo": table1("table1_demo.json"),
     "table1-dense": table1("table1_dense.json"),
+    "table1-demo-ref7": table1("table1_demo_ref7.json", means=False),
 }
 
 
