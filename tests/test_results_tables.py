@@ -51,7 +51,7 @@ def test_an_edited_figure_is_caught() -> None:
     text = "<!-- results: demo-table -->\n" + results_tables.render("demo-table")
     text += "<!-- /results -->\n"
     ((name, content),) = results_tables.blocks(text)
-    digit = next(i for i, c in enumerate(content) if c.isdigit())
+    digit = next(i for i, c in enumerate(content) if c in "0123456789")  # not "₆"
     edited = content[:digit] + str((int(content[digit]) + 1) % 10) + content[digit + 1 :]
     assert content == results_tables.render(name) != edited
     assert results_tables.rewrite(text.replace(content, edited)) == text
