@@ -4,11 +4,17 @@ The version id hashes the sorted content hashes of every input file and map, the
 the shard schema version and the code version; nothing else (no time, host or worker count), so
 the same inputs and config always give the same id.
 
-The code version is the package version plus a hash of the source of every module that decides
+The code version is the package version plus a hash of the code of every module that decides
 shard content and of the schemas. That set of modules is not a hand-kept list: it is what the
 shard writer (:data:`SHARD_WRITER`) imports, transitively, read with :mod:`ast`. A module that the
 writer does not reach (the renderer, the synthetic-data generator, stats, verify, the reader) can
 change without making every cache stale; one that it reaches cannot change unnoticed.
+
+What is hashed is the code that runs, not its text (:func:`code_text`): each module's syntax tree
+without docstrings or other bare string statements, written back by :func:`ast.unparse` (so no
+comments, no formatting), and each schema's JSON without its ``description``/``title``/``$comment``
+prose. Editing a docstring, a comment or the layout keeps every dataset id; editing a statement,
+a message string or a schema field changes it.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import importlib.util
+import json
 from collections.abc import Iterator, Sequence
 from functools import cache
 from pathlib import Path
@@ -115,13 +122,51 @@ def shard_code_modules(root: str = SHARD_WRITER, package: str = "ftgn") -> list[
     return sorted(seen)
 
 
+_PROSE_KEYS = frozenset({"description", "title", "$comment"})
+"""Schema keys that only explain: no reader or writer acts on them."""
+
+
+def code_text(source: bytes, filename: str = "<source>") -> bytes:
+    """The part of a module's source that can change what it does: the syntax tree without
+    statement-level string constants (docstrings, attribute docstrings), unparsed."""
+    tree = ast.parse(source, filename=filename)
+    for node in ast.walk(tree):
+        for field in ("body", "orelse", "finalbody"):
+            body = getattr(node, field, None)
+            if not isinstance(body, list) or not body:
+                continue
+            kept = [s for s in body if not _is_bare_string(s)]
+            setattr(node, field, kept or [ast.Pass()])
+    return ast.unparse(tree).encode()
+
+
+def _is_bare_string(stmt: ast.stmt) -> bool:
+    return (isinstance(stmt, ast.Expr) and isinstance(stmt.value, ast.Constant)
+            and isinstance(stmt.value.value, str))  # fmt: skip
+
+
+def schema_text(raw: bytes) -> bytes:
+    """A JSON schema without its prose keys, in canonical form."""
+
+    def strip(value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items() if k not in _PROSE_KEYS}
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        return value
+
+    return json.dumps(strip(json.loads(raw)), sort_keys=True, separators=(",", ":")).encode()
+
+
 def source_digest(modules: Sequence[str], extra_files: Sequence[Path] = ()) -> str:
-    """sha256 of each module's name and source, then of each extra file's name and bytes."""
+    """sha256 of each module's name and :func:`code_text`, then of each extra (JSON schema)
+    file's name and :func:`schema_text`."""
     h = hashlib.sha256()
     for name in modules:
-        h.update(name.encode() + b"\0" + _source_of(name).read_bytes() + b"\0")
+        path = _source_of(name)
+        h.update(name.encode() + b"\0" + code_text(path.read_bytes(), str(path)) + b"\0")
     for f in extra_files:
-        h.update(f.name.encode() + b"\0" + f.read_bytes() + b"\0")
+        h.update(f.name.encode() + b"\0" + schema_text(f.read_bytes()) + b"\0")
     return h.hexdigest()
 
 
