@@ -79,9 +79,10 @@ test: $(STAMP) ## Run the whole test suite (what CI runs).
 test-fast: $(STAMP) ## Unit tests only, about a minute: the suite without the tests marked slow.
 	$(BIN)/pytest -q -m "not slow"
 
-lint: $(STAMP) typecheck ## ruff lint and format check, then mypy --strict.
+lint: $(STAMP) typecheck ## ruff lint and format check, mypy --strict, the import contracts (pyproject's importlinter).
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	cd .typecheck && PYTHONPATH=. ../$(BIN)/lint-imports ../pyproject.toml
 
 # mypy cannot follow setuptools' package-dir mapping (pipeline/ -> ftgn.pipeline, ...), so it
 # checks a tree of links laid out as the installed namespace.

@@ -29,10 +29,10 @@ from ftgn.pipeline.records import F32, I32, SceneRecord
 # The segments and row builders of vectorize itself, so that the layout lives in one place.
 from ftgn.pipeline.vectors import (
     LANE_ATTRIBUTE_COLUMNS,
-    _agent_block,
-    _lane_block,
-    _segments,
+    agent_block,
     lane_attribute_table,
+    lane_block,
+    segment_index,
 )
 
 
@@ -54,7 +54,7 @@ def _cat(parts: Sequence[np.ndarray], empty: np.ndarray) -> np.ndarray:
 def _polylines(
     offsets: Sequence[I32], points: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`~ftgn.pipeline.vectors._segments` over the polylines of several scenes (point
+    """:func:`~ftgn.pipeline.vectors.segment_index` over the polylines of several scenes (point
     offsets per scene, points per scene): (global end point of each vector, its step 1.., its
     global polyline, points per polyline)."""
     sizes = np.array([o.shape[0] for o in offsets], np.int64)
@@ -63,7 +63,7 @@ def _polylines(
     cat = _cat(offsets, np.zeros(0, np.int32)).astype(np.int64)
     cat += np.repeat(np.cumsum(points) - points, sizes)
     batch = np.delete(cat, np.cumsum(sizes)[:-1] - 1).astype(np.int32)  # a batch's points
-    end, step, poly = _segments(batch)
+    end, step, poly = segment_index(batch)
     return end, step, poly, np.diff(batch)
 
 
@@ -133,7 +133,7 @@ def batch_vectors(
         obs_time[b, : s.obs_time_s.shape[0]] = s.obs_time_s
     kind = _cat([s.agent_kind for s in scenes], np.zeros(0, np.int8))
     a_vec_scene = a_scene_of[a_poly]
-    agents = _agent_block(
+    agents = agent_block(
         xy_out, a_end, a_step, obs_time[a_vec_scene, frame[a_end]], kind[a_poly], a_local[a_poly]
     )
     l_vec_scene = l_scene_of[l_poly]
@@ -143,7 +143,7 @@ def batch_vectors(
         out: np.ndarray = per_lane[l_poly]
         return out
 
-    lanes = _lane_block(
+    lanes = lane_block(
         w, l_end, l_step, num_agents[l_vec_scene] + l_local[l_poly],
         per_vector("lane_traffic_control"), per_vector("lane_turn"),
         per_vector("lane_intersection"), moved=None if w_out is w else w_out,

@@ -30,8 +30,8 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
+from ftgn.atomic import write_file_atomic
 from ftgn.errors import DataError
-from ftgn.pipeline.cache.atomic import write_file_atomic
 from ftgn.pipeline.config import AV1_FUTURE_STEPS
 
 F64 = npt.NDArray[np.float64]

@@ -26,8 +26,8 @@ import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ftgn.atomic import write_file_atomic
 from ftgn.errors import DataError
-from ftgn.pipeline.cache.atomic import write_file_atomic
 from ftgn.pipeline.config import AV2_FUTURE_STEPS
 
 F64 = npt.NDArray[np.float64]

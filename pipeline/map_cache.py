@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ftgn.pipeline.cache.atomic import write_json_atomic
+from ftgn.atomic import write_json_atomic
 from ftgn.pipeline.records import LaneTable
 
 CACHE_ENV = "FTGN_MAP_CACHE"

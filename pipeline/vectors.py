@@ -100,7 +100,7 @@ class VectorSet:
         return out
 
 
-def _segments(offsets: I32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def segment_index(offsets: I32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For polylines given by point offsets: (end point index, step index, polyline) per vector."""
     counts = np.diff(offsets)
     nvec = np.maximum(counts - 1, 0)
@@ -119,7 +119,7 @@ def _points(xy: F32, index: np.ndarray) -> F32:
     return out
 
 
-def _agent_block(
+def agent_block(
     xy: F32, end: np.ndarray, step: np.ndarray, time_s: np.ndarray, kind: np.ndarray,
     polyline: np.ndarray,
 ) -> F32:  # fmt: skip
@@ -141,7 +141,7 @@ def _agent_block(
     return rows
 
 
-def _lane_block(
+def lane_block(
     w: F32, end: np.ndarray, step: np.ndarray, polyline: np.ndarray,
     traffic_control: np.ndarray, turn: np.ndarray, intersection: np.ndarray,
     moved: F32 | None = None,
@@ -173,13 +173,13 @@ def _lane_block(
 
 def vectorize(scene: SceneRecord) -> VectorSet:
     """Vectors of every node: consecutive observed points (agents) and waypoints (lanes)."""
-    a_end, a_step, a_poly = _segments(scene.agent_offsets)
-    agents = _agent_block(
+    a_end, a_step, a_poly = segment_index(scene.agent_offsets)
+    agents = agent_block(
         scene.agent_xy, a_end, a_step, scene.obs_time_s[scene.agent_frame[a_end]],
         scene.agent_kind[a_poly], a_poly,
     )  # fmt: skip
-    l_end, l_step, l_poly = _segments(scene.lane_offsets)
-    lanes = _lane_block(
+    l_end, l_step, l_poly = segment_index(scene.lane_offsets)
+    lanes = lane_block(
         scene.lane_xy, l_end, l_step, scene.num_agents + l_poly,
         scene.lane_traffic_control[l_poly], scene.lane_turn[l_poly],
         scene.lane_intersection[l_poly],

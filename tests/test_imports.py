@@ -60,3 +60,38 @@ def test_ftgn_commands_do_not_import_each_other() -> None:
         }
         used = {m.split(".")[3] for m in imported if m.startswith("ftgn.cli.ftgn.")}
         assert used <= helpers, (name, used - helpers)
+
+
+SOURCE_ROOTS = {"ftgn": "ftgn", "ftgn.pipeline": "pipeline", "ftgn.modeling": "modeling",
+                "ftgn.cli": "cli", "ftgn.schemas": "schemas"}  # fmt: skip
+"""Each installed package and the folder that holds it (pyproject's ``package-dir``)."""
+
+
+def _modules() -> dict[str, Path]:
+    root = Path(__file__).resolve().parents[1]
+    found: dict[str, Path] = {}
+    for package, folder in SOURCE_ROOTS.items():
+        for path in sorted((root / folder).rglob("*.py")):
+            rel = path.relative_to(root / folder).with_suffix("").parts
+            if folder == "ftgn" and len(rel) > 1:
+                continue
+            parts = [*package.split("."), *rel]
+            found[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return found
+
+
+def test_no_private_name_is_imported_from_another_package() -> None:
+    """``from a.b import _x`` only inside ``a`` (the package that holds ``a.b``): a private name
+    is free to change, so a neighbour package must not depend on it."""
+    modules = _modules()
+    assert len(modules) > 100
+    crossing = []
+    for name, path in modules.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.ImportFrom) or not node.module or node.level:
+                continue
+            owner = node.module.rpartition(".")[0] or node.module
+            private = [a.name for a in node.names if a.name.startswith("_")]
+            if private and not name.startswith(owner + "."):
+                crossing.append(f"{name} imports {private} from {node.module}")
+    assert not crossing, crossing

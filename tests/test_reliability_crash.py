@@ -55,7 +55,8 @@ import json, os, signal, sys, time
 from pathlib import Path
 
 spec = json.loads(sys.argv[1])
-from ftgn.pipeline.cache import atomic, build
+from ftgn import atomic
+from ftgn.pipeline.cache import build
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 OWNERS = {"os": os, "atomic": atomic, "Path": Path}

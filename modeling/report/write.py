@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from ftgn.atomic import write_json_atomic, write_text_atomic
 from ftgn.errors import ConfigError
 from ftgn.modeling.report.collect import ModelScenes
 from ftgn.modeling.report.page import render_page
-from ftgn.pipeline.cache.atomic import write_json_atomic, write_text_atomic
 from ftgn.pipeline.cache.reader import CacheSplit
 from ftgn.pipeline.records import SceneRecord
 from ftgn.pipeline.render import draw_scene

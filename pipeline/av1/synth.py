@@ -147,7 +147,7 @@ last: a folder with it holds one complete synth, and the same synth again is a n
 
 
 @dataclass(eq=False)
-class _Track:
+class SynthTrack:
     track_id: str
     kind: str
     xy: F64
@@ -155,7 +155,7 @@ class _Track:
 
 
 @dataclass(eq=False)
-class _Context:
+class CityContext:
     """Per-city lookups the scene sampler needs repeatedly."""
 
     city: CityMap
@@ -236,7 +236,7 @@ def _place(
     return None
 
 
-def _scene_tracks(ctx: _Context, cfg: SynthConfig, rng: np.random.Generator) -> list[_Track]:
+def scene_tracks(ctx: CityContext, cfg: SynthConfig, rng: np.random.Generator) -> list[SynthTrack]:
     """AGENT (often heading into an intersection to turn), AV nearby, traffic, roadside."""
     city, steps = ctx.city, cfg.steps
     signals = Signals(rng)
@@ -294,18 +294,18 @@ def _scene_tracks(ctx: _Context, cfg: SynthConfig, rng: np.random.Generator) -> 
     xy = simulate(city, vehicles, steps, DT, WARMUP_STEPS, rng)
     av = xy[1]
     tracks = [
-        _Track(
+        SynthTrack(
             "",
             "AGENT",
             xy[0] + rng.normal(0, rng.uniform(0.03, 0.08), (steps, 2)),
             np.ones(steps, bool),
         ),
-        _Track(AV_TRACK_ID, "AV", av + rng.normal(0, 0.015, (steps, 2)), np.ones(steps, bool)),
+        SynthTrack(AV_TRACK_ID, "AV", av + rng.normal(0, 0.015, (steps, 2)), np.ones(steps, bool)),
     ]
     for k in range(2, len(vehicles)):
         dist = np.hypot(*(xy[k] - av).T)
         noisy = xy[k] + rng.normal(0, rng.uniform(0.03, 0.1), (steps, 2))
-        tracks.append(_Track("", "OTHERS", noisy, visibility(rng, dist, steps)))
+        tracks.append(SynthTrack("", "OTHERS", noisy, visibility(rng, dist, steps)))
     outer = ctx.outer[np.abs(city.centroid[ctx.outer] - av[0]).max(axis=1) < 70.0]
     n_ped = int(rng.integers(0, cfg.max_pedestrians + 1)) * int(rng.random() < 0.6)
     side = roadside(
@@ -318,7 +318,7 @@ def _scene_tracks(ctx: _Context, cfg: SynthConfig, rng: np.random.Generator) -> 
         clutter=int(rng.integers(0, cfg.max_clutter + 1)),
         dt=DT,
     )
-    tracks += [_Track("", "OTHERS", xy, vis) for xy, vis in side]
+    tracks += [SynthTrack("", "OTHERS", xy, vis) for xy, vis in side]
     ids = _track_ids(rng, len(tracks) - 1)
     for tr, tid in zip([tracks[0], *tracks[2:]], ids, strict=True):
         tr.track_id = tid
@@ -373,13 +373,13 @@ def write_map(city: CityMap, map_dir: Path) -> Path:
 
 
 @lru_cache(maxsize=4)
-def _contexts(map_seed: int, profile: str = "demo") -> dict[str, _Context]:
+def city_contexts(map_seed: int, profile: str = "demo") -> dict[str, CityContext]:
     """Both cities' networks; cached because building them costs seconds."""
-    return {name: _Context(build_city(name, map_seed, profile)) for name in AV1_CITIES}
+    return {name: CityContext(build_city(name, map_seed, profile)) for name in AV1_CITIES}
 
 
 def city_maps(config: SynthConfig) -> dict[str, CityMap]:
-    return {name: ctx.city for name, ctx in _contexts(config.map_seed, config.profile).items()}
+    return {name: ctx.city for name, ctx in city_contexts(config.map_seed, config.profile).items()}
 
 
 def scene_text(config: SynthConfig, index: int, steps: int | None = None) -> tuple[str, str]:
@@ -389,9 +389,11 @@ def scene_text(config: SynthConfig, index: int, steps: int | None = None) -> tup
     """
     steps = config.steps if steps is None else steps
     pick = np.random.default_rng([config.seed, index, 17]).random()
-    ctx = _contexts(config.map_seed, config.profile)["MIA" if pick < config.mia_fraction else "PIT"]
+    ctx = city_contexts(config.map_seed, config.profile)[
+        "MIA" if pick < config.mia_fraction else "PIT"
+    ]
     rng = np.random.default_rng([config.seed, index])
-    tracks = _scene_tracks(ctx, config, rng)
+    tracks = scene_tracks(ctx, config, rng)
     t0 = rng.uniform(315_966_000.0, 315_985_000.0)
     jitter = np.clip(rng.normal(0.0, 0.0008, config.steps), -0.002, 0.002)
     stamps = [repr(float(x)) for x in t0 + DT * np.arange(config.steps) + jitter][:steps]

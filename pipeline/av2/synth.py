@@ -32,7 +32,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ftgn.errors import ConfigError
-from ftgn.pipeline.av1.synth import DT, SynthConfig, _contexts, _scene_tracks, _Track
+from ftgn.pipeline.av1.synth import DT, SynthConfig, SynthTrack, city_contexts, scene_tracks
 from ftgn.pipeline.av1.synth_traffic import roadside
 from ftgn.pipeline.av2.synth_map import local_map
 from ftgn.pipeline.config import AV2_FUTURE_STEPS, AV2_OBS_STEPS
@@ -97,9 +97,9 @@ def _uuid(rng: np.random.Generator) -> str:
 
 
 def _actors(city: str, cfg: Av2SynthConfig, index: int) -> tuple[list[_Actor], np.random.Generator]:
-    ctx = _contexts(cfg.map_seed)[CITIES[city]]
+    ctx = city_contexts(cfg.map_seed)[CITIES[city]]
     rng = np.random.default_rng([cfg.seed, index])
-    tracks: list[_Track] = _scene_tracks(ctx, cfg.traffic(), rng)
+    tracks: list[SynthTrack] = scene_tracks(ctx, cfg.traffic(), rng)
     actors = [_Actor(xy=t.xy, visible=t.visible, object_type="vehicle", kind=t.kind)
               for t in tracks]  # fmt: skip
     av = tracks[1].xy
@@ -175,7 +175,7 @@ def scenario(cfg: Av2SynthConfig, index: int, split: str) -> tuple[str, str, pa.
                         ("slice_id", slice_id)):  # fmt: skip
         cols[name] = [value] * rows
     around = np.concatenate([focal_xy, actors[1].xy])
-    doc = local_map(_contexts(cfg.map_seed)[CITIES[city]].city, around, cfg.map_seed)
+    doc = local_map(city_contexts(cfg.map_seed)[CITIES[city]].city, around, cfg.map_seed)
     return sid, city, pa.table(cols, schema=_SCHEMA), doc
 
 

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 import polars as pl
 
+from ftgn import atomic
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache import atomic
 from ftgn.pipeline.cache import index as ix
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.fingerprint import inputs_digest

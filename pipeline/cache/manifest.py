@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import TYPE_CHECKING, Any
 
+from ftgn import atomic
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache import atomic
 from ftgn.pipeline.cache.store import Store, StoreLike, as_store
 from ftgn.schemas import load_schema
 from ftgn.schemas.derived import load_derived_schema

@@ -38,8 +38,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ftgn import atomic
 from ftgn.errors import CacheError, ConfigError
-from ftgn.pipeline.cache import atomic
 from ftgn.pipeline.cache import index as ix
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.selection import is_view, source_versions

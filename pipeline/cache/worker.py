@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from ftgn import atomic
 from ftgn.errors import CacheError, InputError
 from ftgn.pipeline.augment import derive_params
-from ftgn.pipeline.cache import atomic
 from ftgn.pipeline.cache.checksum import combined_checksum, shard_checksums
 from ftgn.pipeline.cache.fingerprint import code_version
 from ftgn.pipeline.cache.plan import ShardTask, WorkerSpec
