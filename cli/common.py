@@ -90,24 +90,18 @@ def option_message(exc: FtgnError, options: set[str]) -> str:
     return str(exc)
 
 
-def _is(exc: BaseException, name: str) -> bool:
-    """Whether ``exc`` is a Click exception of class ``name``, by name: Typer may use its own
-    copy of Click (typer._click) or the click package, and this works with both."""
-    return any(cls.__name__ == name for cls in type(exc).__mro__)
+try:  # Typer >= 0.22 runs on its own copy of Click; older ones on the click package
+    from typer._click import exceptions as click_exceptions
+except ImportError:  # pragma: no cover - depends on the installed Typer
+    from click import exceptions as click_exceptions  # type: ignore[no-redef]
 
 
-def usage_message(exc: Exception) -> str:
-    """Click's usage error as one line: the message, then where the help is. An unknown option
-    is never told to use a hidden old spelling."""
-    ctx = getattr(exc, "ctx", None)
-    possibilities = getattr(exc, "possibilities", None)
-    if possibilities and ctx is not None:
-        hidden = {o for p in ctx.command.params if getattr(p, "hidden", False) for o in p.opts}
-        # a Click NoSuchOption, typed as a plain Exception here
-        exc.possibilities = [o for o in possibilities if o not in hidden]  # type: ignore[attr-defined]
-    message = str(getattr(exc, "format_message", lambda: str(exc))()).strip().rstrip(".")
+def usage_message(exc: click_exceptions.ClickException) -> str:
+    """Click's usage error as one line: the message, then where the help is."""
+    message = exc.format_message().strip().rstrip(".")
     if message[:1].isupper() and message[1:2].islower():
         message = message[0].lower() + message[1:]
+    ctx = getattr(exc, "ctx", None)  # a UsageError's; a plain ClickException has none
     path = getattr(ctx, "command_path", None)
     return f"{message} (see '{path} --help')" if path else message
 
@@ -132,16 +126,14 @@ class FtgnGroup(TyperGroup):
         except KeyboardInterrupt:
             print_error("interrupted")
             sys.exit(INTERRUPTED_EXIT_CODE)
-        except Exception as exc:
-            if _is(exc, "NoArgsIsHelpError"):  # the help was printed: `ftgn` alone
-                sys.exit(int(getattr(exc, "exit_code", 2)))
-            if _is(exc, "ClickException"):
-                print_error(usage_message(exc))
-                sys.exit(int(getattr(exc, "exit_code", 2)))
-            if _is(exc, "Abort"):
-                print_error("interrupted")
-                sys.exit(INTERRUPTED_EXIT_CODE)
-            raise
+        except click_exceptions.NoArgsIsHelpError as exc:  # the help was printed: `ftgn` alone
+            sys.exit(exc.exit_code)
+        except click_exceptions.ClickException as exc:
+            print_error(usage_message(exc))
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            print_error("interrupted")
+            sys.exit(INTERRUPTED_EXIT_CODE)
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
@@ -152,8 +144,7 @@ default columns left the text 17 characters at 80 columns."""
 
 
 class FtgnCommand(TyperCommand):
-    """A command whose hidden arguments (an old positional spelling) stay out of the usage line
-    too, not only out of the help's table; its help is plain on a narrow terminal."""
+    """A command whose help is plain on a narrow terminal."""
 
     def format_help(self, ctx: Any, formatter: Any) -> None:
         if console.width < NARROW_HELP:
@@ -161,13 +152,6 @@ class FtgnCommand(TyperCommand):
             super(TyperCommand, self).format_help(ctx, formatter)  # Click's own
             return
         super().format_help(ctx, formatter)
-
-    def collect_usage_pieces(self, ctx: Any) -> list[str]:
-        pieces = [self.options_metavar] if self.options_metavar else []
-        for param in self.get_params(ctx):
-            if not (param.param_type_name == "argument" and getattr(param, "hidden", False)):
-                pieces.extend(param.get_usage_pieces(ctx))
-        return pieces
 
 
 @dataclass(frozen=True)
@@ -281,25 +265,6 @@ def _print_version(ctx: typer.Context, value: bool) -> None:
         raise typer.Exit(0)
 
 
-# ----------------------------------------------------------------------------- old spellings
-
-
-def deprecated(old: str, new: str, command: str) -> None:
-    """The one line a use of an old spelling prints (on stderr, so it never spoils ``--json``)."""
-    print_warning(f"{command}: {old} is deprecated and goes in the next release; use {new}")
-
-
-def renamed(value: R | None, old_value: R | None, *, old: str, new: str, command: str) -> R | None:
-    """The value of an option given under its new spelling or (with a deprecation line) its old
-    one; both at once is a usage error."""
-    if old_value is None:
-        return value
-    if value is not None:
-        raise ConfigError(f"give {new} or {old} (its old spelling), not both")
-    deprecated(old, new, command)
-    return old_value
-
-
 CacheToRead = Annotated[
     str | None,
     typer.Option(
@@ -311,19 +276,12 @@ CacheToRead = Annotated[
 ]
 """``--cache ROOT`` of the commands that read a cache."""
 
-LegacyRoot = Annotated[str | None, typer.Argument(hidden=True, show_default=False)]
-"""The old positional ROOT of stats, verify, render and versions (hidden; one release)."""
 
-
-def cache_option(
-    cache: str | None, legacy_root: str | None, command: str, *, legacy: str = "ROOT"
-) -> str:
-    """``--cache ROOT``, or the command's old positional ROOT (with a deprecation line)."""
-    value = renamed(cache, legacy_root, old=f"the positional {legacy}", new="--cache ROOT",
-                    command=command)  # fmt: skip
-    if value is None:
+def cache_option(cache: str | None, command: str) -> str:
+    """``--cache ROOT``, which these commands require (a usage error naming the command)."""
+    if cache is None:
         raise ConfigError(f"missing option '--cache' (see '{command} --help')")
-    return value
+    return cache
 
 
 # ----------------------------------------------------------------------------- path checks

@@ -1,5 +1,5 @@
 """The command-line conventions of both tools (README, "Command-line conventions"): the one
-vocabulary with its old spellings as deprecated hidden aliases, every default in ``--help``,
+vocabulary (the old spellings of 0.0 are gone: a usage error), every default in ``--help``,
 ``--workers`` with one meaning, runs and datasets never silently replaced or mixed, the resume
 command, progress that works off a terminal, Ctrl-C, and failures in ftgn's own words."""
 
@@ -99,19 +99,20 @@ def stderr_lines(r: Result) -> list[str]:
     ids=["stats ROOT", "stats --plot", "verify ROOT", "versions ROOT", "render ROOT",
          "build-cache --out", "info --scenes"],
 )  # fmt: skip
-def test_old_spellings_work_for_one_release_and_say_so(
+def test_old_spellings_are_usage_errors(
     tool: str, old: list[str], new: list[str], old_word: str, raw: Path, cache: Path, ckpt: Path,
     tmp_path: Path,
 ) -> None:  # fmt: skip
+    """A 0.1 package keeps one spelling: the old one is Click's usage error (exit 2, naming
+    what it did not expect), the new one works, and --help shows only the new one."""
     paths = {"raw": raw, "cache": cache, "ckpt": ckpt, "tmp": tmp_path}
     r_old = invoke(tool, [a.format(**paths) for a in old])
-    assert r_old.exit_code == 0, r_old.output
-    (line,) = stderr_lines(r_old)  # exactly one line, the deprecation
-    assert line.startswith("warning:") and old_word in line and "deprecated" in line, line
+    assert r_old.exit_code == 2, r_old.output
+    expected = "unexpected extra argument" if old_word == "positional ROOT" else "no such option"
+    assert expected in r_old.stderr.lower(), r_old.stderr
     r_new = invoke(tool, [a.format(**paths) for a in new])
     assert r_new.exit_code == 0, r_new.output
     assert stderr_lines(r_new) == []
-    # The old spelling is hidden: --help shows only the new one.
     help_text = invoke(tool, [new[0], "--help"]).output
     assert "--plot" not in help_text and "--scenes " not in help_text.replace("--max-scenes", "")
     assert "[root]" not in help_text.lower()  # not even in the usage line

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console, renamed
+from ftgn.cli.common import cli_errors, console
 from ftgn.cli.ftgn.configs import build_configs
 from ftgn.cli.ftgn.shared import AllowOtherVersion, naming_checkpoint, open_trained
 from ftgn.errors import ConfigError
@@ -60,11 +60,9 @@ def info(
         ),
     ] = None,
     allow_other_version: AllowOtherVersion = False,
-    scenes: Annotated[int | None, typer.Option("--scenes", min=1, hidden=True)] = None,
 ) -> None:
     """Print the parameter count per module and per Table 1 row; with a checkpoint and a cache,
     how distinct the temporal graph keeps a scene's nodes at every step."""
-    count = renamed(max_scenes, scenes, old="--scenes", new="--max-scenes", command="ftgn info")
     if cache is not None and checkpoint is None:
         raise ConfigError("--cache needs --checkpoint", field="cache")
     data: CacheSplit | None = None
@@ -99,7 +97,7 @@ def info(
         rows.add_row(str(r), *flags, f"{count_parameters(build_model(cfg)):,}")
     console.print(rows)
     if data is not None:
-        console.print(spread_table(model, data, count or SPREAD_SCENES))
+        console.print(spread_table(model, data, max_scenes or SPREAD_SCENES))
 
 
 def spread_table(model: FTGN, data: CacheSplit, scenes: int) -> Table:

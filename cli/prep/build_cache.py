@@ -24,13 +24,13 @@ from rich.table import Table
 
 from ftgn.cli.common import (
     PlainLog,
+    cache_option,
     cache_to_build,
     cli_errors,
     console,
     existing_file,
     existing_folder,
     interactive,
-    renamed,
 )
 from ftgn.errors import ConfigError
 from ftgn.pipeline.cache.build import build_cache as run_build
@@ -211,16 +211,13 @@ def build_cache(
             show_default="start Ray locally",
         ),
     ] = None,
-    out: Annotated[str | None, typer.Option("--out", hidden=True)] = None,
 ) -> None:
     """Build (or resume) the cache version defined by the inputs and config.
 
     bytes/scene: every byte of a split's shard folders on disk (array chunks, Zarr metadata and each shard's shard.json sidecar) divided by its scenes.
     """
     command = "ftgn-prep build-cache"
-    root = renamed(cache, out, old="--out", new="--cache", command=command)
-    if root is None:
-        raise ConfigError(f"missing option '--cache' (see '{command} --help')")
+    root = cache_option(cache, command)
     existing_folder(raw, "raw data folder")
     if maps is not None:
         existing_folder(maps, "map folder")

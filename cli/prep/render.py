@@ -9,7 +9,6 @@ import typer
 
 from ftgn.cli.common import (
     CacheToRead,
-    LegacyRoot,
     Radius,
     WholeScene,
     cache_option,
@@ -70,14 +69,13 @@ def render(
     ] = None,
     radius: Radius = None,
     whole_scene: WholeScene = False,
-    root: LegacyRoot = None,
 ) -> None:
     """Draw lanes, agents, the AGENT's future and the edges at frame t of one cached scene,
     framed on the AGENT."""
     from ftgn.pipeline.render import render_scene
 
     command = "ftgn-prep render"
-    location = cache_to_read(cache_option(cache, root, command))
+    location = cache_to_read(cache_option(cache, command))
     data, i = find_scene(location, scene, split)
     record = data.scene(i)
     params = None

@@ -11,13 +11,11 @@ from rich.table import Table
 
 from ftgn.cli.common import (
     CacheToRead,
-    LegacyRoot,
     cache_option,
     cache_to_read,
     cli_errors,
     console,
     err_console,
-    renamed,
 )
 from ftgn.pipeline.cache.stats import PER_SCENE, cache_stats
 
@@ -72,16 +70,13 @@ def stats(
     png: Annotated[
         Path | None, typer.Option(help="Also draw the histograms to this PNG.", show_default="none")
     ] = None,
-    root: LegacyRoot = None,
-    plot: Annotated[Path | None, typer.Option("--plot", hidden=True)] = None,
 ) -> None:
     """Scenes per split and city, per-scene sizes, AGENT speed and displacement, quarantine.
 
     bytes/scene: every byte of a split's shard folders on disk (array chunks, Zarr metadata and each shard's shard.json sidecar) divided by its scenes.
     """
     command = "ftgn-prep stats"
-    location = cache_to_read(cache_option(cache, root, command))
-    png = renamed(png, plot, old="--plot", new="--png", command=command)
+    location = cache_to_read(cache_option(cache, command))
     result = cache_stats(location)
     if json_out:
         typer.echo(json.dumps(result, indent=1, sort_keys=True))

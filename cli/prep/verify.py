@@ -8,7 +8,6 @@ import typer
 
 from ftgn.cli.common import (
     CacheToRead,
-    LegacyRoot,
     cache_option,
     cache_to_read,
     cli_errors,
@@ -19,9 +18,9 @@ from ftgn.pipeline.cache.verify import check_cache
 
 
 @cli_errors
-def verify(cache: CacheToRead = None, root: LegacyRoot = None) -> None:
+def verify(cache: CacheToRead = None) -> None:
     """Check the manifest, every shard's checksums, decoding and offsets; exit 1 on any problem."""
-    location = cache_to_read(cache_option(cache, root, "ftgn-prep verify"))
+    location = cache_to_read(cache_option(cache, "ftgn-prep verify"))
     t0 = time.perf_counter()
     report = check_cache(location)
     for w in report.warnings:

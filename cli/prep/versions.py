@@ -8,7 +8,6 @@ import typer
 
 from ftgn.cli.common import (
     CacheToRead,
-    LegacyRoot,
     cache_option,
     cache_to_read,
     cli_errors,
@@ -24,7 +23,6 @@ from ftgn.pipeline.cache.store import as_store
 @cli_errors
 def versions(
     cache: CacheToRead = None,
-    root: LegacyRoot = None,
     tree: Annotated[
         bool,
         typer.Option(
@@ -33,7 +31,7 @@ def versions(
     ] = False,
 ) -> None:
     """List every complete version under the cache root (the LATEST one marked *)."""
-    store = as_store(cache_to_read(cache_option(cache, root, "ftgn-prep versions")))
+    store = as_store(cache_to_read(cache_option(cache, "ftgn-prep versions")))
     if tree:
         console.print(version_tree_view(f"cache {store.where()}", version_tree(store)))
         return
