@@ -28,6 +28,9 @@ from ftgn.modeling.steps import SceneSteps, scene_steps
 from ftgn.pipeline.cache.reader import CacheSplit
 from ftgn.pipeline.records import SceneRecord, scene_to_city
 
+EVAL_BATCH_SIZE = 64
+"""Scenes per batch when predicting or scoring: memory only, never the numbers."""
+
 METRIC_SETS: tuple[str, ...] = ("av1", "av2")
 """The metric rules: argoverse-api's (``av1``) or the AV2 leaderboard's (``av2``)."""
 
@@ -115,7 +118,7 @@ def eval_batches(
 
 @torch.no_grad()
 def predict(
-    model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
+    model: FTGN, cache: CacheSplit, *, batch_size: int = EVAL_BATCH_SIZE, num_workers: int = 0,
     max_scenes: int | None = None, device: str = "cpu",
 ) -> Iterator[Predictions]:  # fmt: skip
     """Predictions for every scene of ``cache`` (or exactly the first ``max_scenes``)."""
@@ -139,7 +142,7 @@ def predict(
 
 
 def scored_batches(
-    model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
+    model: FTGN, cache: CacheSplit, *, batch_size: int = EVAL_BATCH_SIZE, num_workers: int = 0,
     max_scenes: int | None = None, device: str = "cpu", metric_set: str | None = None,
 ) -> Iterator[tuple[Predictions, dict[str, np.ndarray]]]:  # fmt: skip
     """Each batch of :func:`predict` with its per-scene metrics (:func:`scene_metrics` by the rules
@@ -157,7 +160,7 @@ def scored_batches(
 
 
 def scene_scores(
-    model: FTGN, cache: CacheSplit, *, max_scenes: int | None, batch_size: int = 64
+    model: FTGN, cache: CacheSplit, *, max_scenes: int | None, batch_size: int = EVAL_BATCH_SIZE
 ) -> tuple[list[str], dict[str, F64]]:  # fmt: skip
     """Scene ids and per-scene metrics (each (S,)) of ``model`` on ``cache``: the values
     ``ftgn eval`` averages."""
@@ -172,7 +175,7 @@ def scene_scores(
 
 
 def evaluate(
-    model: FTGN, cache: CacheSplit, *, batch_size: int = 64, num_workers: int = 0,
+    model: FTGN, cache: CacheSplit, *, batch_size: int = EVAL_BATCH_SIZE, num_workers: int = 0,
     max_scenes: int | None = None, device: str = "cpu",
     on_batch: Callable[[int], None] | None = None, metric_set: str | None = None,
 ) -> dict[str, float]:  # fmt: skip

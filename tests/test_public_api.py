@@ -143,3 +143,10 @@ def test_an_av2_build_from_python_quarantines_nothing(shared_data: Path, tmp_pat
     assert report.quarantined == [] and report.scenes == 1
     split = ftgn.open_cache(tmp_path / "cache", "val")
     assert split.config.scene.obs_steps == 50 and split.scene(0).future_xy.shape == (60, 2)
+
+
+def test_one_version_string() -> None:
+    """pyproject's version is ``ftgn.__version__`` (``dynamic``): the installed metadata agrees."""
+    from importlib.metadata import version
+
+    assert version("ftgn") == ftgn.__version__

@@ -17,7 +17,7 @@ import typer
 from ftgn.cli.common import cache_to_read, cli_errors, console
 from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
 from ftgn.errors import ConfigError
-from ftgn.modeling.evaluate import predict
+from ftgn.modeling.evaluate import EVAL_BATCH_SIZE, predict
 from ftgn.modeling.export import write_forecasting_h5
 from ftgn.modeling.export_av2 import FUTURE_STEPS as AV2_STEPS
 from ftgn.modeling.export_av2 import write_av2_submission
@@ -66,7 +66,7 @@ def predict_command(
             help="Submission format: av1 (forecasting h5), av2 (challenge parquet), or auto: the cache's dataset.",
         ),
     ] = "auto",
-    batch_size: Annotated[int, typer.Option(min=1, help="Scenes per batch.")] = 64,
+    batch_size: Annotated[int, typer.Option(min=1, help="Scenes per batch.")] = EVAL_BATCH_SIZE,
     max_scenes: Annotated[
         int | None,
         typer.Option(min=1, help="Exactly the first N scenes of the split.", show_default="all"),

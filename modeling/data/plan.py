@@ -43,10 +43,6 @@ class RankPlan:
     def __len__(self) -> int:
         return int(self.order.shape[0])
 
-    def yielded_scene_index(self) -> I64:
-        """(n,) split-global scene index of each output position, in yield order."""
-        return self.scene_index[self.order]
-
 
 def rank_size(total: int, world_size: int, *, drop_last: bool) -> int:
     """Samples per rank per epoch: ceil(total / world), or floor with ``drop_last``."""

@@ -11,7 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from ftgn.modeling.evaluate import constant_velocity_scenes, scene_count, scored_batches
+from ftgn.modeling.evaluate import (
+    EVAL_BATCH_SIZE,
+    constant_velocity_scenes,
+    scene_count,
+    scored_batches,
+)
 from ftgn.modeling.metrics import F64
 from ftgn.modeling.model import FTGN
 from ftgn.modeling.report.facts import Facts, observed_paths, scene_facts
@@ -72,7 +77,7 @@ def scene_set(cache: CacheSplit, max_scenes: int | None = None) -> SceneSet:
 
 
 def score_model(
-    name: str, model: FTGN, cache: CacheSplit, *, batch_size: int = 64,
+    name: str, model: FTGN, cache: CacheSplit, *, batch_size: int = EVAL_BATCH_SIZE,
     max_scenes: int | None = None, keep: int = 0, on_batch: Callable[[int], None] | None = None,
 ) -> ModelScenes:  # fmt: skip
     """``model``'s per-scene results; ``keep``: how many worst scenes' predictions to keep."""
