@@ -175,7 +175,8 @@ def rewrite(text: str) -> str:
 
 
 def main() -> None:
-    for path in [Path(p) for p in sys.argv[1:]] or [ROOT / "README.md"]:
+    pages = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    for path in [Path(p) for p in sys.argv[1:]] or pages:
         path.write_text(rewrite(path.read_text()))
         print(f"rewrote the results blocks of {path}")
 

@@ -24,7 +24,7 @@ _BUILD = """
 import json, sys, time
 from pathlib import Path
 from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.pool import run_local
+from ftgn.pipeline.cache.engines import run_local
 from ftgn.pipeline.config import CacheConfig
 
 raw, out, engine = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[4]

@@ -82,7 +82,7 @@ def test_cli_config_defaults_to_av2_horizons_unless_the_file_says(tmp_path: Path
 
 def test_cli_av1_needs_maps(tiny_root: Path, tmp_path: Path) -> None:
     r = CliRunner().invoke(
-        prep_app, ["build-cache", str(tiny_root), "--out", str(tmp_path / "c"), "--format", "av1"]
+        prep_app, ["build-cache", str(tiny_root), "--cache", str(tmp_path / "c"), "--format", "av1"]
     )
     assert r.exit_code == 2 and "--maps" in r.output, r.output
 
@@ -97,7 +97,7 @@ def av2_cache(av2_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     for split in ("train", "val"):
         copy_scenario(av2_dir, base / "raw" / split)
     out = base / "cache"
-    args = ["build-cache", str(base / "raw"), "--out", str(out), "--format", "av2"]
+    args = ["build-cache", str(base / "raw"), "--cache", str(out), "--format", "av2"]
     r = CliRunner().invoke(prep_app, [*args, "--workers", "0"])
     assert r.exit_code == 0, r.output
     return out
@@ -105,7 +105,7 @@ def av2_cache(av2_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_cache_builds_verifies_and_round_trips(av2_cache: Path, scene) -> None:  # type: ignore[no-untyped-def]
     assert verify_cache(av2_cache) == []
-    r = CliRunner().invoke(prep_app, ["verify", str(av2_cache)])
+    r = CliRunner().invoke(prep_app, ["verify", "--cache", str(av2_cache)])
     assert r.exit_code == 0 and "2 scenes" in r.output, r.output
     manifest = mf.read_manifest(mf.resolve_version(av2_cache))
     assert manifest["format"] == "av2" and manifest["inputs"]["maps"] == {}
@@ -122,7 +122,15 @@ def test_render(av2_cache: Path, tmp_path: Path) -> None:
     assert out.stat().st_size > MIN_PNG_BYTES
     r = CliRunner().invoke(
         prep_app,
-        ["render", str(av2_cache), "--scene", SCENARIO_ID, "--out", str(tmp_path / "b.png")],
+        [
+            "render",
+            "--cache",
+            str(av2_cache),
+            "--scene",
+            SCENARIO_ID,
+            "--out",
+            str(tmp_path / "b.png"),
+        ],
     )
     assert r.exit_code == 0 and (tmp_path / "b.png").stat().st_size > MIN_PNG_BYTES, r.output
 

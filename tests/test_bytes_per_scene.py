@@ -20,7 +20,7 @@ def built(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Pa
     """(cache root, build-cache's output)."""
     root = tmp_path_factory.mktemp("bytes") / "cache"
     args = ["build-cache", str(synth_raw), "--maps", str(synth_raw / "map_files"),
-            "--out", str(root), "--workers", "1", "--scenes-per-shard", "7"]  # fmt: skip
+            "--cache", str(root), "--workers", "1", "--scenes-per-shard", "7"]  # fmt: skip
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     return root, res.output
@@ -39,7 +39,7 @@ def _table_bytes_per_scene(output: str) -> dict[str, str]:
 def test_build_cache_and_stats_report_the_same_bytes_per_scene(built: tuple[Path, str]) -> None:
     root, output = built
     table = _table_bytes_per_scene(output)
-    res = CliRunner().invoke(app, ["stats", str(root), "--json"])
+    res = CliRunner().invoke(app, ["stats", "--cache", str(root), "--json"])
     assert res.exit_code == 0, res.output
     stats = json.loads(res.stdout)["splits"]
     assert set(table) == set(stats) == {"train", "val", "test"}

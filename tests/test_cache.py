@@ -146,7 +146,7 @@ def test_resume_after_kill_matches_clean_build(built, synth_raw, tmp_path) -> No
     _, report = built
     cmd = [
         sys.executable, "-c", "from ftgn.cli.prep import main; main()", "build-cache",
-        str(synth_raw), "--maps", str(synth_raw / "map_files"), "--out", str(tmp_path),
+        str(synth_raw), "--maps", str(synth_raw / "map_files"), "--cache", str(tmp_path),
         "--workers", "2", "--scenes-per-shard", "6", "--augment-variants", "2",
     ]  # fmt: skip
     proc = subprocess.Popen(

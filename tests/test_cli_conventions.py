@@ -37,8 +37,8 @@ from ftgn.modeling.export import SequenceIdError, write_forecasting_h5
 from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.progress import StepInfo
 from ftgn.modeling.train import TrainConfig, train
+from ftgn.pipeline import parallel
 from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
-from ftgn.pipeline.cache import pool
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import open_cache
 from ftgn.pipeline.config import CacheConfig, av2_scene_config
@@ -203,7 +203,7 @@ def test_workers_has_one_meaning(
     raw: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """build-cache --workers N: N processes, 0 = in the calling process; the bytes never change."""
-    monkeypatch.setattr(pool, "ProcessPoolExecutor", RecordingPool)
+    monkeypatch.setattr(parallel, "ProcessPoolExecutor", RecordingPool)
     built = {}
     for n in (0, 1, 2):
         RecordingPool.sizes = []

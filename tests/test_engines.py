@@ -22,8 +22,8 @@ from ftgn.cli.prep import app
 from ftgn.errors import CacheError, ConfigError
 from ftgn.pipeline.cache import engines
 from ftgn.pipeline.cache.build import BuildReport, build_cache
+from ftgn.pipeline.cache.engines import run_local
 from ftgn.pipeline.cache.plan import plan_build
-from ftgn.pipeline.cache.pool import run_local
 from ftgn.pipeline.cache.worker import ShardResult, worker_for
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
@@ -186,7 +186,7 @@ def test_cli_ray_engine_on_a_running_cluster(
 ) -> None:
     """The installed entry point, in a fresh process, attaching to the module's cluster."""
     exe = Path(sys.executable).with_name("ftgn-prep")
-    cmd = [str(exe), "build-cache", str(raw), "--maps", str(raw / "map_files"), "--out", str(tmp_path),
+    cmd = [str(exe), "build-cache", str(raw), "--maps", str(raw / "map_files"), "--cache", str(tmp_path),
            "--scenes-per-shard", "6", "--augment-variants", "2", "--engine", "ray",
            "--address", ray_session]  # fmt: skip
     res = subprocess.run(
@@ -203,7 +203,7 @@ def test_missing_ray_fails_with_the_install_command(monkeypatch, raw: Path, tmp_
     with pytest.raises(ConfigError, match=r"pip install 'ftgn\[ray\]'"):
         engines.get_runner("ray")
     res = CliRunner().invoke(app, ["build-cache", str(raw), "--maps", str(raw / "map_files"),
-                                   "--out", str(tmp_path), "--engine", "ray"])  # fmt: skip
+                                   "--cache", str(tmp_path), "--engine", "ray"])  # fmt: skip
     assert res.exit_code == 2 and "pip install 'ftgn[ray]'" in res.output
     assert not list(tmp_path.iterdir())  # refused before any work
 

@@ -187,14 +187,14 @@ def test_a_standing_agent_has_no_heading_change() -> None:
 def test_stats_read_the_index_and_decode_no_shard(
     built: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from ftgn.pipeline.cache import shard
+    from ftgn.pipeline.cache import shard_decode
 
     expected = cache_stats(built)
 
     def no_decoding(*a: object, **k: object) -> None:
         raise AssertionError("stats decoded a shard")
 
-    monkeypatch.setattr(shard, "decode_arrays", no_decoding)
+    monkeypatch.setattr(shard_decode, "decode_arrays", no_decoding)
     monkeypatch.setattr(indexer, "read_columns", no_decoding)
     assert cache_stats(built) == expected
     train = expected["splits"]["train"]

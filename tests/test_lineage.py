@@ -48,7 +48,7 @@ def test_cli_view_tree_and_diff(root: Path) -> None:
     assert code == 0, out
     made = json.loads(out)
     assert made["splits"]["trainval"] > 0 and not made["up_to_date"]
-    code, out = prep("versions", str(root), "--tree")
+    code, out = prep("versions", "--cache", str(root), "--tree")
     assert code == 0, out
     lines = out.splitlines()
     version = mf.resolve_version(root)
@@ -147,8 +147,8 @@ def test_leaderboard_recipe(root: Path, tmp_path: Path) -> None:
 
 
 def test_readme_python_example_runs(root: Path, tmp_path: Path) -> None:
-    """The README's Python example of the index and views runs as written."""
-    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    """The docs' Python example of the index and views (docs/concepts.md) runs as written."""
+    readme = (Path(__file__).parents[1] / "docs" / "concepts.md").read_text()
     block = readme.split("- From Python, with polars:\n\n```python\n", 1)[1].split("```", 1)[0]
     copy = Path(shutil.copytree(root, tmp_path / "cache"))
     names: dict[str, object] = {}
@@ -178,10 +178,10 @@ def test_a_view_reads_from_a_url(root: Path) -> None:
                 s.scene_id for s in open_cache(root / "half", split)
             ]
         assert cache_stats(url)["splits"] == cache_stats(root / "half")["splits"]
-        code, out = prep("verify", url)
+        code, out = prep("verify", "--cache", url)
         assert code == 0, out
         fs.rm("/views-bucket/cache/" + version.name, recursive=True)
-        code, out = prep("stats", url)
+        code, out = prep("stats", "--cache", url)
         assert code == 1 and "which is missing" in out
     finally:
         fs.rm("/views-bucket", recursive=True)

@@ -28,8 +28,8 @@ from ftgn.pipeline.config import (
 )
 from ftgn.pipeline.formats import get_format
 
-README = Path(__file__).parent.parent / "README.md"
-SECTION = "## Use the shards from your own code"
+README = Path(__file__).parent.parent / "docs" / "python-api.md"
+SECTION = "# Use the shards from your own code"
 
 
 def test_every_public_name_is_the_object_its_module_defines() -> None:
@@ -59,9 +59,9 @@ def test_import_ftgn_is_cheap_and_the_pipeline_needs_no_torch() -> None:
 
 
 def readme_example() -> str:
-    """The first python block of the README's section on using the shards from your own code."""
+    """The first python block of the docs' page on using the shards from your own code."""
     text = README.read_text()
-    assert SECTION in text, f"README.md has no section {SECTION!r}"
+    assert SECTION in text, f"{README} has no section {SECTION!r}"
     body = text.split(SECTION, 1)[1].split("\n## ", 1)[0]
     blocks = re.findall(r"```python\n(.*?)```", body, flags=re.S)
     assert blocks, "the section has no python block"

@@ -231,7 +231,7 @@ def test_sigkill_at_random_time_then_resume(
     after_shards, delay_s, workers = rng.randint(0, SHARDS), rng.uniform(0.0, 0.2), 2 * (seed % 2)
     root = tmp_path / "cache"
     cmd = [sys.executable, "-c", "from ftgn.cli.prep import main; main()", "build-cache",
-           str(raw), "--maps", str(raw / "map_files"), "--out", str(root), "--workers",
+           str(raw), "--maps", str(raw / "map_files"), "--cache", str(root), "--workers",
            str(workers), "--scenes-per-shard", str(SCENES_PER_SHARD), "--augment-variants", "1"]  # fmt: skip
     proc = subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
@@ -273,7 +273,7 @@ def test_second_build_refuses_while_first_holds_the_lock(
         with pytest.raises(LockedError, match=rf"another build \(pid {first.pid}\)"):
             build_cache(raw, raw / "map_files", root, workers=1, config=CFG)
         r = CliRunner().invoke(
-            app, ["build-cache", str(raw), "--maps", str(raw / "map_files"), "--out", str(root),
+            app, ["build-cache", str(raw), "--maps", str(raw / "map_files"), "--cache", str(root),
                   "--workers", "0", "--scenes-per-shard", "3", "--augment-variants", "1"],
         )  # fmt: skip
         assert r.exit_code == 1 and f"another build (pid {first.pid})" in r.output, r.output
@@ -289,7 +289,7 @@ def test_two_builds_started_together(raw: Path, clean: dict[str, bytes], tmp_pat
     """Racing builds: each either completes or refuses with the lock message; never a mix."""
     root = tmp_path / "cache"
     cmd = [sys.executable, "-c", "from ftgn.cli.prep import main; main()", "build-cache",
-           str(raw), "--maps", str(raw / "map_files"), "--out", str(root), "--workers", "0",
+           str(raw), "--maps", str(raw / "map_files"), "--cache", str(root), "--workers", "0",
            "--scenes-per-shard", "3", "--augment-variants", "1"]  # fmt: skip
     procs = [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
              for _ in range(2)]  # fmt: skip

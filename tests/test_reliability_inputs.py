@@ -39,7 +39,7 @@ runner = CliRunner()
 def build(raw: Path, out: Path) -> dict:
     """``ftgn-prep build-cache`` in-process; the manifest of the version it built."""
     r = runner.invoke(
-        app, ["build-cache", str(raw), "--maps", str(raw / "map_files"), "--out", str(out),
+        app, ["build-cache", str(raw), "--maps", str(raw / "map_files"), "--cache", str(out),
               "--workers", "0"],
     )  # fmt: skip
     assert r.exit_code == 0, r.output

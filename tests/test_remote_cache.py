@@ -85,10 +85,10 @@ def test_cli_builds_at_a_file_url_and_refuses_s3(synth_raw: Path, built: Path, t
     args = ["build-cache", str(synth_raw), "--maps", str(synth_raw / "map_files"),
             "--split", "train", "--split", "val", "--scenes-per-shard", "8",
             "--augment-variants", "2", "--workers", "0"]  # fmt: skip
-    res = runner.invoke(app, [*args, "--out", f"file://{tmp_path}/c"])
+    res = runner.invoke(app, [*args, "--cache", f"file://{tmp_path}/c"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "c" / mf.LATEST).read_text() == (built / mf.LATEST).read_text()
-    res = runner.invoke(app, [*args, "--out", "s3://bucket/cache"])
+    res = runner.invoke(app, [*args, "--cache", "s3://bucket/cache"])
     assert res.exit_code == 2 and "no atomic rename" in res.output
 
 
@@ -183,23 +183,26 @@ def test_prep_commands_read_a_url(uploaded, built: Path, tmp_path: Path) -> None
 
     _, base, version = uploaded
     url, runner = f"memory://{base}", CliRunner()
-    res = runner.invoke(app, ["verify", url])
+    res = runner.invoke(app, ["verify", "--cache", url])
     assert res.exit_code == 0 and f"ok {version.name}" in res.output, res.output
-    local, remote = (json.loads(runner.invoke(app, ["stats", where, "--json"]).stdout)
+    local, remote = (json.loads(runner.invoke(app, ["stats","--cache", where, "--json"]).stdout)
                      for where in (str(built), url))  # fmt: skip
     assert remote.pop("path") == f"{url}/{version.name}" and local.pop("path") == str(version)
     assert remote == local
     png = tmp_path / "scene.png"
-    res = runner.invoke(app, ["render", url, "--scene", "0", "--split", "val", "--out", str(png)])
+    res = runner.invoke(
+        app,
+        ["render", "--cache", url, "--scene", "0", "--split", "val", "--out", str(png)],
+    )
     assert res.exit_code == 0 and png.stat().st_size > 10_000, res.output
-    res = runner.invoke(app, ["versions", url])
+    res = runner.invoke(app, ["versions", "--cache", url])
     assert res.exit_code == 0 and f"cache versions in {url}" in res.output, res.output
     # the whole version id, marked LATEST
     assert f"* {version.name} (" in res.output and "train 32" in res.output
     fs, _, _ = uploaded
     (chunk,) = fs.find(f"{base}/{version.name}/val/shard-00000.zarr/lane_xy/c")
     fs.pipe(chunk, fs.cat_file(chunk)[:-1])
-    res = runner.invoke(app, ["verify", url])
+    res = runner.invoke(app, ["verify", "--cache", url])
     assert (
         res.exit_code == 1
         and "val/shard-00000.zarr: array 'lane_xy' checksum mismatch" in res.output

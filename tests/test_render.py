@@ -116,7 +116,18 @@ def test_cli_render_by_id_index_and_variant(built: Path, val: CacheSplit, tmp_pa
     train = open_cache(built, "train")
     sid = train.scene(3).scene_id  # found by id although --split is not given
     r = runner.invoke(
-        app(), ["render", str(built), "--scene", sid, "--out", str(tmp_path / "a.png"), "--t", "7"]
+        app(),
+        [
+            "render",
+            "--cache",
+            str(built),
+            "--scene",
+            sid,
+            "--out",
+            str(tmp_path / "a.png"),
+            "--t",
+            "7",
+        ],
     )
     assert r.exit_code == 0, r.output
     assert f"id {sid}" in r.output and (tmp_path / "a.png").stat().st_size > MIN_PNG_BYTES
@@ -124,6 +135,7 @@ def test_cli_render_by_id_index_and_variant(built: Path, val: CacheSplit, tmp_pa
         app(),
         [
             "render",
+            "--cache",
             str(built),
             "--scene",
             "1",
@@ -151,7 +163,9 @@ def test_cli_render_by_id_index_and_variant(built: Path, val: CacheSplit, tmp_pa
     ids=["unknown-id", "variant-range", "unknown-split"],
 )
 def test_cli_render_errors(built: Path, tmp_path: Path, args: list[str], message: str) -> None:
-    r = CliRunner().invoke(app(), ["render", str(built), *args, "--out", str(tmp_path / "x.png")])
+    r = CliRunner().invoke(
+        app(), ["render", "--cache", str(built), *args, "--out", str(tmp_path / "x.png")]
+    )
     assert r.exit_code != 0
     assert message in r.output
     assert not (tmp_path / "x.png").exists()

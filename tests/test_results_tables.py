@@ -16,20 +16,23 @@ _spec = importlib.util.spec_from_file_location(
 assert _spec is not None and _spec.loader is not None
 results_tables = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(results_tables)  # bench/ is not a package on the tests' path
-DOCS = [ROOT / "README.md"]
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
 
 
 @pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.name)
 def test_results_blocks_equal_their_files(doc: Path) -> None:
     found = results_tables.blocks(doc.read_text())
-    names = [name for name, _ in found]
-    assert {"demo-table", "demo-kernels", "table1-demo"} <= set(names), names
     for name, content in found:
         want = results_tables.render(name)
         assert content == want, (
             f"{doc.name}: block {name!r} differs from its results file; "
             "run python -m bench.results_tables"
         )
+
+
+def test_every_results_block_is_shown_somewhere() -> None:
+    shown = {name for doc in DOCS for name, _ in results_tables.blocks(doc.read_text())}
+    assert set(results_tables.BLOCKS) <= shown, set(results_tables.BLOCKS) - shown
 
 
 def test_results_files_say_where_they_were_measured() -> None:

@@ -18,7 +18,8 @@ from numcodecs import blosc
 from zarr.codecs import BloscCodec
 
 from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.shard import ARRAYS, decode_arrays, read_shard, write_shard
+from ftgn.pipeline.cache.shard import ARRAYS, write_shard
+from ftgn.pipeline.cache.shard_decode import decode_arrays, read_shard
 from ftgn.pipeline.cache.store import LocalStore
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 

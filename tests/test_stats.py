@@ -111,7 +111,7 @@ def app() -> typer.Typer:
 
 def test_cli_json_parses(built: Path, result: dict, tmp_path: Path) -> None:
     png = tmp_path / "hist.png"
-    out = CliRunner().invoke(app(), ["stats", str(built), "--json", "--plot", str(png)])
+    out = CliRunner().invoke(app(), ["stats", "--cache", str(built), "--json", "--png", str(png)])
     assert out.exit_code == 0, out.output
     parsed = json.loads(out.stdout)
     assert parsed == json.loads(json.dumps(result))
@@ -119,12 +119,12 @@ def test_cli_json_parses(built: Path, result: dict, tmp_path: Path) -> None:
 
 
 def test_cli_tables(built: Path) -> None:
-    out = CliRunner().invoke(app(), ["stats", str(built)])
+    out = CliRunner().invoke(app(), ["stats", "--cache", str(built)])
     assert out.exit_code == 0, out.output
     for text in ("per-scene distributions", "AGENT speed", "CsvFormatError", "train"):
         assert text in out.output
 
 
 def test_cli_not_a_cache(tmp_path: Path) -> None:
-    out = CliRunner().invoke(app(), ["stats", str(tmp_path)])
+    out = CliRunner().invoke(app(), ["stats", "--cache", str(tmp_path)])
     assert out.exit_code == 2 and "error:" in out.output  # not a cache: a usage error

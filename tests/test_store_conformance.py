@@ -23,7 +23,8 @@ from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.checksum import check_shard, shard_checksums, shard_files
 from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.shard import ARRAYS, decode_arrays, decode_files, read_shard
+from ftgn.pipeline.cache.shard import ARRAYS
+from ftgn.pipeline.cache.shard_decode import decode_arrays, decode_files, read_shard
 from ftgn.pipeline.cache.stats import cache_stats
 from ftgn.pipeline.cache.store import FsspecStore, LocalStore, Store, as_store
 from ftgn.pipeline.cache.verify import check_cache, verify_cache

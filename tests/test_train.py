@@ -113,7 +113,7 @@ def one_step(cache_root, tmp_path_factory) -> Path:
     "command",
     [["eval", "--split", "train"], ["predict", "--split", "test", "--out", "{tmp}/p.h5"],
      ["render", "--split", "train", "--scene", "0", "--out", "{tmp}/p.png"],
-     ["info", "--split", "train", "--scenes", "2"]],
+     ["info", "--split", "train", "--max-scenes", "2"]],
     ids=["eval", "predict", "render", "info"],
 )  # fmt: skip
 def test_commands_refuse_another_version_alike(
@@ -221,7 +221,7 @@ def test_cli_train_eval_predict_render(cache_root, tmp_path) -> None:
                               "--scene", "no-such-scene", "--out", str(png)])  # fmt: skip
     assert res.exit_code == 2 and "no scene with id 'no-such-scene'" in res.output
     res = runner.invoke(app, ["info", "--checkpoint", str(run / "last.pt"), "--cache", str(cache_root),
-                              "--scenes", "4"])  # fmt: skip
+                              "--max-scenes", "4"])  # fmt: skip
     assert res.exit_code == 0, res.output
     assert "X^VN" in res.output and "s=10" in res.output and "s=11" not in res.output
     res = runner.invoke(app, ["info", "--cache", str(cache_root)])

@@ -17,7 +17,7 @@ from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.consistency import check_columns
-from ftgn.pipeline.cache.shard import read_shard
+from ftgn.pipeline.cache.shard_decode import read_shard
 from ftgn.pipeline.cache.verify import check_cache, verify_cache
 from ftgn.pipeline.config import CacheConfig
 
@@ -194,12 +194,12 @@ def test_cli_verify_exit_codes(cache: Path) -> None:
     app.command("verify")(verify)
     app.command("other")(lambda: None)  # keep "verify" a subcommand
     runner = CliRunner()
-    ok = runner.invoke(app, ["verify", str(cache)])
+    ok = runner.invoke(app, ["verify", "--cache", str(cache)])
     assert ok.exit_code == 0, ok.output
     assert "ok" in ok.output and "40 scenes" in ok.output
     truncate(cache)
-    bad = runner.invoke(app, ["verify", str(cache)])
+    bad = runner.invoke(app, ["verify", "--cache", str(cache)])
     assert bad.exit_code == 1
     assert f"{SHARD}: array 'agent_xy' checksum mismatch" in bad.output
-    missing = runner.invoke(app, ["verify", str(cache / "nope")])
+    missing = runner.invoke(app, ["verify", "--cache", str(cache / "nope")])
     assert missing.exit_code == 2 and "error:" in missing.output  # no such path: a usage error

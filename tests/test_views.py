@@ -27,7 +27,7 @@ from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.build import build_cache
 from ftgn.pipeline.cache.reader import CacheSplit, open_cache, open_manifest
 from ftgn.pipeline.cache.selection import restrict_shard
-from ftgn.pipeline.cache.shard import read_shard
+from ftgn.pipeline.cache.shard_decode import read_shard
 from ftgn.pipeline.cache.stats import cache_stats
 from ftgn.pipeline.cache.verify import check_cache
 from ftgn.pipeline.cache.views import ViewSpec, make_view, sample_value, view_id
@@ -239,7 +239,7 @@ def test_a_deleted_parent_is_named(root: Path) -> None:
             call()
     problems = check_cache(root / "trainval").problems  # LATEST names it too
     assert any(f"version '{name}', which is missing" in p for p in problems), problems
-    res = CliRunner().invoke(app, ["verify", str(root / "trainval")])
+    res = CliRunner().invoke(app, ["verify", "--cache", str(root / "trainval")])
     assert res.exit_code == 1 and name in res.output
 
 
@@ -272,7 +272,7 @@ def test_a_corrupted_parent_shard_is_named_and_refused(root: Path) -> None:
                         "mismatch (content changed or truncated)"]  # fmt: skip
     with pytest.raises(CorruptShardError, match=r"shard-00001\.zarr: array 'agent_xy'"):
         list(ShardStream(open_cache(root / "early", "train"), seed=0))
-    res = CliRunner().invoke(app, ["verify", str(root / "early")])
+    res = CliRunner().invoke(app, ["verify", "--cache", str(root / "early")])
     assert res.exit_code == 1 and "shard-00001.zarr" in res.output
 
 

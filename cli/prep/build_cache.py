@@ -34,9 +34,8 @@ from ftgn.cli.common import (
 )
 from ftgn.errors import ConfigError
 from ftgn.pipeline.cache.build import build_cache as run_build
-from ftgn.pipeline.cache.engines import get_runner
+from ftgn.pipeline.cache.engines import Runner, get_runner, run_local
 from ftgn.pipeline.cache.plan import BuildPlan
-from ftgn.pipeline.cache.pool import Runner, run_local
 from ftgn.pipeline.cache.stats import bytes_per_scene, split_bytes
 from ftgn.pipeline.cache.worker import ShardResult
 from ftgn.pipeline.config import CacheConfig, from_dict, to_dict

@@ -29,7 +29,7 @@ from ftgn.modeling.collate import Sample
 from ftgn.modeling.data.plan import RankPlan, plan_epoch, rank_size
 from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache.reader import CacheSplit
-from ftgn.pipeline.cache.shard import ShardData
+from ftgn.pipeline.cache.shard_decode import ShardData
 from ftgn.pipeline.records import I64, SceneRecord
 
 UNAUGMENTED = -1

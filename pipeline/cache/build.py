@@ -3,7 +3,7 @@
 The orchestrator, top to bottom: plan (hash the inputs, derive the version id, cut the splits into
 shard tasks; ``plan.py``), explain how this version differs from the previous one, take the
 version's lock (``lock.py``), keep every finished shard whose checksums still verify, run the rest
-on an engine (``pool.py``, ``engines.py``; each shard is built whole by one ``worker.py`` worker, so
+on an engine (``engines.py``; each shard is built whole by one ``worker.py`` worker, so
 any worker count gives the same bytes), then write the scene index (``indexer.py``), the
 quarantine, the manifest and ``LATEST`` (``manifest.py``). Bad input files are quarantined with
 their reason; the build goes on. The index is derived from the shards and the inputs, so it is not
@@ -20,10 +20,10 @@ from pathlib import Path
 
 from ftgn.errors import CacheError, VersionMismatchError
 from ftgn.pipeline.cache import manifest as mf
+from ftgn.pipeline.cache.engines import Runner, run_local
 from ftgn.pipeline.cache.indexer import build_index, intact_index
 from ftgn.pipeline.cache.lock import LOCK_FILE, BuildLock
 from ftgn.pipeline.cache.plan import BuildPlan, plan_build
-from ftgn.pipeline.cache.pool import Runner, run_local
 from ftgn.pipeline.cache.store import LocalStore
 from ftgn.pipeline.cache.worker import ShardResult, finished_shard
 from ftgn.pipeline.config import CacheConfig

@@ -41,8 +41,8 @@ def array_checksums(files: Mapping[str, bytes]) -> dict[str, str]:
 
 def shard_files(store: Store, rel: str) -> dict[str, bytes]:
     """The checksummed files of the shard at ``rel`` (paths relative to it) → their bytes: one
-    read serves both the checksums and the decoding (:func:`~.shard.decode_files`), so what is
-    decoded is what was checked."""
+    read serves both the checksums and the decoding (:func:`~.shard_decode.decode_files`), so
+    what is decoded is what was checked."""
     names = [n for n in store.files(rel) if _array_of(n) is not None]
     return store.read_many(rel, names)
 

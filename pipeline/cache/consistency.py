@@ -1,9 +1,9 @@
 """Consistency of one decoded shard: shapes from the count arrays, offsets, codes, finite values.
 
-Pure functions over the columns of :func:`~ftgn.pipeline.cache.shard.decode_arrays`: counts sum to
-the flat lengths, edge indices address existing nodes, enum codes are known and every float is
-finite, so a shard that passes never fails mid-epoch. Each problem is one line that names the
-shard (``label``) and the array.
+Pure functions over the columns of :func:`~ftgn.pipeline.cache.shard_decode.decode_arrays`:
+counts sum to the flat lengths, edge indices address existing nodes, enum codes are known and
+every float is finite, so a shard that passes never fails mid-epoch. Each problem is one line
+that names the shard (``label``) and the array.
 """
 
 from __future__ import annotations

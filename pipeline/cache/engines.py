@@ -1,7 +1,7 @@
 """Engines that run ``build-cache`` shard tasks: the local process pool, or a Ray cluster.
 
 An engine is a *runner* for :func:`ftgn.pipeline.cache.build.build_cache`
-(:data:`~ftgn.pipeline.cache.pool.Runner`): it takes the shard tasks still to build and the
+(:data:`~ftgn.pipeline.cache.engines.Runner`): it takes the shard tasks still to build and the
 worker spec, and yields one :class:`ShardResult` per task as each completes. Planning, resume
 (reusing intact shards), the lock and the manifest stay in ``build_cache``; every engine builds
 through the same :class:`~ftgn.pipeline.cache.worker.ShardWorker`, made the same way
@@ -20,15 +20,16 @@ from __future__ import annotations
 import contextlib
 import logging
 import socket
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from functools import partial
 from typing import Any
 
 from ftgn.errors import CacheError, ConfigError, FtgnError, MapError
 from ftgn.pipeline.cache.fingerprint import code_version
 from ftgn.pipeline.cache.plan import ShardTask, WorkerSpec
-from ftgn.pipeline.cache.pool import Runner, run_local
-from ftgn.pipeline.cache.worker import ShardResult, worker_for
+from ftgn.pipeline.cache.worker import ShardResult, run_task, worker_for
+from ftgn.pipeline.parallel import completion_map
 
 ENGINES = ("local", "ray")
 RAY_INSTALL_HINT = "Ray is not installed; pip install 'ftgn[ray]' (or pip install 'ray[default]')"
@@ -37,6 +38,32 @@ ACTOR_RETRIES = 2
 idempotent (temporary name, rename at the end), so running it again is safe."""
 STOP_TIMEOUT_S = 300.0
 """How long a stopped build waits for the shards in flight before it kills their actors."""
+
+
+Runner = Callable[[Sequence[ShardTask], int, WorkerSpec], Iterator[ShardResult]]
+"""What ``build_cache(..., runner=...)`` takes: (tasks, workers, worker spec) → results in
+completion order."""
+
+
+def run_local(
+    tasks: Sequence[ShardTask], workers: int, spec: WorkerSpec, *, in_process: bool | None = None
+) -> Iterator[ShardResult]:
+    """The local engine: shard tasks on a pool of worker processes on this machine, results in
+    completion order. Each pool process makes its worker on its first task (the maps are
+    parsed once per process) and checks every task's code version against its own, as a Ray
+    actor does. ``in_process``: True runs them in this process, False on a pool of ``workers``
+    processes (even one: the command line's ``--workers 1``), None (the library's default) in
+    this process for ``workers <= 1``."""
+    if in_process or (in_process is None and workers <= 1):
+        for task in tasks:
+            yield run_task(spec, task)
+        return
+    try:
+        yield from completion_map(partial(run_task, spec), tasks, workers)
+    except BrokenProcessPool:
+        raise CacheError(
+            "a worker process died (killed, or out of memory); rerun to resume"
+        ) from None
 
 
 def import_ray() -> Any:

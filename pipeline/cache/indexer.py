@@ -32,7 +32,8 @@ from ftgn.pipeline.cache.fingerprint import inputs_digest
 from ftgn.pipeline.cache.lock import BuildLock
 from ftgn.pipeline.cache.plan import hash_inputs
 from ftgn.pipeline.cache.selection import is_view, listed_shards, source_versions
-from ftgn.pipeline.cache.shard import SHARD_INFO, read_columns
+from ftgn.pipeline.cache.shard import SHARD_INFO
+from ftgn.pipeline.cache.shard_decode import read_columns
 from ftgn.pipeline.cache.store import LocalStore, Store, StoreLike, local_path
 from ftgn.pipeline.config import FRAME_RATE_HZ
 from ftgn.pipeline.formats import get_format

@@ -20,13 +20,8 @@ from ftgn.pipeline.augment import AugmentParams
 from ftgn.pipeline.cache import manifest as mf
 from ftgn.pipeline.cache.checksum import check_shard, shard_files
 from ftgn.pipeline.cache.selection import restrict_shard, shard_sources
-from ftgn.pipeline.cache.shard import (
-    SCHEMA_VERSION,
-    ShardData,
-    decode_files,
-    read_shard,
-    shard_data,
-)
+from ftgn.pipeline.cache.shard import SCHEMA_VERSION
+from ftgn.pipeline.cache.shard_decode import ShardData, decode_files, read_shard, shard_data
 from ftgn.pipeline.cache.store import Store, StoreLike, as_store
 from ftgn.pipeline.config import CacheConfig, from_dict
 from ftgn.pipeline.records import SceneRecord

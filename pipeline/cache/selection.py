@@ -20,7 +20,8 @@ import numpy as np
 
 from ftgn.errors import CacheError
 from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.shard import ARRAYS, ShardData, shard_data, untext
+from ftgn.pipeline.cache.shard import ARRAYS, untext
+from ftgn.pipeline.cache.shard_decode import ShardData, shard_data
 from ftgn.pipeline.cache.store import Store
 from ftgn.pipeline.records import I64
 

@@ -32,14 +32,8 @@ from ftgn.pipeline.cache.checksum import GROUP_KEY, check_shard, combined_checks
 from ftgn.pipeline.cache.consistency import check_columns
 from ftgn.pipeline.cache.indexer import dt_s
 from ftgn.pipeline.cache.selection import is_view, restrict_columns, source_versions
-from ftgn.pipeline.cache.shard import (
-    ARRAYS,
-    CITY_NAMES,
-    SCHEMA_VERSION,
-    decode_arrays,
-    shard_attrs,
-    untext,
-)
+from ftgn.pipeline.cache.shard import ARRAYS, CITY_NAMES, SCHEMA_VERSION, shard_attrs, untext
+from ftgn.pipeline.cache.shard_decode import decode_arrays
 from ftgn.pipeline.cache.store import Store, StoreLike, as_store
 
 
