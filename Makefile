@@ -15,7 +15,7 @@ TWO_STAGE ?= 0
 STAGED := $(if $(filter 1,$(TWO_STAGE)),-two-stage)
 STAGE_FLAG := $(if $(STAGED),--two-stage)
 
-.PHONY: help setup demo ablate table1 table1-dense table1-two-stage bench-kernels test test-fast check lint typecheck format bench clean
+.PHONY: help setup links docs demo ablate table1 table1-dense table1-two-stage bench-kernels test test-fast check lint typecheck format bench gpu-check clean
 
 help: ## Show this help.
 	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -25,7 +25,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install -q --upgrade pip
 	# The CPU build of torch first: an unpinned torch would pull a multi-GB CUDA build.
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[dev,ray,av2-conformance]'
+	$(BIN)/python -m pip install -q -e '.[dev,docs,ray,av2-conformance]'
 	# av2 (Argoverse 2's reader and evaluator) is the reference of the AV2 conformance tests only:
 	# its light imports come with the extra above, the package itself without its heavy deps.
 	$(BIN)/python -m pip install -q --no-deps av2==0.3.6
@@ -87,11 +87,16 @@ lint: $(STAMP) typecheck ## ruff lint and format check, mypy --strict, the impor
 # mypy cannot follow setuptools' package-dir mapping (pipeline/ -> ftgn.pipeline, ...), so it
 # checks a tree of links laid out as the installed namespace.
 TYPECHECK := .typecheck/ftgn
-typecheck: $(STAMP) ## mypy --strict on every package (pipeline, modeling, cli, schemas).
+links:
 	@mkdir -p $(TYPECHECK)
 	@for d in pipeline modeling cli schemas; do ln -sfn ../../$$d $(TYPECHECK)/$$d; done
 	@for f in ftgn/*.py; do ln -sfn ../../$$f $(TYPECHECK)/$$(basename $$f); done
+
+typecheck: $(STAMP) links ## mypy --strict on every package (pipeline, modeling, cli, schemas).
 	$(BIN)/mypy --config-file pyproject.toml $(TYPECHECK)
+
+docs: $(STAMP) links ## Build the documentation site into site/ (mkdocs, warnings are errors); open site/index.html.
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 
 format: $(STAMP) ## Apply ruff formatting and safe fixes.
 	$(BIN)/ruff check --fix .
@@ -101,6 +106,12 @@ check: lint test ## Lint, then test.
 
 bench: $(STAMP) ## Benchmarks (speed, size, memory) on generated demo data; prints tables.
 	$(BIN)/python -m bench.run
+
+# No $(STAMP): a GPU machine brings its own CUDA build of torch (setup installs the CPU one);
+# GPU_PYTHON=python3 make gpu-check runs it with another interpreter.
+GPU_PYTHON ?= $(BIN)/python
+gpu-check: ## On a CUDA GPU, < 8 min: CUDA = CPU outputs at batch 1, one NCCL DDP step, steps/s + peak memory at batch 64/128 in fp32 and bf16, loader workers that keep it fed: results/gpu_check.json. Skips (exit 0) without a GPU.
+	$(GPU_PYTHON) -m bench.gpu_check
 
 clean: ## Remove demo outputs and caches (keeps .venv).
 	rm -rf $(DEMO) .pytest_cache .ruff_cache .hypothesis

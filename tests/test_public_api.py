@@ -150,3 +150,5 @@ def test_one_version_string() -> None:
     from importlib.metadata import version
 
     assert version("ftgn") == ftgn.__version__
+    citation = (Path(__file__).parents[1] / "CITATION.cff").read_text()
+    assert f"\nversion: {ftgn.__version__}\n" in citation
