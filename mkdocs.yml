@@ -1,7 +1,5 @@
 site_name: ftgn
 site_description: Trajectory forecasting on temporal graphs — an Argoverse data pipeline and the FTGN model
-repo_url: https://github.com/ftgn-project/ftgn
-edit_uri: ""
 docs_dir: docs
 site_dir: site
 strict: true
