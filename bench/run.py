@@ -1,7 +1,7 @@
 """``make bench``: speed, size and memory of ftgn on generated data of both profiles; prints tables.
 
 Usage: ``python -m bench.run [--scenes N] [--dense-scenes N] [--profiles demo,dense]
-[--only pipeline,loader,model,busy,scale,views,av2,cli]``. Every section runs on each synth profile (``ftgn-prep
+[--only pipeline,loader,model,busy,scale,views,explore,av2,cli]``. Every section runs on each synth profile (``ftgn-prep
 synth --profile``); each printed row names its profile and each table the load average. Data and scratch
 caches live in ``.bench/`` (reused between runs). Numbers are for this machine; nothing here is
 asserted: targets are printed beside the measurements.
@@ -83,6 +83,10 @@ def run_profile(
         from bench import views_bench
 
         out.append(("dataset versions and views", views_bench.bench_views(raw, work)))
+    if "explore" in sections:
+        from bench import explore_bench
+
+        out.append(("scene explorer page", explore_bench.bench_explore(raw, work)))
     return out
 
 
@@ -95,7 +99,7 @@ def main() -> None:
     )
     parser.add_argument(
         "--only",
-        default="pipeline,loader,model,busy,scale,views,av2,cli",
+        default="pipeline,loader,model,busy,scale,views,explore,av2,cli",
         help="sections to run",
     )
     parser.add_argument("--work", type=Path, default=Path(".bench"))

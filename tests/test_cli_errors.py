@@ -190,6 +190,12 @@ CASES = [
     case(P, "render", "--cache", "{cache}", "--scene", "0", "--t", "-1", code=USAGE, id="render negative t"),
     case(P, "render", "--cache", "{cache}", "--scene", "0", "--variant", "-1", code=USAGE, id="render negative variant"),
     case(P, "render", "--cache", "{cache}", "--scene", "0", "--variant", "3", code=USAGE, id="render variant not cached"),
+    # ftgn-prep explore
+    case(P, "explore", "--cache", "{cache}", code=USAGE, id="explore without --scene"),
+    case(P, "explore", "--cache", "{missing}", "--scene", "0", code=USAGE, id="explore missing cache"),
+    case(P, "explore", "--cache", "{foreign}", "--scene", "0", code=DATA, id="explore a foreign manifest"),
+    case(P, "explore", "--cache", "{cache}", "--scene", "no-such-scene", code=USAGE, id="explore unknown scene"),
+    case(P, "explore", "--cache", "{cache}", "--scene", "0", "--step-frames", "0", code=USAGE, id="explore zero step frames"),
     # ftgn train
     case(F, "train", "--out", "{tmp}/run", code=USAGE, id="train without --cache"),
     case(F, "train", "--cache", "{cache}", code=USAGE, id="train without --out"),
@@ -263,6 +269,10 @@ CASES = [
     case(F, "render", "--checkpoint", "{missing}", "--cache", "{cache}", "--scene", "0", "--out", "{tmp}/r.png", code=USAGE, id="render missing checkpoint"),
     case(F, "render", "--checkpoint", "{empty_ckpt}", "--cache", "{cache}", "--scene", "0", "--out", "{tmp}/r.png", code=DATA, id="render empty checkpoint"),
     case(F, "render", *CK, "--cache", "{raw}", "--scene", "0", "--out", "{tmp}/r.png", code=USAGE, id="render a raw folder as cache"),
+    # ftgn explore
+    case(F, "explore", *CK, "--cache", "{cache}", "--scene", "nope", "--out", "{tmp}/e.html", code=USAGE, id="explore unknown scene"),
+    case(F, "explore", "--checkpoint", "{empty_ckpt}", "--cache", "{cache}", "--scene", "0", "--out", "{tmp}/e.html", code=DATA, id="explore empty checkpoint"),
+    case(F, "explore", *CK, "--cache", "{raw}", "--scene", "0", "--out", "{tmp}/e.html", code=USAGE, id="explore a raw folder as cache"),
     # ftgn ablate
     case(F, "ablate", "--cache", "{cache}", "--out", "{tmp}/a", "--rows", "9", code=USAGE, id="ablate unknown row"),
     case(F, "ablate", "--cache", "{cache}", "--out", "{tmp}/a", "--rows", "x", code=USAGE, id="ablate rows not numbers"),

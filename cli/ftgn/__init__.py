@@ -20,6 +20,7 @@ COMMANDS = {
     "eval": _command("evaluate", "eval_command", "Score a checkpoint with minADE/minFDE/MR/brier-minFDE."),
     "predict": _command("predict", "predict_command", "Write the benchmark submission file for a split (AV1 h5 or AV2 parquet)."),
     "render": _command("render", "render_command", "Draw one scene with the K predicted trajectories."),
+    "explore": _command("explore", "explore_command", "Write one scene with the K predicted trajectories as a self-contained HTML page to play in a browser."),
     "ablate": _command("ablate", "ablate", "Train each Table 1 row with the same recipe and seeds, score it on val, print the table."),
     "info": _command("info", "info", "Print the parameter count per module and per Table 1 row."),
     "import-official": _command("import_official", "import_official", "Convert official FTGN weights to an ftgn checkpoint."),

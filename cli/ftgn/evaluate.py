@@ -20,7 +20,13 @@ from ftgn.cli.ftgn.shared import (
     open_trained,
 )
 from ftgn.errors import ConfigError
-from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate, metric_set_of, scene_scores
+from ftgn.modeling.evaluate import (
+    EVAL_BATCH_SIZE,
+    constant_velocity_metrics,
+    evaluate,
+    metric_set_of,
+    scene_scores,
+)
 from ftgn.modeling.report.build import BASELINE, SHOWN, report_data
 from ftgn.modeling.report.collect import scene_set, score_model
 from ftgn.modeling.report.slices import row
@@ -36,20 +42,22 @@ def model_names(checkpoint: Path, compare: Path | None) -> tuple[str, str]:
 
 def report(
     out: Path, runs: list[tuple[str, Path, Trained]], *, split: str, batch_size: int,
-    max_scenes: int | None, worst: int, overwrite: bool = False,
+    max_scenes: int | None, worst: int, overwrite: bool = False, explore: int = 0,
 ) -> dict[str, Any]:  # fmt: skip
-    """Write the report folder; returns its overall row (the models' means ``ftgn eval``
-    prints and, with two, their difference)."""
+    """Write the report folder (with ``explore``: an explorer page for each of that many worst
+    scenes); returns its overall row (the models' means ``ftgn eval`` prints and, with two,
+    their difference)."""
     data_split = runs[0][2].data
     scenes = scene_set(data_split, max_scenes)
     models = [
         score_model(name, run.model, data_split, batch_size=batch_size, max_scenes=max_scenes,
-                    keep=worst if i == 0 else 0)
+                    keep=max(worst, explore) if i == 0 else 0)
         for i, (name, _, run) in enumerate(runs)
     ]  # fmt: skip
-    data = report_data(scenes, models, split=split, worst_k=worst,
+    data = report_data(scenes, models, split=split, worst_k=worst, explore_k=explore,
                        sources={name: str(path) for name, path, _ in runs})  # fmt: skip
-    page = write_report(out, data, models[0], data_split, overwrite=overwrite)
+    page = write_report(out, data, models[0], data_split, overwrite=overwrite,
+                        step_frames=runs[0][2].model.config.time_split_size)  # fmt: skip
     console.print(f"[green]wrote[/] {page} and {out / 'report.json'}")
     overall: dict[str, Any] = data["overall"]
     return overall
@@ -93,7 +101,7 @@ def eval_command(
         str, typer.Option(metavar="ROOT", help="Cache root or version folder: a path or a URL.")
     ],
     split: Annotated[str, typer.Option(help="Split with ground truth.")] = "val",
-    batch_size: Annotated[int, typer.Option(min=1, help="Scenes per batch.")] = 64,
+    batch_size: Annotated[int, typer.Option(min=1, help="Scenes per batch.")] = EVAL_BATCH_SIZE,
     max_scenes: Annotated[
         int | None,
         typer.Option(min=1, help="Exactly the first N scenes of the split.", show_default="all"),
@@ -123,6 +131,14 @@ def eval_command(
         int,
         typer.Option(min=0, metavar="K", help="With --report: draw the K worst scenes by minFDE₆."),
     ] = 24,
+    explore: Annotated[
+        int,
+        typer.Option(
+            min=0,
+            metavar="K",
+            help="With --report: also write DIR/explore/*.html, each of the K worst scenes as a page to play in a browser (linked from the gallery).",
+        ),
+    ] = 0,
     allow_other_version: AllowOtherVersion = False,
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="With --report: replace the report DIR holds.")
@@ -131,6 +147,8 @@ def eval_command(
     """Score a checkpoint with minADE/minFDE/MR/brier-minFDE (K = 6, 2 m; AV2 caches: AV2's rules, K = 1 too)."""
     if report_dir is not None:
         check_report_dir(report_dir, overwrite=overwrite)
+    elif explore:
+        raise ConfigError("needs --report DIR: the pages go into the report", field="explore")
     run = open_trained(checkpoint, cache, split, allow_other_version=allow_other_version)
     av2 = metric_set_of(run.data) == "av2"
     name_a, name_b = model_names(checkpoint, compare)
@@ -142,7 +160,8 @@ def eval_command(
     rows: dict[str, dict[str, float]]
     if report_dir is not None:
         overall = report(report_dir, runs, split=split, batch_size=batch_size,
-                         max_scenes=max_scenes, worst=worst, overwrite=overwrite)  # fmt: skip
+                         max_scenes=max_scenes, worst=worst, overwrite=overwrite,
+                         explore=explore)  # fmt: skip
         rows = dict(overall["models"])
         if not baseline:
             rows.pop(BASELINE)

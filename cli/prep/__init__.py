@@ -23,6 +23,7 @@ COMMANDS = {
     "versions": _command("versions", "versions", "List every complete version under the cache root (the LATEST one marked *)."),
     "index": _command("index", "index", "Write the version's scene index (index.parquet) and record it in the manifest."),
     "view": _command("view", "view", "Make a view."),
+    "explore": _command("explore", "explore", "Write one cached scene as a self-contained HTML page to play in a browser."),
     "diff": _command("diff", "diff", "Config fields, schema and code versions, inputs added / removed / changed (by hash) and scenes added / removed."),
 }  # fmt: skip
 """Each command, where it lives and the line ``ftgn-prep --help`` lists (the start of its

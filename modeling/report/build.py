@@ -24,6 +24,7 @@ from ftgn.modeling.report.failures import (
 )
 from ftgn.modeling.report.slices import (
     SPEED_EDGES_MPS,
+    Slice,
     count_bins,
     row,
     slice_table,
@@ -57,10 +58,22 @@ def definitions() -> dict[str, Any]:
     }
 
 
+EXPLORE_DIR = "explore"
+"""The folder of a report's explorer pages (``--explore K``), beside its ``worst/`` gallery."""
+
+
+def _safe(scene_id: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in scene_id)
+
+
 def image_name(rank: int, scene_id: str) -> str:
     """Gallery PNG of the ``rank``-th worst scene (1-based), relative to the report folder."""
-    safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in scene_id)
-    return f"worst/{rank:02d}-{safe}.png"
+    return f"worst/{rank:02d}-{_safe(scene_id)}.png"
+
+
+def page_name(rank: int, scene_id: str) -> str:
+    """Explorer page of the ``rank``-th worst scene (1-based), relative to the report folder."""
+    return f"{EXPLORE_DIR}/{rank:02d}-{_safe(scene_id)}.html"
 
 
 def json_safe(x: Any) -> Any:
@@ -78,9 +91,10 @@ def json_safe(x: Any) -> Any:
 
 def report_data(
     scenes: SceneSet, models: Sequence[ModelScenes], *, split: str, sources: dict[str, str],
-    worst_k: int,
+    worst_k: int, explore_k: int = 0,
 ) -> dict[str, Any]:  # fmt: skip
-    """Overall row, slice tables, failure counts per model and the first model's worst scenes.
+    """Overall row, slice tables, failure counts per model and the first model's worst scenes
+    (the ``explore_k`` worst with an explorer page: :func:`explored`).
 
     ``sources``: model name -> where it came from (the checkpoint path)."""
     per_scene = {m.name: m.metrics for m in models} | {BASELINE: scenes.baseline}
@@ -93,6 +107,8 @@ def report_data(
         for m in models
     }  # fmt: skip
     first = models[0]
+    cuts = slices(f)
+    pages = explored(scenes, first, codes[first.name], cuts, explore_k)
     gallery = []
     for rank, i in enumerate(worst(first.metrics["minFDE"], worst_k).tolist(), start=1):
         preds = first.kept.get(i)
@@ -105,21 +121,40 @@ def report_data(
             "pred_maneuvers": [motion.MANEUVERS[int(c)] for c in first.pred_maneuvers[i]],
             "probabilities": probs, "lane_change": bool(f.lane_change[i]),
             "data_defect": bool(f.defect[i]), "image": image_name(rank, scenes.scene_ids[i]),
+            "explore": pages[rank - 1]["page"] if rank <= len(pages) else None,
         })  # fmt: skip
     out = {
         "report_version": REPORT_VERSION, "split": split, "scenes": n, "k": ARGOVERSE_K,
         "models": [m.name for m in models], "baseline": BASELINE, "sources": sources,
         "compare": list(compare) if compare else None, "shown_metrics": list(SHOWN),
         "overall": row("all scenes", np.ones(n, bool), per_scene, compare, SHOWN),
-        "slices": [slice_table(s, per_scene, compare, SHOWN) for s in slices(f)],
+        "slices": [slice_table(s, per_scene, compare, SHOWN) for s in cuts],
         "failures": {
             "counts": {name: failure_counts(c) for name, c in codes.items()},
             "scenes_with": {"lane change": int(f.lane_change.sum()),
                             "data defect": int(f.defect.sum())},
-            "worst": gallery,
+            "worst": gallery, "explored": pages,
         },
         "definitions": {**definitions(), "agent_bin_edges": list(count_bins(f)[0]),
                         "lane_bin_edges": list(count_bins(f)[1])},
     }  # fmt: skip
     safe: dict[str, Any] = json_safe(out)
     return safe
+
+
+def explored(
+    scenes: SceneSet, model: ModelScenes, codes: np.ndarray, cuts: Sequence[Slice], k: int
+) -> list[dict[str, Any]]:
+    """The ``k`` worst scenes of ``model`` by minFDE (the gallery's order), each with its
+    explorer page, failure kind, metrics, constant velocity's and the report's slices of it."""
+    out = []
+    for rank, i in enumerate(worst(model.metrics["minFDE"], k).tolist(), start=1):
+        out.append({
+            "rank": rank, "index": i, "scene_id": scenes.scene_ids[i],
+            "page": page_name(rank, scenes.scene_ids[i]),
+            "failure": failure_label(int(codes[i])),
+            "metrics": {m: float(v[i]) for m, v in model.metrics.items()},
+            "baseline": {m: float(v[i]) for m, v in scenes.baseline.items()},
+            "slices": [[s.title, s.labels[s.codes[i]] if s.codes[i] >= 0 else "—"] for s in cuts],
+        })  # fmt: skip
+    return out

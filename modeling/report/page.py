@@ -141,8 +141,30 @@ def gallery(data: Mapping[str, Any]) -> str:
                f"predictions (maneuver p): {escape(preds)}")  # fmt: skip
         img = (f'<img src="{escape(g["image"])}" alt="scene {escape(g["scene_id"])}" '
                'onload="this.dataset.loaded=1" onerror="this.dataset.failed=1">')  # fmt: skip
+        page = g.get("explore")
+        if page:  # the scene's explorer page (--explore K): the picture and a line link to it
+            img = f'<a class="explore" href="{escape(page)}">{img}</a>'
+            cap += f'<br><a class="explore" href="{escape(page)}">play the scene ▸</a>'
         cards.append(f"<figure>{img}<figcaption>{cap}</figcaption></figure>")
     return '<div class="gallery">' + "".join(cards) + "</div>"
+
+
+def explorer_links(data: Mapping[str, Any]) -> str:
+    """The explorer pages of the worst scenes, grouped by failure kind (none without pages)."""
+    pages = data["failures"].get("explored", [])
+    if not pages:
+        return ""
+    items = []
+    for kind in [*FAILURE_KINDS, HIT_LABEL]:
+        links = [f'<a class="explore" href="{escape(e["page"])}">#{e["rank"]} '
+                 f'<code>{escape(e["scene_id"])}</code></a>'
+                 for e in pages if e["failure"] == kind]  # fmt: skip
+        if links:
+            items.append(f"<li><b>{escape(kind)}</b>: {', '.join(links)}</li>")
+    return (
+        f"<p class='def'>The {len(pages)} worst scenes by minFDE₆ in the explorer, by "
+        f"failure kind:</p><ul class='def' id='explore-by-kind'>{''.join(items)}</ul>"
+    )
 
 
 def definitions_list(data: Mapping[str, Any]) -> str:
@@ -190,7 +212,7 @@ def render_page(data: Mapping[str, Any]) -> str:
                      f"<p class='def'>{escape(t['definition'])}</p>")  # fmt: skip
         parts.append(metric_table(data, t["rows"], t["name"]))
     parts += [
-        "<h2>Failures over the whole split</h2>", failure_table(data),
+        "<h2>Failures over the whole split</h2>", failure_table(data), explorer_links(data),
         f"<h2>The {len(data['failures']['worst'])} worst scenes of A by minFDE₆</h2>",
         gallery(data), "<h2>Definitions</h2>", definitions_list(data),
     ]  # fmt: skip

@@ -1,6 +1,7 @@
-"""Write a report folder: ``report.json``, ``index.html`` and ``worst/*.png`` (the gallery, drawn
+"""Write a report folder: ``report.json``, ``index.html``, ``worst/*.png`` (the gallery, drawn
 as ``ftgn render`` draws a scene: history, ground truth, the K predictions with their
-probabilities, lanes)."""
+probabilities, lanes) and, with ``--explore K``, ``explore/*.html`` (each of the K worst scenes
+as an explorer page, linked from the gallery)."""
 
 from __future__ import annotations
 
@@ -13,13 +14,16 @@ import numpy as np
 
 from ftgn.atomic import write_json_atomic, write_text_atomic
 from ftgn.errors import ConfigError
+from ftgn.modeling.report.build import EXPLORE_DIR
 from ftgn.modeling.report.collect import ModelScenes
+from ftgn.modeling.report.explore import write_report_pages
 from ftgn.modeling.report.page import render_page
 from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.explore import DEFAULT_STEP_FRAMES
 from ftgn.pipeline.records import SceneRecord
 from ftgn.pipeline.render import draw_scene
 
-REPORT_FILES = ("report.json", "index.html", "worst")
+REPORT_FILES = ("report.json", "index.html", "worst", EXPLORE_DIR)
 
 
 def draw_failure(scene: SceneRecord, preds: np.ndarray, probs: np.ndarray, title: str,
@@ -61,13 +65,17 @@ def render_gallery(out: Path, data: dict[str, Any], model: ModelScenes, cache: C
         draw_failure(cache.scene(g["index"]), preds, probs, title, out / g["image"])
 
 
-def write_report(out: Path, data: dict[str, Any], model: ModelScenes, cache: CacheSplit, *,
-                 overwrite: bool = False) -> Path:  # fmt: skip
+def write_report(
+    out: Path, data: dict[str, Any], model: ModelScenes, cache: CacheSplit, *,
+    overwrite: bool = False, step_frames: int = DEFAULT_STEP_FRAMES,
+) -> Path:  # fmt: skip
     """The report folder ``out`` for ``data`` (replacing a report there with ``overwrite``);
-    returns the page's path."""
+    returns the page's path. ``step_frames``: the model's temporal-graph step, for the explorer
+    pages."""
     check_report_dir(out, overwrite=overwrite)
     out.mkdir(parents=True, exist_ok=True)
     render_gallery(out, data, model, cache)
+    write_report_pages(out, data, model, cache, step_frames=step_frames)
     write_json_atomic(out / "report.json", data)
     page = out / "index.html"
     write_text_atomic(page, render_page(data), tmp=out / f".index.html.tmp-{os.getpid()}")
