@@ -34,7 +34,7 @@ torch.set_num_threads(threads)
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
 cfg = ModelConfig()
 stream = ShardStream(open_cache(root, "train"), seed=0, augment=False)
 batches = []

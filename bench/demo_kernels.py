@@ -67,7 +67,7 @@ def array_differences(a: Path, b: Path) -> dict[str, Any]:
     fields by how much at most (``a`` and ``b``: version folders of the same inputs)."""
     import numpy as np
 
-    from ftgn.pipeline.cache.reader import open_cache
+    from ftgn.pipeline.cache.read.split_reader import open_cache
 
     files: dict[str, int] = {}
     for path in sorted(p for p in a.rglob("*") if p.is_file() and "c" in p.relative_to(a).parts):

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.pipeline_bench import Row, ensure_data
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
 
 PAGE_TARGET_BYTES = 1_000_000
 FIRST_DRAW_TARGET_MS = 1000.0
@@ -37,7 +37,7 @@ def ensure_val_cache(raw: Path, work: Path, splits: tuple[str, ...] = ("val",)) 
     """A cache of ``splits`` of ``raw`` (built once, then reused)."""
     root = work / f"explore-cache-{raw.name}-{'-'.join(splits)}"
     if not (root / "LATEST").is_file():
-        from ftgn.pipeline.cache.build import build_cache
+        from ftgn.pipeline.cache.build.driver import build_cache
         from ftgn.pipeline.config import CacheConfig
 
         build_cache(raw, raw / "map_files", root, splits=list(splits), workers=2,
@@ -47,8 +47,8 @@ def ensure_val_cache(raw: Path, work: Path, splits: tuple[str, ...] = ("val",)) 
 
 def densest(root: Path, split: str = "val") -> tuple[int, dict[str, Any]]:
     """(scene index, index row) of the scene with the most temporal edges."""
-    from ftgn.pipeline.cache.index import scenes_of
-    from ftgn.pipeline.cache.indexer import scene_index
+    from ftgn.pipeline.cache.index.columns import scenes_of
+    from ftgn.pipeline.cache.index.scene_index import scene_index
 
     rows = scenes_of(scene_index(root), split)
     i = int(rows["num_edges"].arg_max() or 0)
@@ -59,8 +59,8 @@ def prep_page(root: Path, i: int, out: Path, split: str = "val") -> float:
     """``ftgn-prep explore``'s page of scene ``i``; returns the seconds the payload and the HTML
     took (the cache open and the scene read left out)."""
     from ftgn.modeling.report.scene_facts import scene_rows
-    from ftgn.pipeline.cache.indexer import index_table
-    from ftgn.pipeline.explore import scene_payload, with_blocks, write_explorer
+    from ftgn.pipeline.cache.index.scene_index import index_table
+    from ftgn.pipeline.explorer.page import scene_payload, with_blocks, write_explorer
 
     data = open_cache(root, split)
     scene = data.scene(i)
@@ -162,8 +162,8 @@ def train_shot_model(root: Path, run: Path) -> Path:
 
 def pick_scene(root: Path) -> int:
     """A val scene worth a picture: the AGENT turns and moves fast enough to spread the modes."""
-    from ftgn.pipeline.cache.index import scenes_of
-    from ftgn.pipeline.cache.indexer import scene_index
+    from ftgn.pipeline.cache.index.columns import scenes_of
+    from ftgn.pipeline.cache.index.scene_index import scene_index
 
     rows = scenes_of(scene_index(root), "val").with_row_index("i")
     turning = rows.filter(rows["agent_turns"] & (rows["agent_speed_mps"] > 6.0))
@@ -178,7 +178,7 @@ def screenshot(out: Path, work: Path, scenes: int = 400) -> Path:
 
     from ftgn.modeling.checkpoints import load_checkpoint, model_from_checkpoint
     from ftgn.modeling.evaluate import metric_set_of
-    from ftgn.modeling.report.explore import model_page
+    from ftgn.modeling.report.explore_predictions import model_page
 
     raw = ensure_data(work, scenes, profile="demo")
     root = ensure_val_cache(raw, work, ("train", "val"))

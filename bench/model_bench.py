@@ -18,7 +18,7 @@ def ensure_cache(raw: Path, work: Path) -> Path:
     """A train+val cache with 4 augmentation variants (built once, then reused)."""
     root = work / f"model-cache-{raw.name}"
     if not (root / "LATEST").is_file():
-        from ftgn.pipeline.cache.build import build_cache
+        from ftgn.pipeline.cache.build.driver import build_cache
         from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
         build_cache(raw, raw / "map_files", root, splits=["train", "val"], workers=2,
@@ -39,7 +39,7 @@ from functools import partial
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
 root, workers, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 stream = ShardStream(open_cache(root, "train"), seed=0, augment=True)
 loader = make_loader(stream, 64, workers, collate_fn=partial(collate, config=ModelConfig()))
@@ -75,7 +75,7 @@ print(json.dumps({"rate": seen / dt, "steady_rate": steady_rate, "nodes": nodes,
 
 SHARD_READ = """
 import json, sys, time
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
 root, repeats = sys.argv[1], int(sys.argv[2])
 per_scene = []
 for _ in range(repeats):
@@ -96,7 +96,7 @@ torch.set_num_threads(2)
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model, count_parameters
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
 root, steps, precision, device = sys.argv[1], int(sys.argv[2]), sys.argv[3], torch.device(sys.argv[4])
 flags = sys.argv[5:]  # "recompute", "batch=N"
 recompute = "recompute" in flags

@@ -13,10 +13,11 @@ from pathlib import Path
 
 import polars as pl
 
-from ftgn.pipeline.av1.csv import POLARS_SCHEMA, read_sequence
+from ftgn.pipeline.av1.csv import POLARS_SCHEMA
+from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.formats import get_format
-from ftgn.pipeline.map_cache import CACHE_ENV
+from ftgn.pipeline.format_registry import get_format
+from ftgn.pipeline.parsed_maps import CACHE_ENV
 from ftgn.pipeline.scene import build_scene
 
 Row = tuple[str, str, str]
@@ -95,7 +96,7 @@ def _build(raw: Path, out: Path, workers: int, variants: int, spm: int) -> dict:
     code = (
         "import json, resource, sys, time\n"
         "from pathlib import Path\n"
-        "from ftgn.pipeline.cache.build import build_cache\n"
+        "from ftgn.pipeline.cache.build.driver import build_cache\n"
         "from ftgn.pipeline.config import AugmentConfig, CacheConfig\n"
         "raw, out, w, k, m = Path(sys.argv[1]), Path(sys.argv[2]), *map(int, sys.argv[3:6])\n"
         "t0 = time.perf_counter()\n"

@@ -13,11 +13,12 @@ from pathlib import Path
 
 import polars as pl
 
-from ftgn.pipeline import map_cache
-from ftgn.pipeline.av1.csv import POLARS_SCHEMA, read_sequence
+from ftgn.pipeline import parsed_maps as map_cache
+from ftgn.pipeline.av1.csv import POLARS_SCHEMA
+from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.av1.vector_map import read_vector_map
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.format_registry import get_format
 from ftgn.pipeline.scene import build_scene
 
 

@@ -24,9 +24,26 @@ BLOCK = re.compile(r"(<!-- results: ([\w-]+) -->\n)(.*?)(<!-- /results -->)", re
 PAPER_COMPONENTS = {1: "no temporal graph (VectorNet)", 7: "full FTGN, the paper's temporal loop"}
 
 
+_LOADED: list[tuple[str, dict[str, Any]]] = []
+"""The results files the block being rendered has read, for its provenance line."""
+
+
 def load(name: str) -> dict[str, Any]:
     data: dict[str, Any] = json.loads((RESULTS / name).read_text())
+    _LOADED.append((name, data))
     return data
+
+
+def provenance(name: str, data: dict[str, Any]) -> str:
+    """Which code made a file's figures, as the file records it: a figure of older code says
+    so by itself (a reader compares the commit with the checkout's)."""
+    code = data.get("machine", {}).get("code")
+    if not code:
+        return (f"`results/{name}` records no commit (it predates commit records): its code is "
+                "that of the commit that last wrote the file.")  # fmt: skip
+    commit = code.get("commit") or "outside git"
+    return (f"`results/{name}`: ftgn {code['ftgn']}, commit `{commit}`, dataset code version "
+            f"`{code['dataset_code_version']}`.")  # fmt: skip
 
 
 def machine_line(machine: dict[str, Any]) -> str:
@@ -66,15 +83,19 @@ def demo_kernels() -> str:
             lines.append(f"The cache rebuilt under `{c['setting']}` has the same bytes in every "
                          "shard.")  # fmt: skip
         else:
-            diff = c.get("differences", {})
+            diff = c.get("differences")
+            if not diff:
+                lines.append(f"The cache rebuilt under `{c['setting']}` (the same version id) is "
+                             "not byte-identical; this file does not record which arrays differ "
+                             "(`make bench-kernels` with `--train-on-rebuilt` does).")  # fmt: skip
+                return "\n".join(lines) + "\n"
             arrays = ", ".join(f"`{a}` ({n} shards)" for a, n in
                                diff.get("shards_per_array", {}).items())  # fmt: skip
             fields = "; ".join(f"`{f}` in {d['scenes']} scenes by at most {d['max_abs']:.1e}"
                                for f, d in diff.get("scenes_per_field", {}).items())  # fmt: skip
             lines.append(f"The cache rebuilt under `{c['setting']}` (the same version id) is not "
-                         f"byte-identical: only {arrays or 'see the results file'} differ "
-                         f"({fields}): NumPy's AVX-512 and AVX2 float64 trigonometry differ in "
-                         "the last bit.")  # fmt: skip
+                         f"byte-identical: only {arrays} differ ({fields}): NumPy's AVX-512 and "
+                         "AVX2 float64 trigonometry differ in the last bit.")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
@@ -160,9 +181,13 @@ BLOCKS: dict[str, Callable[[], str]] = {
 
 
 def render(name: str) -> str:
+    """Block ``name``, ending with the provenance of every results file it read."""
     if name not in BLOCKS:
         raise KeyError(f"no results block {name!r}; known: {', '.join(BLOCKS)}")
-    return BLOCKS[name]()
+    _LOADED.clear()
+    body = BLOCKS[name]()
+    seen = dict(_LOADED)
+    return body + "\n" + "\n".join(provenance(n, d) for n, d in seen.items()) + "\n"
 
 
 def blocks(text: str) -> list[tuple[str, str]]:

@@ -29,7 +29,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
-from ftgn.pipeline.cache.verify import verify_cache
+from ftgn.pipeline.cache.verify.check import verify_cache
 
 console = Console()
 

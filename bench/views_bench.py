@@ -16,12 +16,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ftgn.modeling.data import ShardStream
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.indexer import dt_s, ensure_index, existing_shards, version_index
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.stats import cache_stats
-from ftgn.pipeline.cache.views import ViewSpec, make_view
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.index.scene_index import dt_s, ensure_index, existing_shards, version_index
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.summary.stats import cache_stats
+from ftgn.pipeline.cache.views.make import ViewSpec, make_view
 from ftgn.pipeline.config import CacheConfig
 
 Row = tuple[str, str, str]

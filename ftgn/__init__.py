@@ -53,9 +53,9 @@ from ftgn.errors import (
 __version__ = "0.1.0"
 
 _LAZY: dict[str, str] = {
-    "build_cache": "ftgn.pipeline.cache.build",
-    "open_cache": "ftgn.pipeline.cache.reader",
-    "CacheSplit": "ftgn.pipeline.cache.reader",
+    "build_cache": "ftgn.pipeline.cache.build.driver",
+    "open_cache": "ftgn.pipeline.cache.read.split_reader",
+    "CacheSplit": "ftgn.pipeline.cache.read.split_reader",
     "CacheConfig": "ftgn.pipeline.config",
     "SceneConfig": "ftgn.pipeline.config",
     "AugmentConfig": "ftgn.pipeline.config",
@@ -66,7 +66,7 @@ _LAZY: dict[str, str] = {
     "StreamLoader": "ftgn.modeling.data",
     "make_loader": "ftgn.modeling.data",
     "collate": "ftgn.modeling.collate",
-    "Batch": "ftgn.modeling.collate",
+    "Batch": "ftgn.modeling.batch",
     "Sample": "ftgn.modeling.collate",
     "ModelConfig": "ftgn.modeling.model",
     "TABLE1_ROWS": "ftgn.modeling.model",

@@ -23,7 +23,7 @@ import torch
 
 from ftgn.errors import CheckpointError, ConfigError, VersionMismatchError
 from ftgn.modeling.model import FTGN, ModelConfig, build_model
-from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.cache.read.split_reader import CacheSplit
 from ftgn.pipeline.config import from_dict
 
 CHECKPOINT_FORMAT = "ftgn-checkpoint"

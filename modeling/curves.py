@@ -16,7 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter, ScalarFormatter
 
 from ftgn.errors import DataError
-from ftgn.modeling.runlog import METRICS, read_jsonl
+from ftgn.modeling.run.log import METRICS, read_jsonl
 
 SMOOTH = 20
 """Steps in the running mean drawn over each training loss."""

@@ -21,7 +21,7 @@ from torch import Tensor
 from ftgn.errors import ConfigError
 
 if TYPE_CHECKING:
-    from ftgn.modeling.collate import Batch
+    from ftgn.modeling.batch import Batch
     from ftgn.modeling.model import FTGN
 
 

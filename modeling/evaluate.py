@@ -19,13 +19,14 @@ import torch
 
 from ftgn.errors import ConfigError
 from ftgn.modeling.baselines import constant_velocity_batch
-from ftgn.modeling.collate import Batch, collate
+from ftgn.modeling.batch import Batch
+from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, StreamLoader, make_loader
 from ftgn.modeling.metrics import F64, METRIC_KEYS, MetricAccumulator, batch_metrics
 from ftgn.modeling.metrics_av2 import AV2_KEYS, av2_batch_metrics
 from ftgn.modeling.model import FTGN, ModelConfig
 from ftgn.modeling.steps import SceneSteps, scene_steps
-from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.cache.read.split_reader import CacheSplit
 from ftgn.pipeline.records import SceneRecord, scene_to_city
 
 EVAL_BATCH_SIZE = 64

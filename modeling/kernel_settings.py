@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -107,4 +108,26 @@ def machine_record() -> dict[str, Any]:
         "machine": platform.machine(), "torch": torch.__version__,
         "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "kernel_env": {k: os.environ[k] for k in KERNEL_VARIABLES if k in os.environ},
+        "code": code_record(),
     }  # fmt: skip
+
+
+def code_record() -> dict[str, Any]:
+    """Which code measured: ftgn's version, the dataset code version, and the git commit of the
+    checkout it runs from (``+dirty`` when tracked files differ from it; None outside git)."""
+    import ftgn
+    from ftgn.pipeline.cache.store.version_id import code_version
+
+    here = Path(ftgn.__file__).resolve().parent
+    commit: str | None = None
+    try:
+        git = ["git", "-C", str(here)]
+        head = subprocess.run([*git, "rev-parse", "--short=12", "HEAD"], capture_output=True,
+                              text=True, check=True, timeout=10).stdout.strip()  # fmt: skip
+        status = [*git, "status", "--porcelain", "--untracked-files=no"]
+        dirty = subprocess.run(status, capture_output=True, text=True, check=True,
+                               timeout=10).stdout.strip()  # fmt: skip
+        commit = head + ("+dirty" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"ftgn": ftgn.__version__, "dataset_code_version": code_version(), "commit": commit}

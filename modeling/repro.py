@@ -17,8 +17,8 @@ from typing import Any
 
 from ftgn.errors import ConfigError, DataError
 from ftgn.modeling.model import ModelConfig, build_model
-from ftgn.modeling.run_dir import read_run_config
-from ftgn.modeling.runlog import HASHES, read_jsonl
+from ftgn.modeling.run.folder import read_run_config
+from ftgn.modeling.run.log import HASHES, read_jsonl
 from ftgn.modeling.train import train
 from ftgn.modeling.train_config import TrainConfig
 from ftgn.pipeline.config import from_dict

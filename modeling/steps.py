@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.cache.read.split_reader import CacheSplit
 from ftgn.pipeline.config import FRAME_RATE_HZ
 
 

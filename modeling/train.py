@@ -32,6 +32,7 @@ from torch import Tensor, nn
 
 import ftgn
 from ftgn.errors import CheckpointError, ConfigError, FtgnError
+from ftgn.modeling.batch import Batch
 from ftgn.modeling.checkpoints import (
     CHECKPOINT_FORMAT,
     check_dataset_version,
@@ -39,7 +40,7 @@ from ftgn.modeling.checkpoints import (
     model_from_checkpoint,
     save_checkpoint,
 )
-from ftgn.modeling.collate import Batch, collate
+from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, StreamLoader, make_loader
 from ftgn.modeling.distributed import (
     DistInfo,
@@ -54,10 +55,10 @@ from ftgn.modeling.hashes import ORDER_START, combined_hash, next_order_hash, st
 from ftgn.modeling.init_from import InitPlan
 from ftgn.modeling.model import FTGN, ModelConfig, build_model
 from ftgn.modeling.progress import LossWindow, Reporter, StepInfo
-from ftgn.modeling.run_dir import claim_run_dir
-from ftgn.modeling.runlog import RunLog
+from ftgn.modeling.run.folder import claim_run_dir
+from ftgn.modeling.run.log import RunLog
 from ftgn.modeling.train_config import TrainConfig, resumed_config
-from ftgn.pipeline.cache.reader import CacheSplit, open_cache
+from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache
 from ftgn.pipeline.config import from_dict, to_dict
 
 

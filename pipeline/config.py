@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal, Self, TypeVar
 
@@ -35,7 +36,7 @@ AV2_FUTURE_STEPS = 60
 MAX_LANE_POINTS = 10
 """Lane centerlines with more waypoints are resampled (arc length) to this many."""
 INPUT_FORMATS: tuple[str, ...] = ("av1", "av2")
-"""Raw input formats ``build-cache`` reads (``ftgn.pipeline.formats``)."""
+"""Raw input formats ``build-cache`` reads (``ftgn.pipeline.format_registry``)."""
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -146,7 +147,7 @@ class CacheConfig:
     scene: SceneConfig = _FORMAT_SCENE
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     format: str = "av1"
-    """Raw input format, one of INPUT_FORMATS (``ftgn.pipeline.formats``)."""
+    """Raw input format, one of INPUT_FORMATS (``ftgn.pipeline.format_registry``)."""
 
     def __post_init__(self) -> None:
         if self.format not in INPUT_FORMATS:
@@ -186,11 +187,12 @@ def from_dict(cls: type[T], data: dict[str, Any]) -> T:
         raise ConfigError(
             f"unknown {cls.__name__} keys {unknown}; expected some of {sorted(fields)}"
         )
+    hints = typing.get_type_hints(cls)  # the fields' types, resolved (not their spelling)
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
-        ftype = fields[name].type
-        nested = {"SceneConfig": SceneConfig, "AugmentConfig": AugmentConfig}.get(str(ftype))
-        if nested is not None and isinstance(value, dict):
+        nested = hints.get(name)
+        if (isinstance(nested, type) and dataclasses.is_dataclass(nested)
+                and isinstance(value, dict)):  # fmt: skip
             value = from_dict(nested, value)
         elif isinstance(value, list):
             value = tuple(value)

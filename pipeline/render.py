@@ -265,8 +265,8 @@ HIST_PANELS: tuple[tuple[str | None, str, str, str], ...] = (
 
 
 def draw_histograms(stats: dict[str, Any]) -> Figure:
-    """One panel per distribution of :func:`ftgn.pipeline.cache.stats.cache_stats`, titled with
-    its quantity and labelled with its unit, a line per split named in the legend."""
+    """One panel per distribution of :func:`ftgn.pipeline.cache.summary.stats.cache_stats`,
+    titled with its quantity and labelled with its unit, a line per split named in the legend."""
     fig = Figure(figsize=(13, 7), dpi=100, layout="constrained")
     axes = fig.subplots(2, 3).reshape(-1)
     for ax, (group, key, title, xlabel) in zip(axes, HIST_PANELS, strict=True):

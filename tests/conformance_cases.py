@@ -18,10 +18,10 @@ import pytest
 from av2_sample import SCENARIO_ID, sample_dir
 
 from ftgn.errors import CsvFormatError, InputError, ScenarioFormatError
-from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.av2.scenario import read_scenario
 from ftgn.pipeline.config import CacheConfig, SceneConfig, av2_scene_config
-from ftgn.pipeline.formats import InputFormat, get_format
+from ftgn.pipeline.format_registry import InputFormat, get_format
 from ftgn.pipeline.maps import MapStore
 from ftgn.pipeline.records import RawSequence
 

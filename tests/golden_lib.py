@@ -36,7 +36,7 @@ from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.pipeline.augment import AugmentParams, apply_augmentation
 from ftgn.pipeline.config import SceneConfig, av2_scene_config
-from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.format_registry import get_format
 from ftgn.pipeline.maps import MapStore
 from ftgn.pipeline.records import SceneRecord
 from ftgn.pipeline.vectors import vectorize

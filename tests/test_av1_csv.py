@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from ftgn.errors import CsvFormatError, SequenceError
-from ftgn.pipeline.av1.csv import COLUMNS, read_sequence
+from ftgn.pipeline.av1.csv import COLUMNS
+from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.config import AV1_CITIES, AV1_FUTURE_STEPS, AV1_OBS_STEPS
 from ftgn.pipeline.records import AgentKind
 from ftgn.schemas import load_schema

@@ -15,7 +15,7 @@ from av2_sample import FOCAL, SCENARIO_ID, sample_dir
 
 from ftgn.errors import ScenarioFormatError, SequenceError
 from ftgn.pipeline.av2.scenario import read_scenario
-from ftgn.pipeline.cache.shard import SHARD_SCHEMA
+from ftgn.pipeline.cache.store.shard_layout import SHARD_SCHEMA
 from ftgn.pipeline.config import (
     AV2_CITIES,
     AV2_FUTURE_STEPS,
@@ -24,7 +24,7 @@ from ftgn.pipeline.config import (
     SceneConfig,
     av2_scene_config,
 )
-from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.format_registry import get_format
 from ftgn.pipeline.records import AgentKind, ObjectType, TrackCategory, TurnDirection
 from ftgn.schemas import load_schema
 

@@ -19,12 +19,12 @@ from ftgn.modeling.evaluate import evaluate, predict
 from ftgn.modeling.metrics import batch_metrics
 from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, load_checkpoint, model_from_checkpoint, train
-from ftgn.pipeline.cache import fingerprint
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.verify import verify_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store import version_id as fingerprint
+from ftgn.pipeline.cache.verify.check import verify_cache
 from ftgn.pipeline.config import AV2_CITIES, CacheConfig, SceneConfig, av2_scene_config
-from ftgn.pipeline.formats import detect_format, get_format
+from ftgn.pipeline.format_registry import detect_format, get_format
 from ftgn.pipeline.render import render_scene
 
 CFG = av2_scene_config()

@@ -10,9 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.shard import SHARD_INFO, shard_bytes
-from ftgn.pipeline.cache.stats import BYTES_PER_SCENE
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.shard_layout import SHARD_INFO, shard_bytes
+from ftgn.pipeline.cache.summary.stats import BYTES_PER_SCENE
 
 
 @pytest.fixture(scope="module")

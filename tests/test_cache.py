@@ -15,12 +15,12 @@ import pytest
 from helpers import cache_files
 
 from ftgn.errors import CorruptShardError, VersionMismatchError
-from ftgn.pipeline.av1.csv import read_sequence
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache, plan_build
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.av1.sequence import read_sequence
+from ftgn.pipeline.cache.build.driver import build_cache, plan_build
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.config import AugmentConfig, CacheConfig, SceneConfig
-from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.format_registry import get_format
 from ftgn.pipeline.scene import build_scene
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
@@ -117,7 +117,7 @@ def test_augmentation_is_the_configs_not_the_code_versions(
     on the same augmented scenes."""
     root, _ = built
     want = _augmentations(root)
-    from ftgn.pipeline.cache.worker import worker_for
+    from ftgn.pipeline.cache.build.shard_worker import worker_for
 
     for module in ("plan", "worker"):
         monkeypatch.setattr(f"ftgn.pipeline.cache.{module}.code_version", lambda: "0.0+other")

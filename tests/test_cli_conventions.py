@@ -27,9 +27,10 @@ from typer.main import get_command
 from typer.models import OptionInfo
 from typer.testing import CliRunner, Result
 
-import ftgn.cli.common as common
+import ftgn.cli.app as cli_app
+import ftgn.cli.terminal as terminal
 from ftgn.cli.ftgn import app as ftgn_app
-from ftgn.cli.ftgn.shared import PlainReporter, RichReporter, make_reporter
+from ftgn.cli.ftgn.trained import PlainReporter, RichReporter, make_reporter
 from ftgn.cli.prep import app as prep_app
 from ftgn.errors import CheckpointError, ConfigError, FtgnError
 from ftgn.modeling.checkpoints import load_checkpoint
@@ -39,8 +40,8 @@ from ftgn.modeling.progress import StepInfo
 from ftgn.modeling.train import TrainConfig, train
 from ftgn.pipeline import parallel
 from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import CacheConfig, av2_scene_config
 
 SMALL = ModelConfig(hidden=16)
@@ -152,7 +153,7 @@ def test_negative_counts_are_refused_everywhere() -> None:
     own annotations (``typer.Option(min=...)``)."""
     checked = set()
     for app in APPS.values():
-        for command, callback in common.command_functions(app).items():
+        for command, callback in cli_app.command_functions(app).items():
             fn = inspect.unwrap(callback)
             for name, hint in get_type_hints(fn, include_extras=True).items():
                 if get_origin(hint) is not Annotated:
@@ -171,7 +172,7 @@ def test_negative_counts_are_refused_everywhere() -> None:
 def test_versions_prints_whole_ids_at_80_columns(
     cache: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(common.console, "width", 80)
+    monkeypatch.setattr(terminal.console, "width", 80)
     r = invoke("ftgn-prep", ["versions", "--cache", cache])
     assert r.exit_code == 0, r.output
     version = open_cache(cache, "train")
@@ -315,7 +316,7 @@ def test_train_progress_off_a_terminal_is_plain_lines(
     config.write_text(json.dumps({"train": {"log_every": 1, "val_every": 1}}))
     args = ["train", "--cache", cache, "--hidden", "16", "--batch-size", "4", "--max-steps", "3",
             "--workers", "0", "--config", config, "--val-max-scenes", "2"]  # fmt: skip
-    monkeypatch.setattr(common, "PLAIN_LOG_INTERVAL_S", 0.0)
+    monkeypatch.setattr(terminal, "PLAIN_LOG_INTERVAL_S", 0.0)
     r = invoke("ftgn", [*args, "--out", tmp_path / "a"])
     assert r.exit_code == 0, r.output
     steps = [line for line in r.output.splitlines() if line.startswith("step ")]
@@ -333,7 +334,7 @@ def test_train_progress_off_a_terminal_is_plain_lines(
     )
     assert "━" not in r.output  # no bar
     # A long interval: the first and the last line only.
-    monkeypatch.setattr(common, "PLAIN_LOG_INTERVAL_S", 3600.0)
+    monkeypatch.setattr(terminal, "PLAIN_LOG_INTERVAL_S", 3600.0)
     r = invoke("ftgn", [*args, "--out", tmp_path / "b"])
     assert r.exit_code == 0, r.output
     steps = [line.split(" | ")[0] for line in r.output.splitlines() if line.startswith("step ")]
@@ -363,7 +364,7 @@ def test_build_cache_progress_on_and_off_a_terminal(
 
     args = ["build-cache", raw, "--maps", raw / "map_files", "--workers", "0",
             "--scenes-per-shard", "4"]  # fmt: skip
-    monkeypatch.setattr(common, "PLAIN_LOG_INTERVAL_S", 0.0)
+    monkeypatch.setattr(terminal, "PLAIN_LOG_INTERVAL_S", 0.0)
     r = invoke("ftgn-prep", [*args, "--cache", tmp_path / "plain"])
     assert r.exit_code == 0, r.output
     lines = [line for line in r.output.splitlines() if line.startswith("scenes ")]
@@ -476,7 +477,7 @@ def test_workers_zero_means_in_process_everywhere(tmp_path: Path) -> None:
     """Every command with --workers takes 0 (in this process); synth's files are the same bytes
     with 0 workers as with 2."""
     for app in APPS.values():
-        for command, callback in common.command_functions(app).items():
+        for command, callback in cli_app.command_functions(app).items():
             hint = get_type_hints(inspect.unwrap(callback), include_extras=True).get("workers")
             if hint is None or get_origin(hint) is not Annotated:
                 continue
@@ -508,7 +509,7 @@ def test_ftgn_help_imports_no_torch_and_lists_each_docstring() -> None:
     for name in COMMANDS:
         assert name in out
     for app, commands in ((ftgn_app, COMMANDS), (prep_app, PREP_COMMANDS)):
-        functions = common.command_functions(app)
+        functions = cli_app.command_functions(app)
         assert set(functions) == set(commands)
         for name, spec in commands.items():
             doc = " ".join((inspect.getdoc(inspect.unwrap(functions[name])) or "").split())

@@ -19,11 +19,12 @@ from torch.utils.data import DataLoader, get_worker_info
 
 import ftgn.modeling.data
 from ftgn.errors import ConfigError
-from ftgn.modeling.collate import Batch, collate
+from ftgn.modeling.batch import Batch
+from ftgn.modeling.collate import collate
 from ftgn.modeling.data import UNAUGMENTED, ShardStream, make_loader, plan_epoch
-from ftgn.modeling.model.config import ModelConfig
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import CacheSplit, open_cache, open_manifest
+from ftgn.modeling.model.model_config import ModelConfig
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache, open_manifest
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))

@@ -25,10 +25,10 @@ import torch
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model
-from ftgn.modeling.runlog import tensorboard_available
+from ftgn.modeling.run.log import tensorboard_available
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 pytestmark = pytest.mark.slow  # DDP: torchrun subprocesses: `make test`, not `make test-fast`

@@ -29,11 +29,11 @@ from ftgn.modeling.report.scene_facts import scene_rows
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import TrainConfig, train
 from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.indexer import scene_index
-from ftgn.pipeline.cache.reader import CacheSplit, open_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.index.scene_index import scene_index
+from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache
 from ftgn.pipeline.config import CacheConfig, av2_scene_config
-from ftgn.pipeline.explore import DEFAULT_STEP_FRAMES, explorer_html, scene_payload
+from ftgn.pipeline.explorer.page import DEFAULT_STEP_FRAMES, explorer_html, scene_payload
 from ftgn.pipeline.records import SceneRecord, city_to_scene
 from ftgn.pipeline.render import KIND_STYLE, agent_positions_at, edge_segments
 

@@ -11,9 +11,9 @@ from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import CacheSplit, open_cache
-from ftgn.pipeline.cache.stats import cache_stats
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache
+from ftgn.pipeline.cache.summary.stats import cache_stats
 from ftgn.pipeline.config import CacheConfig
 from ftgn.pipeline.records import AgentKind
 from ftgn.pipeline.render import draw_histograms, draw_scene

@@ -16,7 +16,7 @@ import pytest
 
 import ftgn
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache.fingerprint import (
+from ftgn.pipeline.cache.store.version_id import (
     SHARD_WRITER,
     code_version,
     shard_code_modules,
@@ -28,17 +28,17 @@ ROOT = Path(__file__).resolve().parents[1]
 DECIDE_CONTENT = [
     "ftgn.errors",  # quarantine reasons are its messages
     "ftgn.pipeline.augment", "ftgn.pipeline.av1.csv", "ftgn.pipeline.av1.vector_map",
-    "ftgn.pipeline.av2.map", "ftgn.pipeline.av2.scenario", "ftgn.pipeline.cache.checksum",
-    "ftgn.pipeline.cache.fingerprint", "ftgn.pipeline.cache.plan", "ftgn.pipeline.cache.shard",
-    "ftgn.pipeline.cache.worker", "ftgn.pipeline.config", "ftgn.pipeline.formats",
+    "ftgn.pipeline.av2.map", "ftgn.pipeline.av2.scenario", "ftgn.pipeline.cache.store.checksum",
+    "ftgn.pipeline.cache.store.version_id", "ftgn.pipeline.cache.build.planning", "ftgn.pipeline.cache.store.shard_layout",
+    "ftgn.pipeline.cache.build.shard_worker", "ftgn.pipeline.config", "ftgn.pipeline.format_registry",
     "ftgn.pipeline.graph", "ftgn.pipeline.maps", "ftgn.pipeline.records", "ftgn.pipeline.scene",
     "ftgn.pipeline.tracks", "ftgn.pipeline.vectors", "ftgn.schemas",
 ]  # fmt: skip
 DO_NOT = [
     "ftgn.pipeline.render", "ftgn.pipeline.av1.synth", "ftgn.pipeline.av1.synth_roads",
-    "ftgn.pipeline.av1.synth_traffic", "ftgn.pipeline.cache.stats", "ftgn.pipeline.cache.verify",
-    "ftgn.pipeline.cache.consistency", "ftgn.pipeline.cache.reader", "ftgn.pipeline.cache.build",
-    "ftgn.pipeline.cache.engines", "ftgn.pipeline.cache.manifest", "ftgn.cli", "ftgn.modeling",
+    "ftgn.pipeline.av1.synth_traffic", "ftgn.pipeline.cache.summary.stats", "ftgn.pipeline.cache.verify.check",
+    "ftgn.pipeline.cache.verify.consistency", "ftgn.pipeline.cache.read.split_reader", "ftgn.pipeline.cache.build.driver",
+    "ftgn.pipeline.cache.build.engines", "ftgn.pipeline.cache.store.manifest", "ftgn.cli", "ftgn.modeling",
 ]  # fmt: skip
 
 
@@ -127,7 +127,7 @@ def _code_version_of(tree: Path) -> str:
     """The code version that a process importing ``ftgn`` from ``tree`` computes."""
     out = subprocess.run(
         [sys.executable, "-c",
-         "import ftgn; from ftgn.pipeline.cache.fingerprint import code_version as v; "
+         "import ftgn; from ftgn.pipeline.cache.store.version_id import code_version as v; "
          "print(ftgn.__file__); print(v())"],
         cwd=tree, env={**os.environ, "PYTHONPATH": str(tree)}, check=True, capture_output=True,
         text=True,

@@ -25,9 +25,9 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from ftgn.errors import InputError
-from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.format_registry import get_format
 
 pytestmark = pytest.mark.slow  # fuzzing: `make test`, not `make test-fast`
 

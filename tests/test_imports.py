@@ -45,9 +45,9 @@ def test_every_module_imports_first() -> None:
 
 
 def test_ftgn_commands_do_not_import_each_other() -> None:
-    """A command module imports the shared helpers (configs, launch, shared), never a command."""
+    """A command module imports the shared helpers (config_files, launch, trained), never a command."""
     folder = Path(commands.__file__).parent
-    helpers = {"configs", "launch", "shared"}
+    helpers = {"config_files", "launch", "trained"}
     names = {p.stem for p in folder.glob("*.py")} - helpers - {"__init__", "__main__"}
     assert names >= {"ablate", "evaluate", "info", "predict", "render", "train"}
     for name in sorted(names):
@@ -95,3 +95,51 @@ def test_no_private_name_is_imported_from_another_package() -> None:
             if private and not name.startswith(owner + "."):
                 crossing.append(f"{name} imports {private} from {node.module}")
     assert not crossing, crossing
+
+
+MAX_LINES = 330
+"""About 300 lines a module; the model's parts and the synthetic-data generators may be longer."""
+LONG_ALLOWED = ("ftgn.modeling.model.", "ftgn.pipeline.av1.synth", "ftgn.pipeline.av2.synth")
+PER_FORMAT = {"ftgn.pipeline.av1", "ftgn.pipeline.av2"}
+"""Packages that implement one interface each (``format.py``, ``synth.py``): names repeat."""
+COMMANDS = {"ftgn.cli.prep", "ftgn.cli.ftgn"}
+"""One module per command, named after it: a verb of both tools repeats on purpose."""
+GENERIC = {"common", "shared", "helpers", "helper", "util", "utils", "misc", "base"}
+
+
+def test_module_sizes() -> None:
+    long = {
+        name: n
+        for name, path in _modules().items()
+        if (n := len(path.read_text().splitlines())) > MAX_LINES
+        and not name.startswith(LONG_ALLOWED)
+    }
+    assert not long, f"modules over {MAX_LINES} lines: {long}"
+
+
+def _stem(name: str) -> str:
+    leaf = name.rpartition(".")[2]
+    for suffix in ("ing", "er", "s"):
+        if leaf.endswith(suffix) and len(leaf) > len(suffix) + 3:
+            return leaf[: -len(suffix)]
+    return leaf
+
+
+def test_no_two_modules_of_near_synonym_names() -> None:
+    """``index``/``indexer``, ``view``/``views``, ``run``/``runs``, ``explore``/``explorer``: one
+    name per job across the whole package (plural, agent and gerund forms count as one), and at
+    most one module of a generic name such as ``common`` or ``shared``."""
+    groups: dict[str, list[str]] = {}
+    for name in _modules():
+        package = name.rpartition(".")[0]
+        if name.count(".") < 2 or name in COMMANDS or package in COMMANDS:
+            continue  # the requested top-level folders, the two tools and their commands
+        groups.setdefault(_stem(name), []).append(name)
+    clashes = {
+        stem: names
+        for stem, names in groups.items()
+        if len(names) > 1 and not {n.rpartition(".")[0] for n in names} <= PER_FORMAT
+    }
+    assert not clashes, clashes
+    generic = [n for n in _modules() if n.rpartition(".")[2] in GENERIC]
+    assert len(generic) <= 1, generic

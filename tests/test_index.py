@@ -17,14 +17,14 @@ from typer.testing import CliRunner
 import ftgn.schemas
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache import index as ix
-from ftgn.pipeline.cache import indexer
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.fingerprint import shard_code_modules
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.stats import cache_stats
-from ftgn.pipeline.cache.verify import check_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.index import columns as ix
+from ftgn.pipeline.cache.index import scene_index as indexer
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.version_id import shard_code_modules
+from ftgn.pipeline.cache.summary.stats import cache_stats
+from ftgn.pipeline.cache.verify.check import check_cache
 from ftgn.pipeline.config import CacheConfig
 
 SCHEMA = json.loads(
@@ -187,7 +187,7 @@ def test_a_standing_agent_has_no_heading_change() -> None:
 def test_stats_read_the_index_and_decode_no_shard(
     built: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from ftgn.pipeline.cache import shard_decode
+    from ftgn.pipeline.cache.store import shard_decode
 
     expected = cache_stats(built)
 

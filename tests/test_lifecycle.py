@@ -17,8 +17,8 @@ import pytest
 from ftgn.errors import ConfigError
 from ftgn.modeling.checkpoints import load_checkpoint
 from ftgn.modeling.distributed import DistInfo
-from ftgn.modeling.run_dir import claim_run_dir
-from ftgn.pipeline.cache.build import build_cache
+from ftgn.modeling.run.folder import claim_run_dir
+from ftgn.pipeline.cache.build.driver import build_cache
 from ftgn.pipeline.config import CacheConfig
 
 FTGN = str(Path(sys.executable).parent / "ftgn")

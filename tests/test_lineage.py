@@ -16,12 +16,12 @@ from typer.testing import CliRunner
 
 from ftgn.cli.ftgn import app as ftgn_app
 from ftgn.cli.prep import app
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.indexer import scene_index
-from ftgn.pipeline.cache.lineage import diff_versions, version_tree
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.stats import cache_stats
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.index.scene_index import scene_index
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.summary.lineage import diff_versions, version_tree
+from ftgn.pipeline.cache.summary.stats import cache_stats
 from ftgn.pipeline.config import CacheConfig
 
 CFG = CacheConfig(scenes_per_shard=8)

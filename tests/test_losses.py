@@ -11,7 +11,8 @@ import torch.nn.functional as F
 from scene_factory import make_sample
 
 from ftgn.errors import DataError
-from ftgn.modeling.collate import Batch, Sample, collate
+from ftgn.modeling.batch import Batch
+from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import ModelConfig, ModelOutput
 from ftgn.modeling.model.losses import best_mode, ftgn_loss, score_logits
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from ftgn.errors import MapError
-from ftgn.pipeline import map_cache
+from ftgn.pipeline import parsed_maps as map_cache
 from ftgn.pipeline.av1.vector_map import VectorMaps, read_vector_map
 from ftgn.pipeline.records import LaneTable
 

@@ -13,7 +13,8 @@ import torch.nn.functional as F
 from scene_factory import make_sample
 
 from ftgn.errors import ConfigError
-from ftgn.modeling.collate import Batch, Sample, collate
+from ftgn.modeling.batch import Batch
+from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import FTGN, TABLE1_ROWS, ModelConfig, build_model, count_parameters
 from ftgn.modeling.model.buckets import size_buckets
 from ftgn.modeling.model.temporal import NodeIndex

@@ -15,9 +15,9 @@ from av2_sample import copy_scenario, sample_dir
 
 import ftgn
 from ftgn.errors import CacheError, FtgnError
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.config import (
     AugmentConfig,
     CacheConfig,
@@ -26,7 +26,7 @@ from ftgn.pipeline.config import (
     config_hash,
     format_scene_config,
 )
-from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.format_registry import get_format
 
 README = Path(__file__).parent.parent / "docs" / "python-api.md"
 SECTION = "# Use the shards from your own code"

@@ -20,11 +20,11 @@ from conformance_cases import Case, make_case
 from scene_checks import check_edges
 
 from ftgn.errors import ConfigError, FtgnError, InputError, MapError
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.verify import verify_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.verify.check import verify_cache
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.formats import naming_file
+from ftgn.pipeline.format_registry import naming_file
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
 
 MAX_INPUTS = 8

@@ -22,13 +22,13 @@ from ftgn.errors import CacheError, CheckpointError, CorruptShardError
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, load_checkpoint, save_checkpoint, train
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.checksum import combined_checksum, shard_checksums
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.shard import ARRAYS
-from ftgn.pipeline.cache.store import LocalStore
-from ftgn.pipeline.cache.verify import verify_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.backends import LocalStore
+from ftgn.pipeline.cache.store.checksum import combined_checksum, shard_checksums
+from ftgn.pipeline.cache.store.shard_layout import ARRAYS
+from ftgn.pipeline.cache.verify.check import verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 pytestmark = pytest.mark.slow  # the corruption suite, on a cache of its own: `make test`

@@ -32,13 +32,13 @@ from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, LockedError
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.plan import ShardTask, plan_build
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.shard import ARRAYS
-from ftgn.pipeline.cache.verify import verify_cache
-from ftgn.pipeline.cache.worker import finished_shard
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.build.planning import ShardTask, plan_build
+from ftgn.pipeline.cache.build.shard_worker import finished_shard
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.shard_layout import ARRAYS
+from ftgn.pipeline.cache.verify.check import verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 pytestmark = pytest.mark.slow  # crash and SIGKILL tests: `make test`, not `make test-fast`

@@ -28,9 +28,9 @@ from bad_inputs import BAD, CASES, Case, shifted, write_good
 from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.verify import verify_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.verify.check import verify_cache
 from ftgn.pipeline.records import SceneRecord
 
 runner = CliRunner()

@@ -12,12 +12,12 @@ from typer.testing import CliRunner
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, ConfigError, CorruptShardError
 from ftgn.modeling.data import ShardStream
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache import store as storage
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.checksum import shard_checksums
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.store import FsspecStore, LocalStore
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import backends as storage
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.backends import FsspecStore, LocalStore
+from ftgn.pipeline.cache.store.checksum import shard_checksums
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 CFG = CacheConfig(scenes_per_shard=8, augment=AugmentConfig(variants=2))

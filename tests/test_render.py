@@ -14,8 +14,8 @@ from ftgn.cli.prep.inspect import inspect
 from ftgn.cli.prep.render import render
 from ftgn.errors import ConfigError
 from ftgn.pipeline.augment import apply_augmentation
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import CacheSplit, open_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 from ftgn.pipeline.render import augmented_points, edge_segments, render_histograms, render_scene
 from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, vectorize
@@ -98,7 +98,7 @@ def test_edge_segments_join_the_nodes_of_each_edge(val: CacheSplit) -> None:
 
 
 def test_histograms(built: Path, tmp_path: Path) -> None:
-    from ftgn.pipeline.cache.stats import cache_stats
+    from ftgn.pipeline.cache.summary.stats import cache_stats
 
     out = render_histograms(cache_stats(built), tmp_path / "h.png")
     assert out.stat().st_size > MIN_PNG_BYTES

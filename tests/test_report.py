@@ -22,13 +22,13 @@ from ftgn.modeling.checkpoints import load_checkpoint, model_from_checkpoint
 from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate
 from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.report import motion
-from ftgn.modeling.report.build import BASELINE
 from ftgn.modeling.report.collect import scene_set
+from ftgn.modeling.report.contents import BASELINE
 from ftgn.modeling.train import TrainConfig, train
 from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.indexer import scene_index
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.index.scene_index import scene_index
+from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import CacheConfig
 
 pytestmark = pytest.mark.slow

@@ -22,7 +22,7 @@ from ftgn.modeling.report.failures import (
     worst,
 )
 from ftgn.modeling.report.slices import bin_codes, bin_labels, difference, mean_metrics, row
-from ftgn.pipeline.cache.index import STOP_SPEED_MPS, TURN_THRESHOLD_DEG
+from ftgn.pipeline.cache.index.columns import STOP_SPEED_MPS, TURN_THRESHOLD_DEG
 
 DT = 0.1
 OBS, FUT = 20, 30

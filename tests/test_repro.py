@@ -19,9 +19,9 @@ from ftgn.cli.ftgn import app
 from ftgn.modeling.hashes import params_hash
 from ftgn.modeling.kernel_settings import KernelSetting, kernel_settings, setting_environ
 from ftgn.modeling.model import ModelConfig, build_model
-from ftgn.modeling.runlog import HASHES, METRICS, read_jsonl, tensorboard_available
+from ftgn.modeling.run.log import HASHES, METRICS, read_jsonl, tensorboard_available
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
-from ftgn.pipeline.cache.build import build_cache
+from ftgn.pipeline.cache.build.driver import build_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 SMALL = ModelConfig(hidden=16)

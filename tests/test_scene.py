@@ -12,9 +12,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scene_checks import check_edges
 
-from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.format_registry import get_format
 from ftgn.pipeline.graph import temporal_edges
 from ftgn.pipeline.maps import LaneIndex
 from ftgn.pipeline.records import AgentKind, LaneTable, RawSequence, rotation_matrix

@@ -17,10 +17,10 @@ import zarr
 from numcodecs import blosc
 from zarr.codecs import BloscCodec
 
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.shard import ARRAYS, write_shard
-from ftgn.pipeline.cache.shard_decode import decode_arrays, read_shard
-from ftgn.pipeline.cache.store import LocalStore
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.store.backends import LocalStore
+from ftgn.pipeline.cache.store.shard_decode import decode_arrays, read_shard
+from ftgn.pipeline.cache.store.shard_layout import ARRAYS, write_shard
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 

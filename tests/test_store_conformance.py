@@ -19,15 +19,15 @@ import numpy as np
 import pytest
 
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.checksum import check_shard, shard_checksums, shard_files
-from ftgn.pipeline.cache.reader import open_cache
-from ftgn.pipeline.cache.shard import ARRAYS
-from ftgn.pipeline.cache.shard_decode import decode_arrays, decode_files, read_shard
-from ftgn.pipeline.cache.stats import cache_stats
-from ftgn.pipeline.cache.store import FsspecStore, LocalStore, Store, as_store
-from ftgn.pipeline.cache.verify import check_cache, verify_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.backends import FsspecStore, LocalStore, Store, as_store
+from ftgn.pipeline.cache.store.checksum import check_shard, shard_checksums, shard_files
+from ftgn.pipeline.cache.store.shard_decode import decode_arrays, decode_files, read_shard
+from ftgn.pipeline.cache.store.shard_layout import ARRAYS
+from ftgn.pipeline.cache.summary.stats import cache_stats
+from ftgn.pipeline.cache.verify.check import check_cache, verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 TREE = {

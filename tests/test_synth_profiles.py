@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
 from ftgn.errors import ConfigError
-from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.av1.synth import (
     SYNTH_RECORD,
     SynthConfig,
@@ -22,7 +22,7 @@ from ftgn.pipeline.av1.synth import (
     write_dataset,
 )
 from ftgn.pipeline.config import SceneConfig
-from ftgn.pipeline.formats import get_format
+from ftgn.pipeline.format_registry import get_format
 from ftgn.pipeline.scene import build_scene
 
 

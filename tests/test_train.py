@@ -13,14 +13,14 @@ import torch
 from typer.testing import CliRunner
 
 from ftgn.cli.ftgn import app
-from ftgn.cli.ftgn.configs import build_configs, replace
+from ftgn.cli.ftgn.config_files import build_configs, replace
 from ftgn.errors import ConfigError, VersionMismatchError
 from ftgn.modeling.model import TABLE1_ROWS, ModelConfig
 from ftgn.modeling.progress import Reporter, StepInfo
 from ftgn.modeling.steps import SceneSteps
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import open_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 SMALL = ModelConfig(hidden=32)

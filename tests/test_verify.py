@@ -14,11 +14,11 @@ from typer.testing import CliRunner
 
 from ftgn.cli.prep.verify import verify
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.consistency import check_columns
-from ftgn.pipeline.cache.shard_decode import read_shard
-from ftgn.pipeline.cache.verify import check_cache, verify_cache
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.shard_decode import read_shard
+from ftgn.pipeline.cache.verify.check import check_cache, verify_cache
+from ftgn.pipeline.cache.verify.consistency import check_columns
 from ftgn.pipeline.config import CacheConfig
 
 SHARD = "train/shard-00001.zarr"

@@ -22,15 +22,15 @@ from typer.testing import CliRunner
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, ConfigError, CorruptShardError
 from ftgn.modeling.data import ShardStream, make_loader
-from ftgn.pipeline.cache import index as ix
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.build import build_cache
-from ftgn.pipeline.cache.reader import CacheSplit, open_cache, open_manifest
-from ftgn.pipeline.cache.selection import restrict_shard
-from ftgn.pipeline.cache.shard_decode import read_shard
-from ftgn.pipeline.cache.stats import cache_stats
-from ftgn.pipeline.cache.verify import check_cache
-from ftgn.pipeline.cache.views import ViewSpec, make_view, sample_value, view_id
+from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.index import columns as ix
+from ftgn.pipeline.cache.read.shard_sources import restrict_shard
+from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache, open_manifest
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.shard_decode import read_shard
+from ftgn.pipeline.cache.summary.stats import cache_stats
+from ftgn.pipeline.cache.verify.check import check_cache
+from ftgn.pipeline.cache.views.make import ViewSpec, make_view, sample_value, view_id
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 from ftgn.pipeline.records import SceneRecord
 

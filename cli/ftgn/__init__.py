@@ -7,7 +7,7 @@ runs, after :func:`~ftgn.cli.ftgn.openmp.apply_thread_defaults` has chosen the O
 
 from __future__ import annotations
 
-from ftgn.cli.common import LazyCommand, make_app
+from ftgn.cli.app import LazyCommand, make_app
 from ftgn.cli.ftgn.openmp import apply_thread_defaults
 
 

@@ -12,9 +12,10 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
-from ftgn.cli.ftgn.configs import build_configs, replace
-from ftgn.cli.ftgn.shared import SHOWN, make_reporter, open_split, open_trained
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.ftgn.config_files import build_configs, replace
+from ftgn.cli.ftgn.trained import SHOWN, make_reporter, open_split, open_trained
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
 from ftgn.modeling.ablation import (
     RowSpec,
@@ -44,7 +45,7 @@ PAPER_TABLE1 = {
     7: ("+Goal Loss (full)", 0.73, 1.08, 0.10, 1.68),
 }  # fmt: skip
 """Table 1 of the paper (Argoverse 1 validation, K = 6): row → (components, minADE, minFDE,
-MR, brier-minFDE), the columns of :data:`~ftgn.cli.ftgn.shared.SHOWN`."""
+MR, brier-minFDE), the columns of :data:`~ftgn.cli.ftgn.trained.SHOWN`."""
 TC, MC = TrainConfig(), ModelConfig()
 """What an option falls back to (after the --config file): its defaults show in --help."""
 

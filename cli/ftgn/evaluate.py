@@ -11,14 +11,15 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
-from ftgn.cli.ftgn.shared import (
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.ftgn.trained import (
     SHOWN_AV2,
     AllowOtherVersion,
     Trained,
     metrics_table,
     open_trained,
 )
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
 from ftgn.modeling.evaluate import (
     EVAL_BATCH_SIZE,
@@ -27,8 +28,8 @@ from ftgn.modeling.evaluate import (
     metric_set_of,
     scene_scores,
 )
-from ftgn.modeling.report.build import BASELINE, SHOWN, report_data
 from ftgn.modeling.report.collect import scene_set, score_model
+from ftgn.modeling.report.contents import BASELINE, SHOWN, report_data
 from ftgn.modeling.report.slices import row
 from ftgn.modeling.report.write import check_report_dir, write_report
 

@@ -8,11 +8,12 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cli_errors, console
-from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.ftgn.trained import AllowOtherVersion, open_trained
 from ftgn.cli.prep.render import find_scene
+from ftgn.cli.terminal import console
 from ftgn.modeling.evaluate import metric_set_of
-from ftgn.modeling.report.explore import model_page
+from ftgn.modeling.report.explore_predictions import model_page
 
 
 @cli_errors

@@ -8,13 +8,15 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cache_to_read, cli_errors, console
-from ftgn.cli.ftgn.configs import build_configs
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.ftgn.config_files import build_configs
+from ftgn.cli.options import cache_to_read
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
 from ftgn.modeling.checkpoints import save_checkpoint
 from ftgn.modeling.model import TABLE1_ROWS
 from ftgn.modeling.official import OFFICIAL_DATASET, imported_checkpoint
-from ftgn.pipeline.cache.reader import open_manifest
+from ftgn.pipeline.cache.read.split_reader import open_manifest
 
 OFFICIAL_ROWS = (6, 7)
 """The rows the official code builds: its model always has the goal heads (rows 1-5 use a

@@ -8,15 +8,16 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
-from ftgn.cli.ftgn.configs import build_configs
-from ftgn.cli.ftgn.shared import AllowOtherVersion, naming_checkpoint, open_trained
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.ftgn.config_files import build_configs
+from ftgn.cli.ftgn.trained import AllowOtherVersion, naming_checkpoint, open_trained
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
 from ftgn.modeling.checkpoints import load_checkpoint, model_from_checkpoint
 from ftgn.modeling.diagnostics import node_spread
 from ftgn.modeling.evaluate import eval_loader
 from ftgn.modeling.model import FTGN, TABLE1_ROWS, build_model, count_parameters
-from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.cache.read.split_reader import CacheSplit
 
 SPEC_TOTAL = 1_859_587
 """FTGN_SPEC §6.1: the official full model (endpoint_source = both, H = 128)."""

@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
 from ftgn.modeling.curves import plot_run
 

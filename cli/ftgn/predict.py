@@ -14,14 +14,16 @@ import numpy as np
 import numpy.typing as npt
 import typer
 
-from ftgn.cli.common import cache_to_read, cli_errors, console
-from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.ftgn.trained import AllowOtherVersion, open_trained
+from ftgn.cli.options import cache_to_read
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
 from ftgn.modeling.evaluate import EVAL_BATCH_SIZE, predict
 from ftgn.modeling.export import write_forecasting_h5
 from ftgn.modeling.export_av2 import FUTURE_STEPS as AV2_STEPS
 from ftgn.modeling.export_av2 import write_av2_submission
-from ftgn.pipeline.cache.reader import open_manifest
+from ftgn.pipeline.cache.read.split_reader import open_manifest
 
 SUBMISSION_SUFFIX = {"av1": ".h5", "av2": ".parquet"}
 """Submission format → the suffix its file must have."""

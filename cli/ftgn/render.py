@@ -9,11 +9,13 @@ import numpy as np
 import torch
 import typer
 
-from ftgn.cli.common import Radius, WholeScene, cli_errors, console
-from ftgn.cli.ftgn.shared import AllowOtherVersion, open_trained
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.ftgn.trained import AllowOtherVersion, open_trained
+from ftgn.cli.options import Radius, WholeScene
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
 from ftgn.modeling.collate import Sample, collate
-from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.cache.read.split_reader import CacheSplit
 from ftgn.pipeline.render import render_scene
 from ftgn.pipeline.vectors import vectorize
 

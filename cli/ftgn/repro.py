@@ -7,7 +7,9 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cache_to_read, cli_errors, console
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import cache_to_read
+from ftgn.cli.terminal import console
 from ftgn.modeling.repro import repro
 
 

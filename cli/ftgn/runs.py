@@ -9,9 +9,10 @@ import typer
 from rich import box
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
-from ftgn.modeling.runs import find_runs
+from ftgn.modeling.run.listing import find_runs
 
 COLUMNS = (("run", "left"), ("row", "right"), ("H", "right"), ("lr", "right"),
            ("batch", "right"), ("prec", "left"), ("steps", "right"), ("val minFDE₆", "right"),

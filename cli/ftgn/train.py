@@ -10,10 +10,12 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cache_to_read, cli_errors, console, existing_file
+from ftgn.cli.exit_codes import cli_errors
 from ftgn.cli.ftgn import launch
-from ftgn.cli.ftgn.configs import build_configs, read_json, resume_configs, row_switches
-from ftgn.cli.ftgn.shared import AllowOtherVersion, check_split, make_reporter, naming_checkpoint
+from ftgn.cli.ftgn.config_files import build_configs, read_json, resume_configs, row_switches
+from ftgn.cli.ftgn.trained import AllowOtherVersion, check_split, make_reporter, naming_checkpoint
+from ftgn.cli.options import cache_to_read, existing_file
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
 from ftgn.modeling.checkpoints import load_checkpoint
 from ftgn.modeling.init_from import DEFAULT_MODULES, InitPlan, parse_modules, plan_init
@@ -21,7 +23,7 @@ from ftgn.modeling.model import TABLE1_ROWS, ModelConfig, build_model
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import train as run_train
 from ftgn.modeling.train_config import TrainConfig
-from ftgn.pipeline.cache.reader import CacheSplit, open_manifest
+from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_manifest
 
 TC = TrainConfig()
 """The recipe an option falls back to (after the --config file): its defaults show in --help."""

@@ -6,7 +6,7 @@ them (nor polars, zarr or pyarrow).
 
 from __future__ import annotations
 
-from ftgn.cli.common import LazyCommand, make_app
+from ftgn.cli.app import LazyCommand, make_app
 
 
 def _command(module: str, function: str, summary: str) -> LazyCommand:

@@ -8,8 +8,10 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cache_to_read, cli_errors, console
-from ftgn.pipeline.cache.lineage import diff_versions
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import cache_to_read
+from ftgn.cli.terminal import console
+from ftgn.pipeline.cache.summary.lineage import diff_versions
 
 SHOWN = 5
 """Files or scene ids listed per change in the tables (--json lists all)."""

@@ -7,11 +7,18 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import CacheToRead, cache_option, cache_to_read, cli_errors, console
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import CacheToRead, cache_option, cache_to_read
 from ftgn.cli.prep.render import find_scene
+from ftgn.cli.terminal import console
 from ftgn.modeling.report.scene_facts import scene_rows
-from ftgn.pipeline.cache.indexer import index_table
-from ftgn.pipeline.explore import DEFAULT_STEP_FRAMES, scene_payload, with_blocks, write_explorer
+from ftgn.pipeline.cache.index.scene_index import index_table
+from ftgn.pipeline.explorer.page import (
+    DEFAULT_STEP_FRAMES,
+    scene_payload,
+    with_blocks,
+    write_explorer,
+)
 
 StepFrames = Annotated[
     int,

@@ -7,9 +7,11 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import cache_to_read, cli_errors, console
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import cache_to_read
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
-from ftgn.pipeline.cache.indexer import ensure_index
+from ftgn.pipeline.cache.index.scene_index import ensure_index
 
 
 @cli_errors

@@ -11,11 +11,13 @@ import typer
 from rich import box
 from rich.table import Table
 
-from ftgn.cli.common import cli_errors, console, existing_file, existing_folder
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import existing_file, existing_folder
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
-from ftgn.pipeline.cache.shard import scene_columns
-from ftgn.pipeline.cache.stats import shard_scene_values
-from ftgn.pipeline.formats import format_of_input
+from ftgn.pipeline.cache.store.shard_layout import scene_columns
+from ftgn.pipeline.cache.summary.stats import shard_scene_values
+from ftgn.pipeline.format_registry import format_of_input
 from ftgn.pipeline.inputs import SPLITS
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
 

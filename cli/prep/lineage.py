@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from rich.tree import Tree
 
-from ftgn.pipeline.cache.lineage import VersionInfo
+from ftgn.pipeline.cache.summary.lineage import VersionInfo
 
 
 def _label(info: VersionInfo) -> str:

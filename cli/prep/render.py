@@ -7,18 +7,12 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import (
-    CacheToRead,
-    Radius,
-    WholeScene,
-    cache_option,
-    cache_to_read,
-    cli_errors,
-    console,
-)
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import CacheToRead, Radius, WholeScene, cache_option, cache_to_read
+from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
-from ftgn.pipeline.cache.reader import CacheSplit, open_cache, open_manifest
-from ftgn.pipeline.cache.store import StoreLike
+from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache, open_manifest
+from ftgn.pipeline.cache.store.backends import StoreLike
 
 
 def find_scene(root: StoreLike, scene: str, split: str | None) -> tuple[CacheSplit, int]:

@@ -9,15 +9,10 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import (
-    CacheToRead,
-    cache_option,
-    cache_to_read,
-    cli_errors,
-    console,
-    err_console,
-)
-from ftgn.pipeline.cache.stats import PER_SCENE, cache_stats
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import CacheToRead, cache_option, cache_to_read
+from ftgn.cli.terminal import console, err_console
+from ftgn.pipeline.cache.summary.stats import PER_SCENE, cache_stats
 
 QUANTITIES = (*((k, f"{k} / scene") for k in PER_SCENE),
               ("agent_speed_mps", "AGENT speed (m/s)"),

@@ -9,7 +9,8 @@ from typing import Annotated
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
 
-from ftgn.cli.common import PlainLog, cli_errors, console, interactive
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.terminal import PlainLog, console, interactive
 from ftgn.errors import ConfigError
 
 

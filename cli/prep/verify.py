@@ -6,15 +6,10 @@ import time
 
 import typer
 
-from ftgn.cli.common import (
-    CacheToRead,
-    cache_option,
-    cache_to_read,
-    cli_errors,
-    console,
-    print_error,
-)
-from ftgn.pipeline.cache.verify import check_cache
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import CacheToRead, cache_option, cache_to_read
+from ftgn.cli.terminal import console, print_error
+from ftgn.pipeline.cache.verify.check import check_cache
 
 
 @cli_errors

@@ -6,18 +6,14 @@ from typing import Annotated
 
 import typer
 
-from ftgn.cli.common import (
-    CacheToRead,
-    cache_option,
-    cache_to_read,
-    cli_errors,
-    console,
-)
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import CacheToRead, cache_option, cache_to_read
 from ftgn.cli.prep.lineage import version_tree_view
+from ftgn.cli.terminal import console
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache import manifest as mf
-from ftgn.pipeline.cache.lineage import version_tree
-from ftgn.pipeline.cache.store import as_store
+from ftgn.pipeline.cache.store import manifest as mf
+from ftgn.pipeline.cache.store.backends import as_store
+from ftgn.pipeline.cache.summary.lineage import version_tree
 
 
 @cli_errors

@@ -8,8 +8,10 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ftgn.cli.common import cache_to_read, cli_errors, console
-from ftgn.pipeline.cache.views import ViewSpec, make_view
+from ftgn.cli.exit_codes import cli_errors
+from ftgn.cli.options import cache_to_read
+from ftgn.cli.terminal import console
+from ftgn.pipeline.cache.views.make import ViewSpec, make_view
 
 
 @cli_errors

@@ -15,7 +15,7 @@ A training loop over one rank's share of a split::
 
     from ftgn.modeling.collate import collate
     from ftgn.modeling.data import ShardStream, make_loader
-    from ftgn.pipeline.cache.reader import open_cache
+    from ftgn.pipeline.cache.read.split_reader import open_cache
 
     stream = ShardStream(open_cache(root, "train"), seed=seed, rank=rank, world_size=world)
     loader = make_loader(stream, batch_size, num_workers, partial(collate, config=model_config))
@@ -29,7 +29,7 @@ A training loop over one rank's share of a split::
 
 from ftgn.modeling.data.chunks import Chunks
 from ftgn.modeling.data.loader import StreamLoader, make_loader
-from ftgn.modeling.data.plan import RankPlan, plan_epoch, shuffle_buffer_order
+from ftgn.modeling.data.rank_plan import RankPlan, plan_epoch, shuffle_buffer_order
 from ftgn.modeling.data.stream import UNAUGMENTED, ShardStream, StreamStats
 
 __all__ = [

@@ -26,10 +26,10 @@ from torch.utils.data import IterableDataset, get_worker_info
 
 from ftgn.errors import ConfigError, VersionMismatchError
 from ftgn.modeling.collate import Sample
-from ftgn.modeling.data.plan import RankPlan, plan_epoch, rank_size
+from ftgn.modeling.data.rank_plan import RankPlan, plan_epoch, rank_size
 from ftgn.pipeline.augment import AugmentParams
-from ftgn.pipeline.cache.reader import CacheSplit
-from ftgn.pipeline.cache.shard_decode import ShardData
+from ftgn.pipeline.cache.read.split_reader import CacheSplit
+from ftgn.pipeline.cache.store.shard_decode import ShardData
 from ftgn.pipeline.records import I64, SceneRecord
 
 UNAUGMENTED = -1

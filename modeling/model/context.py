@@ -12,8 +12,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from ftgn.modeling.model.config import ModelConfig
 from ftgn.modeling.model.layers import CrossAttn, ResCatDecoder
+from ftgn.modeling.model.model_config import ModelConfig
 
 
 def _lane_keys(lane_mask: Tensor, node_mask: Tensor) -> tuple[Tensor, Tensor]:

@@ -13,18 +13,18 @@ import torch
 from torch import Tensor, nn
 
 from ftgn.modeling.model.buckets import inverse_order, size_buckets
-from ftgn.modeling.model.config import ModelConfig
 from ftgn.modeling.model.context import AgentContext
 from ftgn.modeling.model.goals import GoalHead
 from ftgn.modeling.model.heads import RegressionHead
 from ftgn.modeling.model.losses import ftgn_loss
 from ftgn.modeling.model.memory import SceneMemoryEncoder
+from ftgn.modeling.model.model_config import ModelConfig
 from ftgn.modeling.model.output import ModelOutput, mode_probabilities
 from ftgn.modeling.model.temporal import NodeIndex, TemporalGraph
 from ftgn.modeling.model.vectornet import VectorNet
 
 if TYPE_CHECKING:
-    from ftgn.modeling.collate import Batch
+    from ftgn.modeling.batch import Batch
 
 
 class FTGN(nn.Module):

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor, nn
 
-from ftgn.modeling.model.config import ModelConfig
 from ftgn.modeling.model.layers import CrossAttn, MLPBlock, ResCatDecoder
+from ftgn.modeling.model.model_config import ModelConfig
 
 
 @dataclass(frozen=True)

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from torch import Tensor, nn
 
-from ftgn.modeling.model.config import ModelConfig
 from ftgn.modeling.model.layers import ResCatDecoder
+from ftgn.modeling.model.model_config import ModelConfig
 
 
 class RegressionHead(nn.Module):

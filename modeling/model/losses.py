@@ -19,11 +19,11 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from ftgn.errors import DataError
-from ftgn.modeling.model.config import ModelConfig
+from ftgn.modeling.model.model_config import ModelConfig
 from ftgn.modeling.model.output import ModelOutput, score_logits
 
 if TYPE_CHECKING:  # types only: collate imports the model's config, the model never collates
-    from ftgn.modeling.collate import Batch
+    from ftgn.modeling.batch import Batch
 
 
 def best_mode(goals: Tensor, future_xy: Tensor) -> Tensor:

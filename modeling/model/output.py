@@ -13,10 +13,10 @@ import numpy as np
 import numpy.typing as npt
 from torch import Tensor
 
-from ftgn.modeling.model.config import ModelConfig
+from ftgn.modeling.model.model_config import ModelConfig
 
 if TYPE_CHECKING:  # types only: collate imports the model's config, the model never collates
-    from ftgn.modeling.collate import Batch
+    from ftgn.modeling.batch import Batch
 
 
 def score_logits(logits: Tensor, config: ModelConfig, *, training: bool) -> Tensor:

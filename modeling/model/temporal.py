@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ftgn.modeling.model.config import ModelConfig
 from ftgn.modeling.model.layers import DualAttn, ResCatDecoder, TimeEncode
 from ftgn.modeling.model.memory import SceneMemoryEncoder
+from ftgn.modeling.model.model_config import ModelConfig
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ from ftgn.modeling.model import FTGN
 from ftgn.modeling.report.facts import Facts, observed_paths, scene_facts
 from ftgn.modeling.report.motion import maneuvers
 from ftgn.modeling.steps import scene_steps
-from ftgn.pipeline.cache.reader import CacheSplit
+from ftgn.pipeline.cache.read.split_reader import CacheSplit
 from ftgn.pipeline.records import city_to_scene
 
 CHUNK = 256

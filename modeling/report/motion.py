@@ -1,12 +1,12 @@
 """What the AGENT does in a scene, from its trajectories alone: the report's slice and failure
 definitions.
 
-The maneuver is the scene index's (``schemas/derived/scene_index_v1.json``): the heading change
-from the last observed heading to the last heading of the future
-(:func:`~ftgn.pipeline.cache.index.heading_change_deg`) and the speed over the last W future steps
-(:func:`~ftgn.pipeline.cache.index.final_speed_mps`), with the index's turn and stop thresholds;
-only the U-turn threshold is added here. The same function classifies a prediction, so "the
-right maneuver is among the six" compares like with like. Everything is pure numpy over
+The maneuver is the scene index's (``schemas/derived/scene_index_v1.json``): the heading change from
+the last observed heading to the last heading of the future
+(:func:`~ftgn.pipeline.cache.index.columns.heading_change_deg`) and the speed over the last W future
+steps (:func:`~ftgn.pipeline.cache.index.columns.final_speed_mps`), with the index's turn and stop
+thresholds; only the U-turn threshold is added here. The same function classifies a prediction, so
+"the right maneuver is among the six" compares like with like. Everything is pure numpy over
 scene-frame arrays (float64 metres, ``dt_s`` seconds per step).
 """
 
@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from ftgn.pipeline.cache.index import (
+from ftgn.pipeline.cache.index.columns import (
     HEADING_WINDOW_STEPS,
     STOP_SPEED_MPS,
     TURN_THRESHOLD_DEG,

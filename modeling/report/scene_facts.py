@@ -19,7 +19,7 @@ import polars as pl
 from ftgn.modeling.report import motion
 from ftgn.modeling.report.facts import Facts, last_points, scene_facts
 from ftgn.modeling.report.slices import bin_codes, bin_labels, count_edges, slices
-from ftgn.pipeline.cache.index import scenes_of
+from ftgn.pipeline.cache.index.columns import scenes_of
 from ftgn.pipeline.records import SceneRecord
 
 Rows = list[tuple[str, str]]

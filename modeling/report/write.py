@@ -14,12 +14,12 @@ import numpy as np
 
 from ftgn.atomic import write_json_atomic, write_text_atomic
 from ftgn.errors import ConfigError
-from ftgn.modeling.report.build import EXPLORE_DIR
 from ftgn.modeling.report.collect import ModelScenes
-from ftgn.modeling.report.explore import write_report_pages
-from ftgn.modeling.report.page import render_page
-from ftgn.pipeline.cache.reader import CacheSplit
-from ftgn.pipeline.explore import DEFAULT_STEP_FRAMES
+from ftgn.modeling.report.contents import EXPLORE_DIR
+from ftgn.modeling.report.explore_predictions import write_report_pages
+from ftgn.modeling.report.index_page import render_page
+from ftgn.pipeline.cache.read.split_reader import CacheSplit
+from ftgn.pipeline.explorer.page import DEFAULT_STEP_FRAMES
 from ftgn.pipeline.records import SceneRecord
 from ftgn.pipeline.render import draw_scene
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from ftgn.errors import ConfigError
-from ftgn.pipeline.av1.csv import read_sequence
+from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.av1.vector_map import VectorMaps, find_map_files
 from ftgn.pipeline.config import (
     AV1_CITIES,

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ftgn.errors import MapError
-from ftgn.pipeline.map_cache import cached_table
+from ftgn.pipeline.parsed_maps import cached_table
 from ftgn.pipeline.records import LaneTable, TurnDirection
 
 MAP_FILE_PATTERN = re.compile(r"pruned_argoverse_(?P<city>[A-Z]+)_(?P<map_id>\d+)_vector_map\.xml$")

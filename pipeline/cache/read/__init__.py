@@ -1,0 +1,3 @@
+"""Reading a version or view: where its shards are read from, and the split reader that yields
+scene records.
+"""

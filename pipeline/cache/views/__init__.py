@@ -1,0 +1,1 @@
+"""Views: what a view selects, and writing one without copying a shard."""
