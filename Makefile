@@ -15,7 +15,7 @@ TWO_STAGE ?= 0
 STAGED := $(if $(filter 1,$(TWO_STAGE)),-two-stage)
 STAGE_FLAG := $(if $(STAGED),--two-stage)
 
-.PHONY: help setup links docs demo ablate table1 table1-dense table1-two-stage bench-kernels test test-fast check lint typecheck format bench gpu-check clean
+.PHONY: help setup links docs demo ablate table1 table1-dense table1-two-stage bench-kernels test test-fast check lint typecheck format bench bench-growth gpu-check clean
 
 help: ## Show this help.
 	@grep -E '^[a-zA-Z0-9_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN {FS = ":.*?## "}; {printf "  \033[36m%-16s\033[0m %s\n", $$1, $$2}'
@@ -106,6 +106,9 @@ check: lint test ## Lint, then test.
 
 bench: $(STAMP) ## Benchmarks (speed, size, memory) on generated demo data; prints tables.
 	$(BIN)/python -m bench.run
+
+bench-growth: $(STAMP) ## How cost grows with the data: ftgn-prep build-cache (1, 2 workers), verify, index, loader, views over 1k/10k/50k dense scenes, per scene (data kept in .bench/growth/; a rerun measures only what is missing): results/growth_dense.json.
+	$(BIN)/python -m bench.growth_bench
 
 # No $(STAMP): a GPU machine brings its own CUDA build of torch (setup installs the CPU one);
 # GPU_PYTHON=python3 make gpu-check runs it with another interpreter.

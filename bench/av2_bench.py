@@ -20,7 +20,7 @@ from bench.pipeline_bench import Row, ensure_data
 _CODE = (
     "import json, sys, time\n"
     "from pathlib import Path\n"
-    "from ftgn.pipeline.cache.build.driver import build_cache\n"
+    "from ftgn.pipeline.cache.builder.driver import build_cache\n"
     "from ftgn.pipeline.config import CacheConfig, av2_scene_config\n"
     "raw, out, fmt = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]\n"
     "cfg = CacheConfig(format='av2', scene=av2_scene_config()) if fmt == 'av2' else CacheConfig()\n"

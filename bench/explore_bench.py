@@ -37,7 +37,7 @@ def ensure_val_cache(raw: Path, work: Path, splits: tuple[str, ...] = ("val",)) 
     """A cache of ``splits`` of ``raw`` (built once, then reused)."""
     root = work / f"explore-cache-{raw.name}-{'-'.join(splits)}"
     if not (root / "LATEST").is_file():
-        from ftgn.pipeline.cache.build.driver import build_cache
+        from ftgn.pipeline.cache.builder.driver import build_cache
         from ftgn.pipeline.config import CacheConfig
 
         build_cache(raw, raw / "map_files", root, splits=list(splits), workers=2,

@@ -18,7 +18,7 @@ def ensure_cache(raw: Path, work: Path) -> Path:
     """A train+val cache with 4 augmentation variants (built once, then reused)."""
     root = work / f"model-cache-{raw.name}"
     if not (root / "LATEST").is_file():
-        from ftgn.pipeline.cache.build.driver import build_cache
+        from ftgn.pipeline.cache.builder.driver import build_cache
         from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
         build_cache(raw, raw / "map_files", root, splits=["train", "val"], workers=2,

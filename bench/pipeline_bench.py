@@ -96,7 +96,7 @@ def _build(raw: Path, out: Path, workers: int, variants: int, spm: int) -> dict:
     code = (
         "import json, resource, sys, time\n"
         "from pathlib import Path\n"
-        "from ftgn.pipeline.cache.build.driver import build_cache\n"
+        "from ftgn.pipeline.cache.builder.driver import build_cache\n"
         "from ftgn.pipeline.config import AugmentConfig, CacheConfig\n"
         "raw, out, w, k, m = Path(sys.argv[1]), Path(sys.argv[2]), *map(int, sys.argv[3:6])\n"
         "t0 = time.perf_counter()\n"

@@ -170,6 +170,31 @@ def differences(data: dict[str, Any], ref: str) -> list[str]:
     return lines
 
 
+def growth_dense() -> str:
+    """``python -m bench.growth_bench``'s table: each figure at each size, per scene, and how the
+    per-scene cost moved from the smallest measured size to the largest."""
+    import importlib.util  # by path: the tests load this file outside the bench package
+
+    spec = importlib.util.spec_from_file_location(
+        "growth_bench", ROOT / "bench" / "growth_bench.py"
+    )
+    assert spec is not None and spec.loader is not None
+    growth = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(growth)
+    data = load("growth_dense.json")
+    head, rows = growth.table_rows(data)
+    versions = ", ".join(f"{int(n):,}: `{v[:16]}`" for n, v in data["dataset_version"].items())
+    lines = [f"`{data['command']}`, {data['date'][:10]}, on {machine_line(data['machine'])}; "
+             f"profile {data['profile']}, dataset versions {versions}. Every figure is the wall "
+             "time of the `ftgn-prep` command (start-up included) or the rate it gives, with the "
+             "1-minute load average after it; RSS rows: peak (VmHWM) of each worker process, "
+             "their growth column the ratio of the peaks.", "",
+             "| " + " | ".join(head) + " |", "|---" * len(head) + "|"]  # fmt: skip
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    notes = [f"{int(n):,} scenes: {why}" for n, why in data.get("not_run", {}).items()]
+    return "\n".join(lines + (["", *notes] if notes else [])) + "\n"
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
     "demo-table": demo_table,
     "demo-kernels": demo_kernels,
@@ -177,6 +202,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "table1-demo": table1("table1_demo.json"),
     "table1-dense": table1("table1_dense.json"),
     "table1-demo-ref7": table1("table1_demo_ref7.json", means=False),
+    "growth-dense": growth_dense,
 }
 
 

@@ -23,8 +23,8 @@ RAY_OVERHEAD_TARGET = 0.20
 _BUILD = """
 import json, sys, time
 from pathlib import Path
-from ftgn.pipeline.cache.build.driver import build_cache
-from ftgn.pipeline.cache.build.engines import run_local
+from ftgn.pipeline.cache.builder.driver import build_cache
+from ftgn.pipeline.cache.builder.engines import run_local
 from ftgn.pipeline.config import CacheConfig
 
 raw, out, engine = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[4]
@@ -33,7 +33,7 @@ t0 = time.perf_counter()
 runner, startup = run_local, 0.0
 if engine == "ray":
     import ray
-    from ftgn.pipeline.cache.build.engines import run_ray
+    from ftgn.pipeline.cache.builder.engines import run_ray
     ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False)
     startup, runner = time.perf_counter() - t0, run_ray
 t1 = time.perf_counter()
@@ -119,7 +119,7 @@ def bench_ddp(
     raw: Path, work: Path, steps: int = 23, batch: int = 32, hidden: int = 64
 ) -> list[Row]:
     """Steps/s of one global batch of ``batch`` scenes on 1 process and on 2 DDP ranks (gloo)."""
-    from ftgn.pipeline.cache.build.driver import build_cache
+    from ftgn.pipeline.cache.builder.driver import build_cache
     from ftgn.pipeline.config import CacheConfig
 
     cache = work / "scale-ddp-cache"

@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from ftgn.modeling.data import ShardStream
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.index.scene_index import dt_s, ensure_index, existing_shards, version_index
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf

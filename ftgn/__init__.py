@@ -53,7 +53,7 @@ from ftgn.errors import (
 __version__ = "0.1.0"
 
 _LAZY: dict[str, str] = {
-    "build_cache": "ftgn.pipeline.cache.build.driver",
+    "build_cache": "ftgn.pipeline.cache.builder.driver",
     "open_cache": "ftgn.pipeline.cache.read.split_reader",
     "CacheSplit": "ftgn.pipeline.cache.read.split_reader",
     "CacheConfig": "ftgn.pipeline.config",

@@ -33,7 +33,9 @@ class AgentTrackSource(Protocol):
     agent_frame: Any
     agent_offsets: Any
 
-    def agent_points(self, k: int) -> Any: ...
+    def agent_points(self, k: int) -> Any:
+        """The (n, 2) points of agent ``k``, oldest first."""
+        ...
 
 
 def _check(future_steps: int, dt_s: float, window: int) -> None:

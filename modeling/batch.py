@@ -136,10 +136,12 @@ class Batch:
 
     @property
     def batch_size(self) -> int:
+        """B, the scenes in the batch."""
         return int(self.node_mask.shape[0])
 
     @property
     def max_nodes(self) -> int:
+        """N, the node count every scene is padded to."""
         return int(self.node_mask.shape[1])
 
     def in_shared_memory(self) -> Batch:

@@ -42,6 +42,7 @@ def metric_set_of(cache: CacheSplit) -> str:
 
 
 def metric_keys(metric_set: str) -> tuple[str, ...]:
+    """The metric keys of ``metric_set`` (``av1`` or ``av2``), in the order tables show them."""
     return AV2_KEYS if metric_set == "av2" else METRIC_KEYS
 
 

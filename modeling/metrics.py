@@ -79,6 +79,9 @@ def batch_metrics(
         traj: (B, K, T, 2) predicted trajectories, T >= horizon (same frame as ``gt``).
         gt: (B, T_gt, 2) ground truth, T_gt >= horizon.
         probs: (B, K) scores (any positive scale; renormalized over the kept K'), or None.
+        max_guesses: K', the modes scored (the first K' of each scene's, by ``probs`` if given).
+        horizon: the future steps scored (30 for Argoverse 1, 60 for Argoverse 2).
+        miss_threshold_m: a miss is a final displacement beyond this (2 m in both benchmarks).
 
     Returns:
         ``{key: (B,) float64}`` for minADE, minFDE, MR (0/1) and, with ``probs``, the p- and
@@ -262,5 +265,6 @@ class MetricAccumulator:
         self.load_state(self.state() + st)
 
     def reset(self) -> None:
+        """Forget every update."""
         self._sums = [0.0] * len(self.keys)
         self._counts = [0] * len(self.keys)

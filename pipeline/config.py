@@ -80,10 +80,12 @@ class SceneConfig:
 
     @property
     def total_steps(self) -> int:
+        """Observed plus future steps of a scene."""
         return self.obs_steps + self.future_steps
 
     @property
     def frame_period_s(self) -> float:
+        """Seconds between two frames (1 / the sampling rate)."""
         return 1.0 / self.frame_rate_hz
 
     def for_split(self, split: str) -> Self:
@@ -174,6 +176,7 @@ def canonical_json(config: Any) -> str:
 
 
 def config_hash(config: Any) -> str:
+    """sha256 of :func:`canonical_json` of ``config``."""
     return hashlib.sha256(canonical_json(config).encode()).hexdigest()
 
 

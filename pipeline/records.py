@@ -267,27 +267,34 @@ class SceneRecord:
 
     @property
     def num_agents(self) -> int:
+        """Agent nodes of the scene (the AGENT first)."""
         return int(self.agent_kind.shape[0])
 
     @property
     def num_lanes(self) -> int:
+        """Lane nodes of the scene."""
         return int(self.lane_id.shape[0])
 
     @property
     def num_nodes(self) -> int:
+        """Agents plus lanes: the nodes of the temporal graph."""
         return self.num_agents + self.num_lanes
 
     @property
     def num_edges(self) -> int:
+        """Edges of the temporal graph over all frames."""
         return int(self.edge_src.shape[0])
 
     def agent_points(self, k: int) -> F32:
+        """The (n, 2) scene-frame points of agent ``k``, oldest first."""
         return self.agent_xy[self.agent_offsets[k] : self.agent_offsets[k + 1]]
 
     def lane_points(self, k: int) -> F32:
+        """The (n, 2) scene-frame centerline points of lane ``k``."""
         return self.lane_xy[self.lane_offsets[k] : self.lane_offsets[k + 1]]
 
     def edges_at(self, t: int) -> tuple[I16, I16]:
+        """(source, destination) node indices of the edges of frame ``t``."""
         lo, hi = self.edge_offsets[t], self.edge_offsets[t + 1]
         return self.edge_src[lo:hi], self.edge_dst[lo:hi]
 
@@ -310,6 +317,7 @@ class SceneRecord:
 
 
 def rotation_matrix(angle_rad: float) -> F64:
+    """The 2x2 matrix that rotates a vector by ``angle_rad`` counterclockwise."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)
     return np.array([[c, -s], [s, c]], dtype=np.float64)
 

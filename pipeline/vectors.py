@@ -91,6 +91,7 @@ class VectorSet:
 
     @property
     def num_polylines(self) -> int:
+        """Polylines (agents, then lanes) in the set."""
         return int(self.polyline_offsets.shape[0] - 1)
 
     def wide(self) -> F32:

@@ -17,7 +17,7 @@ from ftgn.modeling import ablation
 from ftgn.modeling.ablation import RowSpec, load_scores, parse_rows, run_folder
 from ftgn.modeling.checkpoints import load_checkpoint, model_from_checkpoint
 from ftgn.modeling.evaluate import evaluate
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import CacheConfig
 

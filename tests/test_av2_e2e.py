@@ -24,7 +24,7 @@ from ftgn.modeling.evaluate import predict
 from ftgn.modeling.export_av2 import read_av2_submission, write_av2_submission
 from ftgn.modeling.metrics_av2 import AV2_KEYS
 from ftgn.pipeline.av2.synth import Av2SynthConfig, write_av2_dataset
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import CacheConfig, av2_scene_config
 

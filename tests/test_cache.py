@@ -16,7 +16,7 @@ from helpers import cache_files
 
 from ftgn.errors import CorruptShardError, VersionMismatchError
 from ftgn.pipeline.av1.sequence import read_sequence
-from ftgn.pipeline.cache.build.driver import build_cache, plan_build
+from ftgn.pipeline.cache.builder.driver import build_cache, plan_build
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.config import AugmentConfig, CacheConfig, SceneConfig
@@ -117,7 +117,7 @@ def test_augmentation_is_the_configs_not_the_code_versions(
     on the same augmented scenes."""
     root, _ = built
     want = _augmentations(root)
-    from ftgn.pipeline.cache.build.shard_worker import worker_for
+    from ftgn.pipeline.cache.builder.shard_worker import worker_for
 
     for module in ("plan", "worker"):
         monkeypatch.setattr(f"ftgn.pipeline.cache.{module}.code_version", lambda: "0.0+other")

@@ -40,7 +40,7 @@ from ftgn.modeling.progress import StepInfo
 from ftgn.modeling.train import TrainConfig, train
 from ftgn.pipeline import parallel
 from ftgn.pipeline.av1.synth import SYNTH_RECORD, SynthConfig, write_dataset
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import CacheConfig, av2_scene_config
 

@@ -23,7 +23,7 @@ from ftgn.cli.prep import app as prep_app
 from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, train
 from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import CacheConfig, av2_scene_config
 

@@ -23,7 +23,7 @@ from ftgn.modeling.batch import Batch
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import UNAUGMENTED, ShardStream, make_loader, plan_epoch
 from ftgn.modeling.model.model_config import ModelConfig
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache, open_manifest
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 

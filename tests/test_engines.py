@@ -20,11 +20,11 @@ from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, ConfigError
-from ftgn.pipeline.cache.build import engines
-from ftgn.pipeline.cache.build.driver import BuildReport, build_cache
-from ftgn.pipeline.cache.build.engines import run_local
-from ftgn.pipeline.cache.build.planning import plan_build
-from ftgn.pipeline.cache.build.shard_worker import ShardResult, worker_for
+from ftgn.pipeline.cache.builder import engines
+from ftgn.pipeline.cache.builder.driver import BuildReport, build_cache
+from ftgn.pipeline.cache.builder.engines import run_local
+from ftgn.pipeline.cache.builder.planning import plan_build
+from ftgn.pipeline.cache.builder.shard_worker import ShardResult, worker_for
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 pytestmark = pytest.mark.slow  # Ray and local engine builds: `make test`, not `make test-fast`
@@ -227,7 +227,7 @@ def test_a_script_without_a_main_guard_builds_on_several_workers(
     script = tmp_path / "build.py"
     script.write_text(
         "from pathlib import Path\n"
-        "from ftgn.pipeline.cache.build.driver import build_cache\n"
+        "from ftgn.pipeline.cache.builder.driver import build_cache\n"
         "from ftgn.pipeline.config import CacheConfig\n"
         f"raw = Path({str(tiny_root)!r})\n"
         f"build_cache(raw, raw / 'map_files', Path({str(tmp_path / 'two')!r}), workers=2,\n"

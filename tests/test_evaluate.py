@@ -15,7 +15,7 @@ from ftgn.modeling.checkpoints import load_checkpoint, model_from_checkpoint
 from ftgn.modeling.evaluate import constant_velocity_metrics, evaluate, predict
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.train import TrainConfig, train
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import CacheConfig
 from ftgn.pipeline.format_registry import get_format

@@ -29,7 +29,7 @@ from ftgn.modeling.report.scene_facts import scene_rows
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import TrainConfig, train
 from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.index.scene_index import scene_index
 from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache
 from ftgn.pipeline.config import CacheConfig, av2_scene_config

@@ -29,16 +29,16 @@ DECIDE_CONTENT = [
     "ftgn.errors",  # quarantine reasons are its messages
     "ftgn.pipeline.augment", "ftgn.pipeline.av1.csv", "ftgn.pipeline.av1.vector_map",
     "ftgn.pipeline.av2.map", "ftgn.pipeline.av2.scenario", "ftgn.pipeline.cache.store.checksum",
-    "ftgn.pipeline.cache.store.version_id", "ftgn.pipeline.cache.build.planning", "ftgn.pipeline.cache.store.shard_layout",
-    "ftgn.pipeline.cache.build.shard_worker", "ftgn.pipeline.config", "ftgn.pipeline.format_registry",
+    "ftgn.pipeline.cache.store.version_id", "ftgn.pipeline.cache.builder.planning", "ftgn.pipeline.cache.store.shard_layout",
+    "ftgn.pipeline.cache.builder.shard_worker", "ftgn.pipeline.config", "ftgn.pipeline.format_registry",
     "ftgn.pipeline.graph", "ftgn.pipeline.maps", "ftgn.pipeline.records", "ftgn.pipeline.scene",
     "ftgn.pipeline.tracks", "ftgn.pipeline.vectors", "ftgn.schemas",
 ]  # fmt: skip
 DO_NOT = [
     "ftgn.pipeline.render", "ftgn.pipeline.av1.synth", "ftgn.pipeline.av1.synth_roads",
     "ftgn.pipeline.av1.synth_traffic", "ftgn.pipeline.cache.summary.stats", "ftgn.pipeline.cache.verify.check",
-    "ftgn.pipeline.cache.verify.consistency", "ftgn.pipeline.cache.read.split_reader", "ftgn.pipeline.cache.build.driver",
-    "ftgn.pipeline.cache.build.engines", "ftgn.pipeline.cache.store.manifest", "ftgn.cli", "ftgn.modeling",
+    "ftgn.pipeline.cache.verify.consistency", "ftgn.pipeline.cache.read.split_reader", "ftgn.pipeline.cache.builder.driver",
+    "ftgn.pipeline.cache.builder.engines", "ftgn.pipeline.cache.store.manifest", "ftgn.cli", "ftgn.modeling",
 ]  # fmt: skip
 
 

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 import ftgn.schemas
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.index import columns as ix
 from ftgn.pipeline.cache.index import scene_index as indexer
 from ftgn.pipeline.cache.read.split_reader import open_cache

@@ -16,7 +16,7 @@ from ftgn.errors import CheckpointError, ConfigError
 from ftgn.modeling.init_from import InitPlan, file_sha256, parse_modules, plan_init
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.config import CacheConfig
 
 ROW1, ROW7 = ModelConfig.table1_row(1), ModelConfig.table1_row(7)

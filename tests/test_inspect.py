@@ -12,7 +12,7 @@ from av2_sample import sample_dir
 from typer.testing import CliRunner
 
 from ftgn.cli.prep.inspect import detect_split, inspect
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.config import CacheConfig
 

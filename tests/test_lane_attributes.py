@@ -13,7 +13,7 @@ from av2_sample import copy_scenario, sample_dir
 
 from ftgn.errors import CacheError
 from ftgn.pipeline.av2.map import map_file_for, read_map
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.cache.store.shard_layout import SCHEMA_VERSION, SHARD_SCHEMA

@@ -18,7 +18,7 @@ from ftgn.errors import ConfigError
 from ftgn.modeling.checkpoints import load_checkpoint
 from ftgn.modeling.distributed import DistInfo
 from ftgn.modeling.run.folder import claim_run_dir
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.config import CacheConfig
 
 FTGN = str(Path(sys.executable).parent / "ftgn")

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 
 from ftgn.cli.ftgn import app as ftgn_app
 from ftgn.cli.prep import app
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.index.scene_index import scene_index
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf

@@ -15,7 +15,7 @@ from av2_sample import copy_scenario, sample_dir
 
 import ftgn
 from ftgn.errors import CacheError, FtgnError
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.config import (

@@ -20,7 +20,7 @@ from conformance_cases import Case, make_case
 from scene_checks import check_edges
 
 from ftgn.errors import ConfigError, FtgnError, InputError, MapError
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.verify.check import verify_cache
 from ftgn.pipeline.config import SceneConfig

@@ -22,7 +22,7 @@ from ftgn.errors import CacheError, CheckpointError, CorruptShardError
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig
 from ftgn.modeling.train import TrainConfig, load_checkpoint, save_checkpoint, train
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.cache.store.backends import LocalStore

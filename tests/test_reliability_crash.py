@@ -32,9 +32,9 @@ from typer.testing import CliRunner
 
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, LockedError
-from ftgn.pipeline.cache.build.driver import build_cache
-from ftgn.pipeline.cache.build.planning import ShardTask, plan_build
-from ftgn.pipeline.cache.build.shard_worker import finished_shard
+from ftgn.pipeline.cache.builder.driver import build_cache
+from ftgn.pipeline.cache.builder.planning import ShardTask, plan_build
+from ftgn.pipeline.cache.builder.shard_worker import finished_shard
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.cache.store.shard_layout import ARRAYS

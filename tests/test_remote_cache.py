@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, ConfigError, CorruptShardError
 from ftgn.modeling.data import ShardStream
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import backends as storage
 from ftgn.pipeline.cache.store import manifest as mf

@@ -14,7 +14,7 @@ from ftgn.cli.prep.inspect import inspect
 from ftgn.cli.prep.render import render
 from ftgn.errors import ConfigError
 from ftgn.pipeline.augment import apply_augmentation
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 from ftgn.pipeline.render import augmented_points, edge_segments, render_histograms, render_scene

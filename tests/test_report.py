@@ -26,7 +26,7 @@ from ftgn.modeling.report.collect import scene_set
 from ftgn.modeling.report.contents import BASELINE
 from ftgn.modeling.train import TrainConfig, train
 from ftgn.pipeline.av1.synth import SynthConfig, write_dataset
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.index.scene_index import scene_index
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import CacheConfig

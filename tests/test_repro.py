@@ -21,7 +21,7 @@ from ftgn.modeling.kernel_settings import KernelSetting, kernel_settings, settin
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.run.log import HASHES, METRICS, read_jsonl, tensorboard_available
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 SMALL = ModelConfig(hidden=16)

@@ -17,7 +17,7 @@ import zarr
 from numcodecs import blosc
 from zarr.codecs import BloscCodec
 
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.store.backends import LocalStore
 from ftgn.pipeline.cache.store.shard_decode import decode_arrays, read_shard
 from ftgn.pipeline.cache.store.shard_layout import ARRAYS, write_shard

@@ -13,7 +13,7 @@ import typer
 from typer.testing import CliRunner
 
 from ftgn.cli.prep.stats import stats
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.summary.stats import cache_stats, distribution
 from ftgn.pipeline.config import CacheConfig

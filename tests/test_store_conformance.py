@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.cache.store.backends import FsspecStore, LocalStore, Store, as_store

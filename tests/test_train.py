@@ -19,7 +19,7 @@ from ftgn.modeling.model import TABLE1_ROWS, ModelConfig
 from ftgn.modeling.progress import Reporter, StepInfo
 from ftgn.modeling.steps import SceneSteps
 from ftgn.modeling.train import TrainConfig, load_checkpoint, train
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 

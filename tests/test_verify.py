@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from ftgn.cli.prep.verify import verify
 from ftgn.errors import CacheError
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.cache.store.shard_decode import read_shard
 from ftgn.pipeline.cache.verify.check import check_cache, verify_cache

@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 from ftgn.cli.prep import app
 from ftgn.errors import CacheError, ConfigError, CorruptShardError
 from ftgn.modeling.data import ShardStream, make_loader
-from ftgn.pipeline.cache.build.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.index import columns as ix
 from ftgn.pipeline.cache.read.shard_sources import restrict_shard
 from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache, open_manifest

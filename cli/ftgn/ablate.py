@@ -14,6 +14,16 @@ from rich.table import Table
 
 from ftgn.cli.exit_codes import cli_errors
 from ftgn.cli.ftgn.config_files import build_configs, replace
+from ftgn.cli.ftgn.recipe_options import (
+    BatchSize,
+    ConfigFile,
+    Epochs,
+    Hidden,
+    MaxMinutes,
+    MaxSteps,
+    ValMaxScenes,
+    Workers,
+)
 from ftgn.cli.ftgn.trained import SHOWN, make_reporter, open_split, open_trained
 from ftgn.cli.terminal import console
 from ftgn.errors import ConfigError
@@ -36,7 +46,6 @@ from ftgn.modeling.metrics import F64
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import Interrupted, train
-from ftgn.modeling.train_config import TrainConfig
 
 PAPER_TABLE1 = {
     1: ("—", 0.81, 1.32, 0.15, 1.94), 2: ("TG", 0.75, 1.18, 0.12, 1.81),
@@ -46,8 +55,6 @@ PAPER_TABLE1 = {
 }  # fmt: skip
 """Table 1 of the paper (Argoverse 1 validation, K = 6): row → (components, minADE, minFDE,
 MR, brier-minFDE), the columns of :data:`~ftgn.cli.ftgn.trained.SHOWN`."""
-TC, MC = TrainConfig(), ModelConfig()
-"""What an option falls back to (after the --config file): its defaults show in --help."""
 
 
 @cli_errors
@@ -79,42 +86,14 @@ def ablate(
             show_default="the first row",
         ),
     ] = None,
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            help='JSON {"model": {...}, "train": {...}} shared by all rows.', show_default="none"
-        ),
-    ] = None,
-    epochs: Annotated[
-        int | None, typer.Option(min=1, help="Epochs per row.", show_default=str(TC.epochs))
-    ] = None,
-    max_minutes: Annotated[
-        float | None,
-        typer.Option(min=0.0, help="Training budget per row.", show_default="no limit"),
-    ] = None,
-    max_steps: Annotated[
-        int | None,
-        typer.Option(min=1, help="Training steps per row.", show_default="no limit"),
-    ] = None,
-    batch_size: Annotated[
-        int | None,
-        typer.Option(min=1, help="Global batch (scenes).", show_default=str(TC.batch_size)),
-    ] = None,
-    hidden: Annotated[
-        int | None, typer.Option(min=1, help="Model width H.", show_default=str(MC.hidden))
-    ] = None,
-    workers: Annotated[
-        int | None,
-        typer.Option(
-            min=0,
-            help="DataLoader worker processes; 0 = in this process.",
-            show_default=str(TC.num_workers),
-        ),
-    ] = None,
-    val_max_scenes: Annotated[
-        int | None,
-        typer.Option(min=1, help="Score the first N val scenes.", show_default="all"),
-    ] = None,
+    config: ConfigFile = None,
+    epochs: Epochs = None,
+    max_minutes: MaxMinutes = None,
+    max_steps: MaxSteps = None,
+    batch_size: BatchSize = None,
+    hidden: Hidden = None,
+    workers: Workers = None,
+    val_max_scenes: ValMaxScenes = None,
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Replace the runs that --out holds.")
     ] = False,

@@ -13,6 +13,17 @@ import typer
 from ftgn.cli.exit_codes import cli_errors
 from ftgn.cli.ftgn import launch
 from ftgn.cli.ftgn.config_files import build_configs, read_json, resume_configs, row_switches
+from ftgn.cli.ftgn.recipe_options import (
+    TC,
+    BatchSize,
+    ConfigFile,
+    Epochs,
+    Hidden,
+    MaxMinutes,
+    MaxSteps,
+    ValMaxScenes,
+    Workers,
+)
 from ftgn.cli.ftgn.trained import AllowOtherVersion, check_split, make_reporter, naming_checkpoint
 from ftgn.cli.options import cache_to_read, existing_file
 from ftgn.cli.terminal import console
@@ -22,12 +33,7 @@ from ftgn.modeling.init_from import DEFAULT_MODULES, InitPlan, parse_modules, pl
 from ftgn.modeling.model import TABLE1_ROWS, ModelConfig, build_model
 from ftgn.modeling.steps import scene_steps
 from ftgn.modeling.train import train as run_train
-from ftgn.modeling.train_config import TrainConfig
 from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_manifest
-
-TC = TrainConfig()
-"""The recipe an option falls back to (after the --config file): its defaults show in --help."""
-MC = ModelConfig()
 
 
 def resume_command(
@@ -62,13 +68,7 @@ def train(
     ],
     split: Annotated[str, typer.Option(help="Training split.")] = "train",
     val_split: Annotated[str, typer.Option(help="Validation split ('' for none).")] = "val",
-    config: Annotated[
-        Path | None,
-        typer.Option(
-            help='JSON {"model": {...}, "train": {...}}; the options below override it.',
-            show_default="none",
-        ),
-    ] = None,
+    config: ConfigFile = None,
     row: Annotated[
         int | None,
         typer.Option(
@@ -78,37 +78,15 @@ def train(
             show_default="the full model, row 7",
         ),
     ] = None,
-    epochs: Annotated[
-        int | None, typer.Option(min=1, help="Epochs.", show_default=str(TC.epochs))
-    ] = None,
-    batch_size: Annotated[
-        int | None,
-        typer.Option(min=1, help="Global batch (scenes).", show_default=str(TC.batch_size)),
-    ] = None,
+    epochs: Epochs = None,
+    batch_size: BatchSize = None,
     lr: Annotated[
         float | None, typer.Option(min=0.0, help="Learning rate.", show_default=str(TC.lr))
     ] = None,
-    hidden: Annotated[
-        int | None, typer.Option(min=1, help="Model width H.", show_default=str(MC.hidden))
-    ] = None,
-    workers: Annotated[
-        int | None,
-        typer.Option(
-            min=0,
-            help="DataLoader worker processes; 0 = in this process.",
-            show_default=str(TC.num_workers),
-        ),
-    ] = None,
-    max_minutes: Annotated[
-        float | None,
-        typer.Option(min=0.0, help="Stop (resumably) after this long.", show_default="no limit"),
-    ] = None,
-    max_steps: Annotated[
-        int | None,
-        typer.Option(
-            min=1, help="Stop (resumably) after this many steps in all.", show_default="no limit"
-        ),
-    ] = None,
+    hidden: Hidden = None,
+    workers: Workers = None,
+    max_minutes: MaxMinutes = None,
+    max_steps: MaxSteps = None,
     val_every: Annotated[
         int | None,
         typer.Option(min=1, help="Validate every N epochs.", show_default=str(TC.val_every)),
@@ -121,10 +99,7 @@ def train(
             show_default="at epoch ends and stops",
         ),
     ] = None,
-    val_max_scenes: Annotated[
-        int | None,
-        typer.Option(min=1, help="Validate on the first N scenes only.", show_default="all"),
-    ] = None,
+    val_max_scenes: ValMaxScenes = None,
     threads: Annotated[
         int | None,
         typer.Option(min=1, help="torch intra-op threads.", show_default="torch's choice"),

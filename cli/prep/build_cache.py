@@ -26,10 +26,10 @@ from ftgn.cli.exit_codes import cli_errors
 from ftgn.cli.options import cache_option, cache_to_build, existing_file, existing_folder
 from ftgn.cli.terminal import PlainLog, console, interactive
 from ftgn.errors import ConfigError
-from ftgn.pipeline.cache.build.driver import build_cache as run_build
-from ftgn.pipeline.cache.build.engines import Runner, get_runner, run_local
-from ftgn.pipeline.cache.build.planning import BuildPlan
-from ftgn.pipeline.cache.build.shard_worker import ShardResult
+from ftgn.pipeline.cache.builder.driver import build_cache as run_build
+from ftgn.pipeline.cache.builder.engines import Runner, get_runner, run_local
+from ftgn.pipeline.cache.builder.planning import BuildPlan
+from ftgn.pipeline.cache.builder.shard_worker import ShardResult
 from ftgn.pipeline.cache.summary.stats import bytes_per_scene, split_bytes
 from ftgn.pipeline.config import CacheConfig, from_dict, to_dict
 from ftgn.pipeline.format_registry import detect_format, get_format

@@ -100,15 +100,19 @@ class StreamLoader(DataLoader[Any]):
 
     @property
     def epoch(self) -> int:
+        """The epoch the next batch belongs to (the stream's)."""
         return self.stream.epoch
 
     def set_epoch(self, epoch: int) -> None:
+        """Start ``epoch`` (a no-op for the epoch a resumed position is in)."""
         self.stream.set_epoch(epoch)
 
     def state_dict(self) -> dict[str, Any]:
+        """The position after the last batch handed out: save it with the model's state."""
         return self.stream.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Resume at a saved position: the next batch is the one after it."""
         self.stream.load_state_dict(state)
 
 

@@ -105,6 +105,7 @@ class ShardStream(IterableDataset[Sample]):
     # -- position ------------------------------------------------------------------------------
     @property
     def epoch(self) -> int:
+        """The epoch whose order the stream yields."""
         return int(self._cursor[0])
 
     @property
@@ -135,6 +136,7 @@ class ShardStream(IterableDataset[Sample]):
         self._cursor[1] += n
 
     def state_dict(self) -> dict[str, Any]:
+        """(epoch, samples consumed): enough to resume the same order exactly."""
         return {
             "epoch": self.epoch, "consumed": self.consumed, "seed": self.seed,
             "world_size": self.world_size, "rank": self.rank, "shuffle": self.shuffle,

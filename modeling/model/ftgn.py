@@ -55,6 +55,7 @@ class FTGN(nn.Module):
 
     @staticmethod
     def node_index(batch: Batch) -> NodeIndex:
+        """Where each of the batch's nodes sits in the padded (B, N) layout."""
         rows = batch.agent_mask.reshape(-1).nonzero().squeeze(1)
         return NodeIndex(
             node_mask=batch.node_mask,
@@ -146,4 +147,5 @@ def build_model(config: ModelConfig, dtype: torch.dtype | None = None) -> FTGN:
 
 
 def count_parameters(model: nn.Module) -> int:
+    """Trainable parameters of ``model`` (``ftgn info`` prints them per module)."""
     return sum(p.numel() for p in model.parameters())

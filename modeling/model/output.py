@@ -34,6 +34,8 @@ def mode_probabilities(logits: Tensor, config: ModelConfig, *, training: bool) -
 
 @dataclass(frozen=True, eq=False)
 class ModelOutput:
+    """What a forward pass returns: K trajectories, their scores and probabilities, the goals."""
+
     trajectories: Tensor
     """(B, K, T, 2) float32 predicted AGENT futures (m, scene frame)."""
     logits: Tensor

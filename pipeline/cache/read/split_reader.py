@@ -65,14 +65,17 @@ class CacheSplit:
 
     @property
     def version_id(self) -> str:
+        """The full id of the dataset version (or view) the split belongs to."""
         return str(self.manifest["version_id"])
 
     @property
     def num_variants(self) -> int:
+        """Augmentation variants cached per scene (0: none)."""
         return self.config.augment.variants
 
     @property
     def num_shards(self) -> int:
+        """Shards of the split."""
         return len(self.shards)
 
     def __len__(self) -> int:
@@ -119,10 +122,12 @@ class CacheSplit:
         return j, i - self._starts[j]
 
     def scene(self, i: int) -> SceneRecord:
+        """Scene ``i`` of the split (0-based, in shard order)."""
         j, k = self.locate(i)
         return self.read_shard(j).scene(k, self.split)
 
     def augmentation(self, i: int, variant: int) -> AugmentParams:
+        """The cached augmentation ``variant`` of scene ``i``: scale and per-node offsets."""
         if not 0 <= variant < self.num_variants:
             raise IndexError(f"variant {variant}; this cache has {self.num_variants}")
         j, k = self.locate(i)
@@ -130,6 +135,7 @@ class CacheSplit:
         return AugmentParams(scale=scale, offsets=offsets)
 
     def index_of(self, scene_id: str) -> int:
+        """The index of the scene with id ``scene_id`` (a DataError naming it when absent)."""
         for j, info in enumerate(self.shards):
             ids = self.read_shard(j).scene_ids
             if scene_id in ids:
@@ -137,6 +143,7 @@ class CacheSplit:
         raise KeyError(f"scene {scene_id!r} not in split {self.split!r}")
 
     def iter_shard(self, j: int) -> Iterator[SceneRecord]:
+        """Every scene of shard ``j``, decoded once."""
         data = self.read_shard(j)
         for k in range(len(data)):
             yield data.scene(k, self.split)

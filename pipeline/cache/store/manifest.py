@@ -29,7 +29,7 @@ from ftgn.schemas import load_schema
 from ftgn.schemas.derived import load_derived_schema
 
 if TYPE_CHECKING:
-    from ftgn.pipeline.cache.build.shard_worker import ShardResult
+    from ftgn.pipeline.cache.builder.shard_worker import ShardResult
 
 MANIFEST = "manifest.json"
 LATEST = "LATEST"

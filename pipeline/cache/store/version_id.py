@@ -34,7 +34,7 @@ import ftgn.schemas
 from ftgn.errors import CacheError
 from ftgn.pipeline.config import canonical_json
 
-SHARD_WRITER = "ftgn.pipeline.cache.build.shard_worker"
+SHARD_WRITER = "ftgn.pipeline.cache.builder.shard_worker"
 """The module that turns shard tasks into shards (planning comes in through its imports)."""
 
 

@@ -12,15 +12,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ftgn.pipeline.cache.store.shard_layout import SCHEMA_VERSION
 from ftgn.pipeline.cache.store.version_id import (
     code_version,
-    hash_inputs,
     file_digest,
+    hash_inputs,
     inputs_digest,
     version_dir_name,
     version_id,
 )
-from ftgn.pipeline.cache.store.shard_layout import SCHEMA_VERSION
 from ftgn.pipeline.config import CacheConfig, to_dict
 from ftgn.pipeline.format_registry import get_format
 

@@ -1,10 +1,10 @@
 """Engines that run ``build-cache`` shard tasks: the local process pool, or a Ray cluster.
 
-An engine is a *runner* for :func:`ftgn.pipeline.cache.build.driver.build_cache`
-(:data:`~ftgn.pipeline.cache.build.engines.Runner`): it takes the shard tasks still to build and the
-worker spec, and yields one :class:`ShardResult` per task as each completes. Planning, resume
+An engine is a *runner* for :func:`ftgn.pipeline.cache.builder.driver.build_cache`
+(:data:`~ftgn.pipeline.cache.builder.engines.Runner`): it takes the shard tasks still to build and
+the worker spec, and yields one :class:`ShardResult` per task as each completes. Planning, resume
 (reusing intact shards), the lock and the manifest stay in ``build_cache``; every engine builds
-through the same :class:`~ftgn.pipeline.cache.build.shard_worker.ShardWorker`, made the same way
+through the same :class:`~ftgn.pipeline.cache.builder.shard_worker.ShardWorker`, made the same way
 (``worker_for(spec)``), so every engine writes the same bytes and refuses a task of another code
 version alike.
 
@@ -26,9 +26,9 @@ from functools import partial
 from typing import Any
 
 from ftgn.errors import CacheError, ConfigError, FtgnError, MapError
+from ftgn.pipeline.cache.builder.planning import ShardTask, WorkerSpec
+from ftgn.pipeline.cache.builder.shard_worker import ShardResult, run_task, worker_for
 from ftgn.pipeline.cache.store.version_id import code_version
-from ftgn.pipeline.cache.build.planning import ShardTask, WorkerSpec
-from ftgn.pipeline.cache.build.shard_worker import ShardResult, run_task, worker_for
 from ftgn.pipeline.parallel import completion_map
 
 ENGINES = ("local", "ray")

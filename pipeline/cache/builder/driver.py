@@ -1,13 +1,13 @@
 """``build-cache``: raw Argoverse files → shards of one dataset version, in parallel, resumably.
 
 The orchestrator, top to bottom: plan (hash the inputs, derive the version id, cut the splits into
-shard tasks; ``build/planning.py``), explain how this version differs from the previous one, take the
-version's lock (``store/lock.py``), keep every finished shard whose checksums still verify, run the rest
-on an engine (``engines.py``; each shard is built whole by one ``build/shard_worker.py`` worker, so
+shard tasks; ``planning.py``), explain how this version differs from the previous one, take the
+version's lock (``store/lock.py``), keep every finished shard whose checksums still verify, run the
+rest on an engine (``engines.py``; each shard is built whole by one ``shard_worker.py`` worker, so
 any worker count gives the same bytes), then write the scene index (``index/scene_index.py``), the
-quarantine, the manifest and ``LATEST`` (``store/manifest.py``). Bad input files are quarantined with
-their reason; the build goes on. The index is derived from the shards and the inputs, so it is not
-part of the version id.
+quarantine, the manifest and ``LATEST`` (``store/manifest.py``). Bad input files are quarantined
+with their reason; the build goes on. The index is derived from the shards and the inputs, so it is
+not part of the version id.
 """
 
 from __future__ import annotations
@@ -19,18 +19,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ftgn.errors import CacheError, VersionMismatchError
-from ftgn.pipeline.cache.store import manifest as mf
-from ftgn.pipeline.cache.build.engines import Runner, run_local
+from ftgn.pipeline.cache.builder.engines import Runner, run_local
+from ftgn.pipeline.cache.builder.planning import BuildPlan, plan_build
+from ftgn.pipeline.cache.builder.shard_worker import ShardResult, finished_shard
 from ftgn.pipeline.cache.index.scene_index import build_index, intact_index
-from ftgn.pipeline.cache.store.lock import LOCK_FILE, BuildLock
-from ftgn.pipeline.cache.build.planning import BuildPlan, plan_build
+from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.cache.store.backends import LocalStore
-from ftgn.pipeline.cache.build.shard_worker import ShardResult, finished_shard
+from ftgn.pipeline.cache.store.lock import LOCK_FILE, BuildLock
 from ftgn.pipeline.config import CacheConfig
 
 
 @dataclass(kw_only=True)
 class BuildReport:
+    """What a build did: the version it built or confirmed, its shards' results, timing."""
+
     version_root: Path
     version_id: str
     results: list[ShardResult] = field(default_factory=list)
@@ -41,10 +43,12 @@ class BuildReport:
 
     @property
     def scenes(self) -> int:
+        """Scenes in the shards built or kept."""
         return sum(r.num_scenes for r in self.results)
 
     @property
     def quarantined(self) -> list[dict[str, str]]:
+        """One entry per quarantined input file: its path and the reason."""
         return [q for r in self.results for q in r.quarantine]
 
 

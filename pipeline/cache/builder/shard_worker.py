@@ -29,9 +29,9 @@ import numpy as np
 from ftgn import atomic
 from ftgn.errors import CacheError, InputError
 from ftgn.pipeline.augment import derive_params
+from ftgn.pipeline.cache.builder.planning import ShardTask, WorkerSpec
+from ftgn.pipeline.cache.store.backends import LocalStore
 from ftgn.pipeline.cache.store.checksum import combined_checksum, shard_checksums
-from ftgn.pipeline.cache.store.version_id import code_version
-from ftgn.pipeline.cache.build.planning import ShardTask, WorkerSpec
 from ftgn.pipeline.cache.store.shard_layout import (
     SHARD_INFO,
     scene_columns,
@@ -39,7 +39,7 @@ from ftgn.pipeline.cache.store.shard_layout import (
     shard_bytes,
     write_shard,
 )
-from ftgn.pipeline.cache.store.backends import LocalStore
+from ftgn.pipeline.cache.store.version_id import code_version
 from ftgn.pipeline.format_registry import get_format
 from ftgn.pipeline.maps import MapStore
 from ftgn.pipeline.records import SceneRecord
