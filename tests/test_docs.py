@@ -74,3 +74,22 @@ def test_relative_links_lead_to_files() -> None:
             if not (page.parent / target).exists():
                 broken.append(f"{page.relative_to(ROOT)} -> {target}")
     assert not broken, broken
+
+
+def test_the_tests_the_docs_name_exist() -> None:
+    """A page that says which test shows a claim names a test that is there: the file, and the
+    test function when it names one (``tests/test_x.py::test_y`` or ``test_y`` beside it)."""
+    pages = [ROOT / "README.md", *DOCS.glob("*.md")]
+    missing = []
+    for page in pages:
+        text = page.read_text()
+        for file, name in re.findall(r"(?:tests/)?(test_\w+\.py)(?:::(test_\w+))?", text):
+            path = ROOT / "tests" / file
+            if not path.is_file():
+                missing.append(f"{page.name}: {file}")
+            elif name and f"def {name}" not in path.read_text():
+                missing.append(f"{page.name}: {file}::{name}")
+        for name in re.findall(r"`(test_\w+)(?:\[[^\]]*\])?`", text):
+            if not any(f"def {name}(" in p.read_text() for p in (ROOT / "tests").glob("*.py")):
+                missing.append(f"{page.name}: {name}")
+    assert not missing, missing
