@@ -4,6 +4,7 @@ built for an old version by ``ftgn-prep index``, and what ``stats`` reads."""
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import shutil
 from pathlib import Path
@@ -109,14 +110,15 @@ def test_index_is_not_part_of_the_version_id_or_the_code_version(raw: Path, tmp_
     """The index's modules and schema are outside what the code version hashes, and the same
     build gives the same index bytes for any worker count."""
     for module in (
-        "index",
-        "indexer",
-        "views",
-        "view_select",
-        "selection",
-        "lineage",
-        "verify_views",
+        "index.columns",
+        "index.scene_index",
+        "views.make",
+        "views.spec",
+        "read.shard_sources",
+        "summary.lineage",
+        "verify.derived_checks",
     ):
+        assert importlib.util.find_spec(f"ftgn.pipeline.cache.{module}") is not None, module
         assert f"ftgn.pipeline.cache.{module}" not in shard_code_modules()
     assert "ftgn.schemas.derived" not in shard_code_modules()
     hashed = sorted(Path(ftgn.schemas.__file__).resolve().parent.glob("*.json"))  # code_version's

@@ -42,7 +42,7 @@ def test_scene_stages_and_map_store_know_no_format() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     loaded = out.stdout
     assert "ftgn.pipeline.maps" in loaded
-    assert not any(f"ftgn.pipeline.{name}" in loaded for name in ("av1", "av2", "formats"))
+    assert not any(f"ftgn.pipeline.{name}" in loaded for name in ("av1", "av2", "format_registry"))
 
 
 # ----------------------------------------------------------------------------- invariants
