@@ -51,3 +51,5 @@ nav:
   - Model results: results.md
   - The FTGN method: FTGN_SPEC.md
   - Development: development.md
+exclude_docs: |
+  hooks.py

@@ -96,8 +96,9 @@ torch.set_num_threads(2)
 from ftgn.modeling.collate import collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model, count_parameters
+from ftgn.modeling.model.bf16 import precision_forward
 from ftgn.pipeline.cache.read.split_reader import open_cache
-root, steps, precision, device = sys.argv[1], int(sys.argv[2]), sys.argv[3], torch.device(sys.argv[4])
+root, steps, precisions, device = sys.argv[1], int(sys.argv[2]), sys.argv[3].split(","), torch.device(sys.argv[4])
 flags = sys.argv[5:]  # "recompute", "batch=N"
 recompute = "recompute" in flags
 batch_size = int(next((f[6:] for f in flags if f.startswith("batch=")), 64))
@@ -108,31 +109,38 @@ batches = []
 for b in make_loader(stream, batch_size, 0, collate_fn=partial(collate, config=cfg)):
     batches.append(b)
     if len(batches) == steps + 2: break
-torch.manual_seed(0)
-model = build_model(cfg).recompute_memory(recompute).to(device)
-opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-times = []
+models = {}
+for p in precisions:  # one model per precision, the same initial weights
+    torch.manual_seed(0)
+    m = build_model(cfg).recompute_memory(recompute).to(device)
+    models[p] = (m, torch.optim.Adam(m.parameters(), lr=1e-4))
+model, opt = models[precisions[0]]
+def step(b, p):
+    m, o = models[p]
+    loss = m.loss(b, precision_forward(m, b, p))["total"]
+    o.zero_grad(); loss.backward(); o.step()
+times = {p: [] for p in precisions}
 for b in batches:
     b = b.to(device); sync()
-    t0 = time.perf_counter()
-    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
-        out = model(b)
-        loss = model.loss(b, out)["total"]
-    opt.zero_grad(); loss.backward(); opt.step(); sync()
-    times.append(time.perf_counter() - t0)
-steady = sorted(times[2:])
+    for p in precisions:  # interleaved: each batch in every precision, back to back
+        t0 = time.perf_counter()
+        step(b, p); sync()
+        times[p].append(time.perf_counter() - t0)
+spread = {p: {"min_s": min(t[2:]), "median_s": sorted(t[2:])[len(t[2:]) // 2], "max_s": max(t[2:])}
+          for p, t in times.items()}
+steady = sorted(times[precisions[0]][2:])
 q = lambda f: steady[min(len(steady) - 1, int(f * len(steady)))]
 rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 flops = rate = None
-if device.type == "cpu" and precision == "fp32" and not recompute:  # the arithmetic floor
+if device.type == "cpu" and precisions == ["fp32"] and not recompute:  # the arithmetic floor
     from bench.flops import count_flops, matmul_rate
     def one_step(b=batches[2]):
         loss = model.loss(b, model(b))["total"]
         opt.zero_grad(); loss.backward(); opt.step()
     flops, rate = count_flops(one_step), matmul_rate()
-print(json.dumps({"median_s": q(0.5), "p25_s": q(0.25), "p75_s": q(0.75), "first_s": times[0], "params": count_parameters(model),
-                  "nodes": [int(b.max_nodes) for b in batches[2:]], "rss_mb": rss_mb,
-                  "flops": flops, "matmul_flop_s": rate, "counted_step_s": times[2], "counted_nodes": int(batches[2].max_nodes)}))
+print(json.dumps({"median_s": q(0.5), "p25_s": q(0.25), "p75_s": q(0.75), "first_s": times[precisions[0]][0], "params": count_parameters(model),
+                  "nodes": [int(b.max_nodes) for b in batches[2:]], "rss_mb": rss_mb, "spread": spread,
+                  "flops": flops, "matmul_flop_s": rate, "counted_step_s": times[precisions[0]][2], "counted_nodes": int(batches[2].max_nodes)}))
 """
 
 
@@ -183,14 +191,37 @@ def bench_loader(raw: Path, work: Path, small_raw: Path | None = None) -> list[R
     return rows
 
 
-def cpu_has_bf16() -> bool:
-    """Whether this CPU does bf16 arithmetic in hardware (AVX-512 BF16 or AMX): elsewhere
-    torch emulates it, and 20 dense steps under autocast took over 9 minutes (AMD Zen 3)."""
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return True  # unknown: measure
-    return "avx512_bf16" in flags or "amx_bf16" in flags
+def bf16_flags() -> list[str]:
+    """This CPU's bf16 instructions (AVX-512 BF16, AMX); empty where torch emulates bf16 (20
+    dense autocast steps took over 9 minutes on an AMD Zen 3) or /proc/cpuinfo is unreadable."""
+    from ftgn.modeling.kernel_settings import cpu_flags
+
+    return sorted({"avx512_bf16", "amx_bf16"} & cpu_flags())
+
+
+BF16_TARGETS = {"dense": 1.0}
+"""Issue #32: seconds a bf16 step at batch 64 on the dense profile, 2 threads, on a CPU with
+bf16 instructions."""
+
+
+def _bf16_row(root: Path, steps: int, profile: str) -> Row:
+    """bf16 next to fp32 on the same batches, interleaved in one process (a busy machine slows
+    both alike), with its target, or why it is skipped."""
+    label, target = "training step in bf16, batch 64 (CPU)", BF16_TARGETS.get(profile)
+    goal = f"target ≤ {target} s (issue #32)" if target else "no target on this profile"
+    if not bf16_flags():
+        return (label, "skipped", "this CPU has no bf16 instructions (avx512_bf16, amx_bf16): "
+                f"torch would emulate them, far slower than fp32; {goal}")  # fmt: skip
+    r = _child(STEP, str(root), str(steps), "fp32,bf16", "cpu")
+    b, f = r["spread"]["bf16"], r["spread"]["fp32"]
+    verdict = "" if target is None else (": met" if b["median_s"] <= target else ": not met")
+    return (label, f"{b['median_s']:.2f} s",
+            f"min/median/max of {steps} {b['min_s']:.2f}/{b['median_s']:.2f}/{b['max_s']:.2f} s; "
+            f"fp32 on the same batches, interleaved: {f['min_s']:.2f}/{f['median_s']:.2f}/"
+            f"{f['max_s']:.2f} s ({f['median_s'] / b['median_s']:.1f}×); {goal}{verdict}; "
+            f"{OFFICIAL_STEP_S / b['median_s']:.1f}× the official {OFFICIAL_STEP_S} s; 2 threads; "
+            f"CPU: {', '.join(bf16_flags())}; bf16 copies of the fp32 weights "
+            f"(modeling/model/bf16.py); {_nodes(r['nodes'])}")  # fmt: skip
 
 
 STEP_TARGETS = {"dense": (1.0, 2.0, 0.25)}
@@ -201,7 +232,6 @@ batch-16 step."""
 def bench_training_step(raw: Path, work: Path, steps: int = 20, profile: str = "demo") -> list[Row]:
     root = ensure_cache(raw, work)
     r = _child(STEP, str(root), str(steps), "fp32", "cpu")
-    bf16 = _child(STEP, str(root), str(steps), "bf16", "cpu") if cpu_has_bf16() else None
     low = _child(STEP, str(root), str(steps), "fp32", "cpu", "recompute")
     small = _child(STEP, str(root), str(steps), "fp32", "cpu", "batch=16")
     per_scene_loader = None
@@ -237,10 +267,7 @@ def bench_training_step(raw: Path, work: Path, steps: int = 20, profile: str = "
          + (f"; target ≤ {small_target} s (issue #15)" if small_target else "")
          + f"; {_nodes(small['nodes'])}"),
         *[(f"{m} (batch 16)", v, n) for m, v, n in _floor_rows(small, small_target)],
-        ("the same step under bf16 autocast (CPU)",
-         f"{bf16['median_s']:.2f} s" if bf16 else "skipped",
-         f"median of {steps}; fp32 weights and Adam; {_nodes(bf16['nodes'])}" if bf16 else
-         "this CPU has no bf16 instructions (avx512_bf16, amx_bf16): torch would emulate them"),
+        _bf16_row(root, steps, profile),
         ("parameters", f"{r['params']:,}", "official 1,859,587"),
         ("scenes consumed per second by training", f"{consumed:,.0f}", "64 / step time"),
     ]  # fmt: skip
@@ -276,7 +303,8 @@ def _floor_rows(r: dict, step_target: float | None) -> list[Row]:
 
 
 def bench_gpu_step(root: Path, steps: int) -> list[Row]:
-    """The same step on the first GPU, fp32 and bf16 autocast; nothing when there is none."""
+    """The same step on the first GPU, fp32 and bf16 (bf16 copies of the fp32 weights); nothing
+    when there is none."""
     import torch
 
     if not torch.cuda.is_available():

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -30,11 +28,9 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-import ftgn
 from ftgn.errors import CheckpointError, ConfigError, FtgnError
 from ftgn.modeling.batch import Batch
 from ftgn.modeling.checkpoints import (
-    CHECKPOINT_FORMAT,
     check_dataset_version,
     load_checkpoint,
     model_from_checkpoint,
@@ -54,12 +50,14 @@ from ftgn.modeling.evaluate import evaluate
 from ftgn.modeling.hashes import ORDER_START, combined_hash, next_order_hash, state_digests
 from ftgn.modeling.init_from import InitPlan
 from ftgn.modeling.model import FTGN, ModelConfig, build_model
+from ftgn.modeling.model.bf16 import precision_forward
 from ftgn.modeling.progress import LossWindow, Reporter, StepInfo
-from ftgn.modeling.run.folder import claim_run_dir
+from ftgn.modeling.run.folder import claim_run_dir, restore_run, save_run, write_run_config
 from ftgn.modeling.run.log import RunLog
+from ftgn.modeling.run.stop_request import StopRequest
 from ftgn.modeling.train_config import TrainConfig, resumed_config
 from ftgn.pipeline.cache.read.split_reader import CacheSplit, open_cache
-from ftgn.pipeline.config import from_dict, to_dict
+from ftgn.pipeline.config import from_dict
 
 
 class Interrupted(FtgnError):
@@ -134,7 +132,7 @@ def train(
                 val_cache=open_cache(cache_root, val_split) if val_split else None,
                 reporter=(reporter or Reporter()) if info.is_main else Reporter())  # fmt: skip
     if ckpt is not None:
-        restore(run, ckpt, same_version=same_version)
+        restore_run(run, ckpt, same_version=same_version)
         run.init_from = ckpt.get("init_from")  # recorded, never applied again
     elif init is not None:
         init.apply(run.core)
@@ -154,39 +152,6 @@ def train(
     barrier(info)
     return TrainResult(run_dir=run_dir, epoch=run.stream.epoch, step=run.step,
                        finished=run.stream.epoch >= run.tc.epochs, history=run.history)  # fmt: skip
-
-
-class StopRequest:
-    """Ctrl-C during training, made safe: the first SIGINT asks the loop to stop after the step
-    it is in (a signal in the middle of an optimizer step would leave half-updated weights), the
-    loop saves ``last.pt`` and raises :class:`Interrupted`; a second SIGINT stops at
-    once (``KeyboardInterrupt``), keeping the last periodic checkpoint. Installed only in the main
-    thread (a handler can be nowhere else) and where SIGINT is not ignored (a background job);
-    the previous handler is restored on exit."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._installed = False
-        self._previous: Any = None
-
-    def __enter__(self) -> StopRequest:
-        main = threading.current_thread() is threading.main_thread()
-        # a background job starts with SIGINT ignored: it stays so
-        if main and signal.getsignal(signal.SIGINT) is not signal.SIG_IGN:
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-            self._installed = True
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._installed:  # the previous handler may be None (set outside Python)
-            signal.signal(signal.SIGINT,
-                          signal.SIG_DFL if self._previous is None else self._previous)  # fmt: skip
-            self._installed = False
-
-    def _handle(self, signum: int, frame: object) -> None:
-        if self.requested:  # the second Ctrl-C: now
-            raise KeyboardInterrupt
-        self.requested = True
 
 
 def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None,
@@ -218,19 +183,19 @@ def _loop(run: Run, on_step_hook: Callable[[FTGN, int], None] | None,
             if stopped:  # a Ctrl-C on the last step: the run is done, not interrupted
                 break
             if stop is not None and any_rank(stop.requested, run.dist):
-                save(run, "last.pt")
+                save_run(run, "last.pt")
                 raise Interrupted(
                     f"interrupted at step {run.step}; saved {run.run_dir / 'last.pt'} (step "
                     f"{run.step}); continue with --resume {run.run_dir / 'last.pt'}"
                 )
             if tc.checkpoint_every is not None and run.step % tc.checkpoint_every == 0:
-                save(run, "last.pt")
+                save_run(run, "last.pt")
         epoch_done = run.stream.epoch > epoch
         if stopped or (epoch_done and ((epoch + 1) % tc.val_every == 0 or epoch + 1 == tc.epochs)):
             validate(run, epoch)
-        save(run, "last.pt")
+        save_run(run, "last.pt")
         if epoch_done and epoch + 1 == tc.epochs:
-            save(run, f"epoch-{epoch:03d}.pt")
+            save_run(run, f"epoch-{epoch:03d}.pt")
         finished = stopped or run.stream.epoch >= tc.epochs
         if not finished and stop is not None and any_rank(stop.requested, run.dist):
             raise Interrupted(f"interrupted at step {run.step}; saved {run.run_dir / 'last.pt'} "
@@ -268,60 +233,6 @@ def setup(
     )  # fmt: skip
 
 
-def restore(run: Run, ckpt: dict[str, Any], *, same_version: bool) -> None:
-    """Weights, optimizer, step, history and the loader's position of ``ckpt``. A position saved
-    with another world size or on another dataset version cannot be resumed exactly: the run
-    goes on at the next epoch boundary instead."""
-    run.core.load_state_dict(ckpt["model"])
-    run.optimizer.load_state_dict(ckpt["optimizer"])
-    run.step, run.history = int(ckpt["step"]), list(ckpt["history"])
-    run.data_order = str(ckpt.get("data_order_hash", ORDER_START))  # older checkpoints: none
-    state = dict(ckpt["data_state"])
-    if state["world_size"] != run.dist.world_size or not same_version:
-        run.stream.resume_at_next_epoch(state)
-    else:
-        run.stream.load_state_dict({**state, "rank": run.dist.rank})
-
-
-def write_run_config(
-    run: Run, *, cache_root: str | Path, split: str, val_split: str | None
-) -> None:  # fmt: skip
-    """``config.json``: both configs, the dataset version, where the data came from and the
-    thread count used (what ``ftgn repro`` re-runs the run from), readable without torch."""
-    run.run_dir.mkdir(parents=True, exist_ok=True)
-    if run.dist.is_main:
-        config = {"model": to_dict(run.model_config), "train": to_dict(run.tc),
-                  "dataset_version": run.cache.version_id, "cache": _location(cache_root),
-                  "split": split, "val_split": val_split, "world_size": run.dist.world_size,
-                  "threads_used": torch.get_num_threads(),
-                  "segments": run_segments(run, torch.get_num_threads())}  # fmt: skip
-        if run.init_from is not None:
-            config["init_from"] = run.init_from
-        (run.run_dir / "config.json").write_text(json.dumps(config, indent=1))
-
-
-def run_segments(run: Run, threads: int) -> list[dict[str, Any]]:
-    """Each invocation of the run so far: the step it started from and the threads and loader
-    workers it ran with (``ftgn repro`` replays each part as it ran). A resumed run adds one to
-    the segments its ``config.json`` lists; a new run starts the list."""
-    path = run.run_dir / "config.json"
-    earlier: list[dict[str, Any]] = []
-    if run.step > 0 and path.is_file():
-        try:
-            earlier = [g for g in json.loads(path.read_text()).get("segments", [])
-                       if int(g["from_step"]) < run.step]  # fmt: skip
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError):
-            earlier = []
-    return [*earlier, {"from_step": run.step, "threads": threads,
-                       "num_workers": run.tc.num_workers}]  # fmt: skip
-
-
-def _location(cache_root: str | Path) -> str:
-    """A local cache as an absolute path (so ``ftgn repro`` finds it from anywhere), a URL as is."""
-    text = str(cache_root)
-    return text if "://" in text else str(Path(text).resolve())
-
-
 def planned_steps(run: Run) -> int:
     """Optimizer steps of the whole run (all epochs, or ``max_steps``), for progress and ETA."""
     total = run.tc.epochs * math.ceil(len(run.stream) / run.loader.chunk)
@@ -329,10 +240,10 @@ def planned_steps(run: Run) -> int:
 
 
 def train_step(run: Run, batch: Batch) -> dict[str, Tensor]:
-    """One optimizer step on this rank's part of the global batch; the loss terms."""
+    """One optimizer step on this rank's part of the global batch; the loss terms (bf16: the
+    model on bf16 copies of the fp32 weights, :mod:`.model.bf16`; loss and optimizer fp32)."""
     batch = batch.to(run.device, dtype=run.tc.dtype)
-    with torch.autocast(run.device.type, dtype=torch.bfloat16, enabled=run.tc.precision == "bf16"):
-        losses = run.core.loss(batch, run.model(batch))
+    losses = run.core.loss(batch, precision_forward(run.model, batch, run.tc.precision))
     run.optimizer.zero_grad(set_to_none=True)
     losses["total"].backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     run.optimizer.step()
@@ -382,25 +293,6 @@ def validate(run: Run, epoch: int) -> None:
     run.history.append({"epoch": epoch, "step": run.step, **metrics})
     run.log.validation(step=run.step, epoch=epoch, metrics=metrics)
     run.reporter.on_eval(epoch, metrics)
-
-
-def save(run: Run, name: str) -> None:
-    """``run_dir/name``: a checkpoint that describes itself (rank 0 writes it)."""
-    if not run.dist.is_main:
-        return
-    payload = {
-        "format": CHECKPOINT_FORMAT, "ftgn_version": ftgn.__version__,
-        "model_config": to_dict(run.model_config), "train_config": to_dict(run.tc),
-        "epoch": run.stream.epoch, "step": run.step, "data_state": run.stream.state_dict(),
-        "dataset_version": run.cache.version_id, "history": run.history,
-        "model": run.core.state_dict(), "optimizer": run.optimizer.state_dict(),
-        "init_from": run.init_from,
-        "params_hash": combined_hash(state_digests(run.core.state_dict())),
-        "data_order_hash": run.data_order,
-    }  # fmt: skip
-    path = run.run_dir / name
-    save_checkpoint(path, payload)
-    run.reporter.on_checkpoint(path)
 
 
 __all__ = [

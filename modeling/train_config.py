@@ -47,11 +47,13 @@ class TrainConfig:
     """Recompute the scene-memory encoder in backward instead of holding its activations
     (:meth:`FTGN.recompute_memory`): the same weights, less memory, a slower step."""
     precision: Literal["fp32", "bf16", "fp64"] = "fp32"
-    """bf16: forward and loss under bf16 autocast (weights and optimizer stay fp32). Meant for
-    GPUs; on CPUs without fast bf16 kernels it can be slower than fp32. fp64: weights, batches
-    and optimizer in float64, so that the same run gives the same metrics on every CPU kind
-    (float32 rounding differs between kernel sets, and 200 steps grow it to a few percent of
-    minFDE; in float64 it stays near 1e-10); ``make demo`` trains so."""
+    """bf16: forward and backward on bf16 copies of the fp32 weights, made once a step
+    (:mod:`ftgn.modeling.model.bf16`); the weights, gradients, loss, optimizer, checkpoints
+    and validation stay fp32. Fast on GPUs and on CPUs with bf16 instructions
+    (``avx512_bf16``, ``amx_bf16``); elsewhere torch emulates bf16, far slower than fp32.
+    fp64: weights, batches and optimizer in float64, so that the same run gives the same
+    metrics on every CPU kind (float32 rounding differs between kernel sets, and 200 steps
+    grow it to a few percent of minFDE; in float64 it stays near 1e-10); ``make demo`` trains so."""
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size", "val_every", "log_every"):

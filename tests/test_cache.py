@@ -120,7 +120,9 @@ def test_augmentation_is_the_configs_not_the_code_versions(
     from ftgn.pipeline.cache.builder.shard_worker import worker_for
 
     for module in ("planning", "shard_worker"):
-        monkeypatch.setattr(f"ftgn.pipeline.cache.builder.{module}.code_version", lambda: "0.0+other")
+        monkeypatch.setattr(
+            f"ftgn.pipeline.cache.builder.{module}.code_version", lambda: "0.0+other"
+        )
     worker_for.cache_clear()  # this process's worker was made under the real code version
     other = tmp_path / "other"
     cfg = dataclasses.replace(CFG, scenes_per_shard=4, augment=AugmentConfig(variants=3))

@@ -90,7 +90,7 @@ def test_a_run_folder_without_a_checkpoint_offers_overwrite(tmp_path: Path) -> N
 def test_ctrl_c_handler_is_restored() -> None:
     """Training puts its SIGINT handler back when it ends (a library call must not change the
     process for good)."""
-    from ftgn.modeling.train import StopRequest
+    from ftgn.modeling.run.stop_request import StopRequest
 
     before = signal.getsignal(signal.SIGINT)
     with StopRequest() as stop:

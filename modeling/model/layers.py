@@ -14,6 +14,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ftgn.modeling.model.bf16_attention import packed_attention
+
 
 class MLPBlock(nn.Module):
     """Linear(in -> out) -> LayerNorm(out) -> ReLU."""
@@ -51,6 +53,12 @@ def attend(q: Tensor, k: Tensor, v: Tensor, mask: Tensor | None) -> Tensor:
     return out.transpose(1, 2).reshape(b, n, h * d)
 
 
+def _cpu_bf16(x: Tensor) -> bool:
+    """bf16 on CPU: attention runs :mod:`.bf16_attention` (torch's CPU kernel gains nothing
+    from bf16); every other type and device keeps torch's kernel."""
+    return x.dtype == torch.bfloat16 and x.device.type == "cpu"
+
+
 def _split_heads(x: Tensor, heads: int) -> Tensor:
     """(B, N, heads * d) -> (B, heads, N, d)."""
     b, n, w = x.shape
@@ -86,6 +94,10 @@ def self_attention(
     """Per-head attention of q = x W_q^T + b_q, k = x W_k^T, v = x W_v^T + b_v.
 
     x: (B, N, C) -> (B, N, width)."""
+    if _cpu_bf16(x):  # q, k and v from one product (:mod:`.bf16_attention`)
+        qkv_bias = torch.cat([query[1], query[1].new_zeros(key.shape[0]), value[1]])
+        qkv = F.linear(x, torch.cat([query[0], key, value[0]]), qkv_bias)
+        return packed_attention(qkv, None, mask, heads)
     q = _split_heads(F.linear(x, *query), heads)
     k = _split_heads(F.linear(x, key), heads)
     v = _split_heads(F.linear(x, *value), heads)
@@ -130,11 +142,14 @@ class CrossAttn(nn.Module):
 
     def forward(self, query: Tensor, context: Tensor, key_mask: Tensor) -> Tensor:
         """query: (B, Q, H), context: (B, N, H), key_mask: bool (B, N) -> (B, Q, H)."""
-        q = self.query(query).unsqueeze(1)
+        q = self.query(query)
         kv_w = torch.cat([self.key.weight, self.value.weight])
         kv_b = torch.cat([self.key.bias, self.value.bias])
-        k, v = F.linear(context, kv_w, kv_b).unsqueeze(1).chunk(2, dim=-1)
-        return attend(q, k, v, key_mask[:, None, None, :])
+        kv = F.linear(context, kv_w, kv_b)
+        if _cpu_bf16(q):
+            return packed_attention(q, kv, key_mask[:, None, None, :], 1)
+        k, v = kv.unsqueeze(1).chunk(2, dim=-1)
+        return attend(q.unsqueeze(1), k, v, key_mask[:, None, None, :])
 
 
 class TimeEncode(nn.Module):
