@@ -56,7 +56,7 @@ from pathlib import Path
 
 spec = json.loads(sys.argv[1])
 from ftgn import atomic
-from ftgn.pipeline.cache import build
+from ftgn.pipeline.cache.builder import driver as build
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 OWNERS = {"os": os, "atomic": atomic, "Path": Path}
