@@ -172,7 +172,9 @@ def test_negative_counts_are_refused_everywhere() -> None:
 def test_versions_prints_whole_ids_at_80_columns(
     cache: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(terminal.console, "width", 80)
+    monkeypatch.setattr(
+        terminal.console, "_width", 80
+    )  # the width property's setter would outlive the test
     r = invoke("ftgn-prep", ["versions", "--cache", cache])
     assert r.exit_code == 0, r.output
     version = open_cache(cache, "train")
