@@ -64,11 +64,18 @@ def curve(run_dir: Path) -> dict[str, Any]:
 
 def train_and_score(cache: Path, out: Path, model: ModelConfig, tc: TrainConfig,
                     val_max_scenes: int | None) -> dict[str, Any]:  # fmt: skip
-    """One run, then its per-scene scores on the val split."""
-    t0 = time.perf_counter()
-    train(cache_root=cache, split="train", val_split=None, run_dir=out, model_config=model,
-          train_config=tc, overwrite=True)  # fmt: skip
-    seconds = time.perf_counter() - t0
+    """One run, then its per-scene scores on the val split. A run folder that holds this run
+    finished (a rerun after an interruption) is scored again, not trained again."""
+    done = out / "train_seconds.json"
+    want = json.loads(json.dumps({"model": to_dict(model), "train": to_dict(tc)}))
+    if done.is_file() and json.loads(done.read_text())["configs"] == want:
+        seconds = float(json.loads(done.read_text())["seconds"])
+    else:
+        t0 = time.perf_counter()
+        train(cache_root=cache, split="train", val_split=None, run_dir=out, model_config=model,
+              train_config=tc, overwrite=True)  # fmt: skip
+        seconds = time.perf_counter() - t0
+        done.write_text(json.dumps({"configs": want, "seconds": seconds}))
     trained = model_from_checkpoint(load_checkpoint(out / "last.pt")).eval()
     ids, metrics = scene_scores(trained, open_cache(cache, "val"), max_scenes=val_max_scenes)
     return {"ids": ids, "metrics": metrics, "train_s": seconds, "curve": curve(out)}
