@@ -92,8 +92,8 @@ links:
 	@for d in pipeline modeling cli schemas; do ln -sfn ../../$$d $(TYPECHECK)/$$d; done
 	@for f in ftgn/*.py; do ln -sfn ../../$$f $(TYPECHECK)/$$(basename $$f); done
 
-typecheck: $(STAMP) links ## mypy --strict on every package (pipeline, modeling, cli, schemas).
-	$(BIN)/mypy --config-file pyproject.toml $(TYPECHECK)
+typecheck: $(STAMP) links ## mypy --strict on every package (pipeline, modeling, cli, schemas) and the tests.
+	MYPYPATH=.typecheck $(BIN)/mypy --config-file pyproject.toml $(TYPECHECK) tests
 
 docs: $(STAMP) links ## Build the documentation site into site/ (mkdocs, warnings are errors); open site/index.html.
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet

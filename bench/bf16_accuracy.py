@@ -9,7 +9,8 @@ noise of seeds and scenes. The training curves (mean loss per 10 steps) are kept
 
 The runs go two at a time (``--jobs``), one thread each: a seed's fp32 and bf16 runs side by
 side on the 2 cores. On a shared machine 2 OpenMP threads wait for each other: one dense step
-of this width took 1.3 s on 1 thread and 4.0 s on 2 (load 6).
+of this width took 1.3 s on 1 thread and 4.0 s on 2 (load 6). A rerun (after an interruption)
+scores the runs already finished in ``--work`` without training them again (``"reused"``).
 
 Usage: ``python -m bench.bf16_accuracy [--scenes 1500] [--steps 200] [--seeds 2]``; writes
 ``results/bf16_accuracy.json``. The defaults (hidden 64, batch 32 and lr 1e-3 of
@@ -68,7 +69,8 @@ def train_and_score(cache: Path, out: Path, model: ModelConfig, tc: TrainConfig,
     finished (a rerun after an interruption) is scored again, not trained again."""
     done = out / "train_seconds.json"
     want = json.loads(json.dumps({"model": to_dict(model), "train": to_dict(tc)}))
-    if done.is_file() and json.loads(done.read_text())["configs"] == want:
+    reused = done.is_file() and json.loads(done.read_text())["configs"] == want
+    if reused:
         seconds = float(json.loads(done.read_text())["seconds"])
     else:
         t0 = time.perf_counter()
@@ -78,7 +80,8 @@ def train_and_score(cache: Path, out: Path, model: ModelConfig, tc: TrainConfig,
         done.write_text(json.dumps({"configs": want, "seconds": seconds}))
     trained = model_from_checkpoint(load_checkpoint(out / "last.pt")).eval()
     ids, metrics = scene_scores(trained, open_cache(cache, "val"), max_scenes=val_max_scenes)
-    return {"ids": ids, "metrics": metrics, "train_s": seconds, "curve": curve(out)}
+    return {"ids": ids, "metrics": metrics, "train_s": seconds, "curve": curve(out),
+            "trained_by_an_earlier_invocation": reused}  # fmt: skip
 
 
 def main() -> None:
@@ -124,7 +127,8 @@ def main() -> None:
             scene_ids = r["ids"]
             per_scene[precision].append(r["metrics"])
             runs[precision].append({"seed": seed, "train_s": round(r["train_s"], 1),
-                                    "curve": r["curve"]})  # fmt: skip
+                                    "curve": r["curve"],
+                                    "reused": r["trained_by_an_earlier_invocation"]})  # fmt: skip
             print(f"seed {seed}, {precision}: {args.steps} steps in {r['train_s']:.0f} s, "
                   f"last-20-step loss {r['curve']['last_20_steps_mean']:.4f}", flush=True)  # fmt: skip
     comparison = compare_models(per_scene, "fp32", SHOWN)
@@ -134,6 +138,7 @@ def main() -> None:
     results = {
         "command": shlex.join(["python", "-m", "bench.bf16_accuracy", *sys.argv[1:]]),
         "date": datetime.now(UTC).isoformat(timespec="seconds"), "machine": machine_record(),
+        "dataset_version": split.version_id,
         "data": {"profile": args.profile, "synth_scenes": args.scenes,
                  "train_scenes": len(split), "dataset_version": split.version_id,
                  "val_scenes": len(scene_ids or [])},

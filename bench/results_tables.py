@@ -195,6 +195,41 @@ def growth_dense() -> str:
     return "\n".join(lines + (["", *notes] if notes else [])) + "\n"
 
 
+def bf16_accuracy() -> str:
+    """``python -m bench.bf16_accuracy``: fp32 and bf16 trained for the same steps and seeds, their
+    training curves (mean over seeds) and scores, and bf16's paired interval against fp32."""
+    data = load("bf16_accuracy.json")
+    d, cfg, runs = data["data"], data["model_config"], data["runs"]
+    lines = [f"`{data['command']}`, {data['date'][:10]}, on {machine_line(data['machine'])}; "
+             f"profile {d['profile']}, dataset version `{data['dataset_version'][:16]}`, "
+             f"{d['train_scenes']} train and {d['val_scenes']} val scenes, {data['seeds']} seeds "
+             f"per precision (seeds 0..{data['seeds'] - 1}), width {cfg['hidden']}, "
+             f"{data['steps']} steps of batch {data['batch_size']}, lr {data['lr']:g}, "
+             f"{data['threads']} thread a run. Mean ± sd over seeds:", "",
+             "| precision | " + HEAD.removeprefix("| "), "|---" * (len(SHOWN) + 1) + "|"]  # fmt: skip
+    for precision in ("fp32", "bf16"):
+        m = data["metrics"][precision]["metrics"]
+        lines.append(f"| {precision} | " + " | ".join(_mean_sd(m[k]) for k in SHOWN) + " |")
+    every = runs["fp32"][0]["curve"]["every"]
+    n = min(len(r["curve"]["loss_total"]) for p in runs.values() for r in p)
+    marks = sorted({max(0, n // 4 * q - 1) for q in (1, 2, 3, 4)} | {0})
+    lines += ["", f"Training loss, mean of {every} steps, mean over seeds:", "",
+              "| precision | " + " | ".join(f"steps {i * every + 1}–{(i + 1) * every}"
+                                          for i in marks) + " |",
+              "|---" * (len(marks) + 1) + "|"]  # fmt: skip
+    for precision in ("fp32", "bf16"):
+        curves = [r["curve"]["loss_total"] for r in runs[precision]]
+        lines.append(f"| {precision} | " + " | ".join(
+            f"{sum(c[i] for c in curves) / len(curves):.3f}" for i in marks) + " |")  # fmt: skip
+    diff = data["metrics"]["bf16"]["vs_reference"]
+    lines += ["", "bf16 − fp32 (negative: bf16 better) and its paired bootstrap 95% interval "
+              f"over scenes and seeds ({data['resamples']} resamples; bold: the interval "
+              "excludes 0):", "", "| " + " | ".join(f"Δ {k}₆" for k in SHOWN) + " |",
+              "|---" * len(SHOWN) + "|", "| " + " | ".join(_interval(diff[k]) for k in SHOWN)
+              + " |"]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
     "demo-table": demo_table,
     "demo-kernels": demo_kernels,
@@ -203,6 +238,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "table1-dense": table1("table1_dense.json"),
     "table1-demo-ref7": table1("table1_demo_ref7.json", means=False),
     "growth-dense": growth_dense,
+    "bf16-accuracy": bf16_accuracy,
 }
 
 

@@ -29,9 +29,20 @@ DEFAULT_WINDOW = 10
 class AgentTrackSource(Protocol):
     """What :func:`constant_velocity_for_scene` needs from a :class:`SceneRecord`."""
 
-    obs_time_s: Any
-    agent_frame: Any
-    agent_offsets: Any
+    @property
+    def obs_time_s(self) -> Any:
+        """(T_obs,) relative time (s) of each observed frame."""
+        ...
+
+    @property
+    def agent_frame(self) -> Any:
+        """(Pa,) observed frame index of each agent point."""
+        ...
+
+    @property
+    def agent_offsets(self) -> Any:
+        """(A + 1,) point offsets of each agent."""
+        ...
 
     def agent_points(self, k: int) -> Any:
         """The (n, 2) points of agent ``k``, oldest first."""

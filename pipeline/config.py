@@ -95,10 +95,27 @@ class SceneConfig:
         return self
 
 
+FORMAT_SCENE_FIELDS: dict[str, dict[str, Any]] = {
+    "av1": {"obs_steps": AV1_OBS_STEPS, "future_steps": AV1_FUTURE_STEPS, "cities": AV1_CITIES},
+    "av2": {"obs_steps": AV2_OBS_STEPS, "future_steps": AV2_FUTURE_STEPS, "cities": AV2_CITIES},
+}
+"""What each input format sets in its scene config, the one place it is written: its step counts
+and cities (both sample at FRAME_RATE_HZ). Every other field is the format-free default."""
+
+
+def format_scene_config(input_format: str, **changes: Any) -> SceneConfig:
+    """A format's scene config (:data:`FORMAT_SCENE_FIELDS`), with ``changes`` applied: Argoverse 1
+    is 20 + 30 steps in MIA and PIT, Argoverse 2 50 + 60 steps in its six cities."""
+    if input_format not in FORMAT_SCENE_FIELDS:
+        raise ConfigError(
+            f"format {input_format!r}; expected one of {list(FORMAT_SCENE_FIELDS)}", field="format"
+        )
+    return SceneConfig(**{**FORMAT_SCENE_FIELDS[input_format], **changes})
+
+
 def av2_scene_config(**changes: Any) -> SceneConfig:
     """The scene config for Argoverse 2: AV2's observed and future steps and its cities."""
-    base = {"obs_steps": AV2_OBS_STEPS, "future_steps": AV2_FUTURE_STEPS, "cities": AV2_CITIES}
-    return SceneConfig(**{**base, **changes})
+    return format_scene_config("av2", **changes)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -119,14 +136,6 @@ class AugmentConfig:
             raise ConfigError("need 0 < scale_min <= scale_max", field="scale_min")
         if self.offset_std_m < 0:
             raise ConfigError("offset_std_m must be >= 0", field="offset_std_m")
-
-
-def format_scene_config(input_format: str) -> SceneConfig:
-    """A format's scene defaults: its step counts and cities, every other field at its default
-    (Argoverse 1: 20 + 30 steps in MIA and PIT; Argoverse 2: 50 + 60 steps in its six cities)."""
-    if input_format == "av2":
-        return av2_scene_config()
-    return SceneConfig()
 
 
 _FORMAT_SCENE = SceneConfig()

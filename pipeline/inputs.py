@@ -17,11 +17,11 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
-from typing import ClassVar, Protocol
+from typing import Protocol
 
 from ftgn.errors import ConfigError, InputError
 from ftgn.pipeline import scene as stages
-from ftgn.pipeline.config import FRAME_RATE_HZ, MAX_LANE_POINTS, SceneConfig
+from ftgn.pipeline.config import MAX_LANE_POINTS, SceneConfig, format_scene_config
 from ftgn.pipeline.maps import LaneIndex, MapStore
 from ftgn.pipeline.records import RawSequence, SceneRecord
 
@@ -31,11 +31,6 @@ SPLITS: tuple[str, ...] = ("train", "val", "test")
 class InputFormat(Protocol):
     @property
     def name(self) -> str: ...
-
-    obs_steps: ClassVar[int]
-    future_steps: ClassVar[int]
-    frame_rate_hz: ClassVar[float]
-    cities: ClassVar[tuple[str, ...]]
 
     def discover(self, raw: Path, splits: Sequence[str] | None) -> dict[str, list[Path]]:
         """Split → sorted input paths (one per scene)."""
@@ -98,20 +93,15 @@ def naming_file(path: str | Path) -> Iterator[None]:
 class FormatStages:
     """What every format shares: its default scene config, the two stages and their error rule.
 
-    A format sets its constants and supplies :meth:`_parse` (path → validated sequence) and
+    A format has a ``name`` (a key of :data:`~ftgn.pipeline.config.FORMAT_SCENE_FIELDS`, which
+    holds its step counts and cities) and supplies :meth:`_parse` (path → validated sequence) and
     :meth:`_lanes` (the lane index for a validated sequence).
     """
 
-    obs_steps: ClassVar[int]
-    future_steps: ClassVar[int]
-    frame_rate_hz: ClassVar[float] = FRAME_RATE_HZ
-    cities: ClassVar[tuple[str, ...]]
+    name: str
 
     def default_scene_config(self) -> SceneConfig:
-        return SceneConfig(
-            obs_steps=self.obs_steps, future_steps=self.future_steps,
-            frame_rate_hz=self.frame_rate_hz, cities=self.cities,
-        )  # fmt: skip
+        return format_scene_config(self.name)
 
     def read_raw(self, path: Path, split: str, config: SceneConfig) -> RawSequence:
         with naming_file(path):

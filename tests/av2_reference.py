@@ -19,4 +19,5 @@ MISSING = (
 
 def av2_module(name: str) -> ModuleType:
     """``av2.<name>``, or skip the test with :data:`MISSING`."""
-    return pytest.importorskip(f"av2.{name}", reason=MISSING)
+    module: ModuleType = pytest.importorskip(f"av2.{name}", reason=MISSING)
+    return module

@@ -217,7 +217,7 @@ def model_outputs(
     model.train()
     out = model(batch)
     losses = model.loss(batch, out)
-    losses["total"].backward()
+    losses["total"].backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     result["train_trajectories"] = out.trajectories.detach().numpy()
     result["losses"] = np.array(
         [float(losses[k].detach()) for k in ("traj", "goal", "score", "total")]

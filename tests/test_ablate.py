@@ -64,13 +64,13 @@ def test_seeds_intervals_and_rerun(cache: Path, tmp_path: Path) -> None:
     assert results["reference"] == "1" and results["seeds"] == 2 and results["scenes"] == 3
     row7 = results["rows"]["7-residual"]
     assert "vs_reference" not in results["rows"]["1"]
-    for k in ("minADE", "minFDE", "MR", "brier-minFDE"):
-        m = row7["metrics"][k]
+    for metric in ("minADE", "minFDE", "MR", "brier-minFDE"):
+        m = row7["metrics"][metric]
         assert m["seeds"] == 2 and m["sd"] >= 0.0
-        d = row7["vs_reference"][k]
+        d = row7["vs_reference"][metric]
         assert d["low"] <= d["high"]
         assert d["difference"] == pytest.approx(
-            m["mean"] - results["rows"]["1"]["metrics"][k]["mean"]
+            m["mean"] - results["rows"]["1"]["metrics"][metric]["mean"]
         )
     # The saved per-scene scores are what ftgn eval averages.
     run = run_folder(out, RowSpec(7, True), 1, 2)

@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from ftgn.errors import CsvFormatError, SequenceError
+from ftgn.errors import CsvFormatError, InputError, SequenceError
 from ftgn.pipeline.av1.csv import COLUMNS
 from ftgn.pipeline.av1.sequence import read_sequence
-from ftgn.pipeline.config import AV1_CITIES, AV1_FUTURE_STEPS, AV1_OBS_STEPS
-from ftgn.pipeline.records import AgentKind
+from ftgn.pipeline.config import AV1_CITIES, AV1_FUTURE_STEPS, AV1_OBS_STEPS, SceneConfig
+from ftgn.pipeline.records import AgentKind, RawSequence
 from ftgn.schemas import load_schema
 
 GOOD = Path(__file__).parent / "data" / "av1_tiny" / "train" / "data" / "101.csv"
@@ -29,7 +30,7 @@ def test_schema_file_documents_the_format_constants() -> None:
     assert tuple(city["enum"]) == AV1_CITIES
 
 
-def test_reads_tiny_sequence(scene_config) -> None:
+def test_reads_tiny_sequence(scene_config: SceneConfig) -> None:
     raw = read_sequence(GOOD, "train", scene_config)
     assert raw.sequence_id == "101"
     assert raw.city == "MIA"
@@ -46,14 +47,14 @@ def test_reads_tiny_sequence(scene_config) -> None:
         assert np.all(np.diff(f) > 0)
 
 
-def test_test_split_has_20_steps(tiny_root, scene_config) -> None:
+def test_test_split_has_20_steps(tiny_root: Path, scene_config: SceneConfig) -> None:
     raw = read_sequence(tiny_root / "test_obs" / "data" / "201.csv", "test", scene_config)
     assert raw.frame_time_s.shape == (20,)
     with pytest.raises(SequenceError, match="expected 50"):
         read_sequence(tiny_root / "test_obs" / "data" / "201.csv", "val", scene_config)
 
 
-def test_real_too_short_file_rejected(shared_data, scene_config) -> None:
+def test_real_too_short_file_rejected(shared_data: Path, scene_config: SceneConfig) -> None:
     path = shared_data / "av1" / "too_short_0.csv"
     with pytest.raises(SequenceError) as info:
         read_sequence(path, "train", scene_config)
@@ -74,7 +75,7 @@ def _replace_cell(row: int, col: str, value: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _drop_rows(pred) -> str:  # type: ignore[no-untyped-def]
+def _drop_rows(pred: Callable[[str], bool]) -> str:
     lines = _lines()
     return "\n".join([lines[0]] + [ln for ln in lines[1:] if not pred(ln)]) + "\n"
 
@@ -87,7 +88,7 @@ def _second_agent() -> str:
     return "\n".join(ln.replace("733,OTHERS", "733,AGENT") for ln in _lines()) + "\n"
 
 
-def _timestamps(fn) -> str:  # type: ignore[no-untyped-def]
+def _timestamps(fn: Callable[[float], float]) -> str:
     lines = _lines()
     out = [lines[0]]
     for ln in lines[1:]:
@@ -132,7 +133,15 @@ BAD_CASES = [
     [case[1:] for case in BAD_CASES],
     ids=[case[0] for case in BAD_CASES],
 )
-def test_bad_input_table(tmp_path, scene_config, data, error, text, row, field) -> None:
+def test_bad_input_table(
+    tmp_path: Path,
+    scene_config: SceneConfig,
+    data: bytes,
+    error: type[InputError],
+    text: str,
+    row: int | None,
+    field: str | None,
+) -> None:
     path = tmp_path / "42.csv"
     path.write_bytes(data)
     with pytest.raises(error) as info:
@@ -165,7 +174,7 @@ LENIENT_CASES = [
 ]  # fmt: skip
 
 
-def _same_sequence(a, b) -> bool:  # type: ignore[no-untyped-def]
+def _same_sequence(a: RawSequence, b: RawSequence) -> bool:
     from dataclasses import fields
 
     for f in fields(a):
@@ -177,7 +186,7 @@ def _same_sequence(a, b) -> bool:  # type: ignore[no-untyped-def]
 
 
 @pytest.mark.parametrize("data", [c[1] for c in LENIENT_CASES], ids=[c[0] for c in LENIENT_CASES])
-def test_reads_what_pandas_reads(tmp_path, scene_config, data) -> None:
+def test_reads_what_pandas_reads(tmp_path: Path, scene_config: SceneConfig, data: bytes) -> None:
     path = tmp_path / "101.csv"
     path.write_bytes(data)
     assert _same_sequence(
@@ -186,7 +195,7 @@ def test_reads_what_pandas_reads(tmp_path, scene_config, data) -> None:
 
 
 @pytest.mark.parametrize("data", [c[1] for c in LENIENT_CASES], ids=[c[0] for c in LENIENT_CASES])
-def test_fast_and_exact_parsers_read_the_same_table(data) -> None:  # type: ignore[no-untyped-def]
+def test_fast_and_exact_parsers_read_the_same_table(data: bytes) -> None:
     """pyarrow's fast parse and the polars parse (the one that names faults) give the same
     columns and string codes wherever both accept a table."""
     from ftgn.pipeline.av1.csv import _parse_arrow, _parse_polars, _prepare
@@ -237,7 +246,9 @@ REFUSED_CASES = [
     [c[1:] for c in REFUSED_CASES],
     ids=[c[0] for c in REFUSED_CASES],
 )
-def test_refusal_names_the_real_cause(tmp_path, scene_config, data, text, row, field) -> None:
+def test_refusal_names_the_real_cause(
+    tmp_path: Path, scene_config: SceneConfig, data: bytes, text: str, row: int, field: str | None
+) -> None:
     path = tmp_path / "42.csv"
     path.write_bytes(data)
     with pytest.raises(CsvFormatError) as info:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pyarrow as pa
@@ -25,10 +26,17 @@ from ftgn.pipeline.config import (
     av2_scene_config,
 )
 from ftgn.pipeline.format_registry import get_format
-from ftgn.pipeline.records import AgentKind, ObjectType, TrackCategory, TurnDirection
+from ftgn.pipeline.records import (
+    AgentKind,
+    ObjectType,
+    SceneRecord,
+    TrackCategory,
+    TurnDirection,
+)
 from ftgn.schemas import load_schema
 
 CFG = av2_scene_config()
+Column = Callable[[np.ndarray], np.ndarray]  # a column's new values from its old ones
 
 
 @pytest.fixture(scope="session")
@@ -42,7 +50,7 @@ def parquet(av2_dir: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def scene(av2_dir: Path):  # type: ignore[no-untyped-def]
+def scene(av2_dir: Path) -> SceneRecord:
     fmt = get_format("av2")
     return fmt.read_scene(
         av2_dir / f"scenario_{SCENARIO_ID}.parquet", "val", CFG, fmt.open_maps({})
@@ -98,7 +106,7 @@ def test_reads_tracks_in_documented_order(parquet: Path) -> None:
     assert [ObjectType(t).name.lower() for t in types] == [labels[t] for t in raw.track_ids]
 
 
-def test_scene_invariants(parquet: Path, scene) -> None:  # type: ignore[no-untyped-def]
+def test_scene_invariants(parquet: Path, scene: SceneRecord) -> None:
     raw = read_scenario(parquet, "val", CFG)
     agent = scene.agent_points(0)
     assert agent.shape == (50, 2) and scene.obs_time_s.shape == (50,)
@@ -147,8 +155,8 @@ def test_test_split_has_only_the_observed_window(parquet: Path, tmp_path: Path) 
     obs = table.filter(pc.less(table["timestep"], 50))
     start = obs["start_timestamp"].to_numpy()
     for n in (110, 50):  # num_timestamps as released (110) or cut to the observed window
-        t = _set("num_timestamps", lambda v, n=n: np.full(v.size, n, np.int64))(obs)
-        t = _set("end_timestamp", lambda v, n=n: start + (n - 1) * 1e8)(t)
+        t = _set("num_timestamps", cast(Column, lambda v, n=n: np.full(v.size, n, np.int64)))(obs)
+        t = _set("end_timestamp", cast(Column, lambda v, n=n: start + (n - 1) * 1e8))(t)
         path = tmp_path / f"scenario_{SCENARIO_ID}.parquet"
         pq.write_table(t, path)
         raw = read_scenario(path, "test", CFG)

@@ -25,6 +25,7 @@ from ftgn.pipeline.cache.store import version_id as fingerprint
 from ftgn.pipeline.cache.verify.check import verify_cache
 from ftgn.pipeline.config import AV2_CITIES, CacheConfig, SceneConfig, av2_scene_config
 from ftgn.pipeline.format_registry import detect_format, get_format
+from ftgn.pipeline.records import SceneRecord
 from ftgn.pipeline.render import render_scene
 
 CFG = av2_scene_config()
@@ -37,7 +38,7 @@ def av2_dir(shared_data: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def scene(av2_dir: Path):  # type: ignore[no-untyped-def]
+def scene(av2_dir: Path) -> SceneRecord:
     fmt = get_format("av2")
     return fmt.read_scene(
         av2_dir / f"scenario_{SCENARIO_ID}.parquet", "val", CFG, fmt.open_maps({})
@@ -103,7 +104,7 @@ def av2_cache(av2_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def test_cache_builds_verifies_and_round_trips(av2_cache: Path, scene) -> None:  # type: ignore[no-untyped-def]
+def test_cache_builds_verifies_and_round_trips(av2_cache: Path, scene: SceneRecord) -> None:
     assert verify_cache(av2_cache) == []
     r = CliRunner().invoke(prep_app, ["verify", "--cache", str(av2_cache)])
     assert r.exit_code == 0 and "2 scenes" in r.output, r.output

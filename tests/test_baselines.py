@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -16,7 +18,8 @@ from ftgn.pipeline.records import SceneRecord, default_track_labels
 
 
 def _line(t_s: np.ndarray, p0: tuple[float, float], v: tuple[float, float]) -> np.ndarray:
-    return np.asarray(p0) + t_s[:, None] * np.asarray(v)
+    line: np.ndarray = np.asarray(p0) + t_s[:, None] * np.asarray(v)
+    return line
 
 
 @pytest.mark.parametrize(
@@ -128,6 +131,6 @@ def test_for_scene_uses_agent_track_and_times() -> None:
     ],
     ids=["no-points", "bad-width", "zero-window"],
 )
-def test_rejects_bad_input(args: tuple, kwargs: dict) -> None:
+def test_rejects_bad_input(args: tuple[Any, ...], kwargs: dict[str, Any]) -> None:
     with pytest.raises(ValueError):
         constant_velocity(*args, **kwargs)

@@ -58,9 +58,10 @@ def test_attention_backward_is_exact(mask: str) -> None:
     q = torch.randn(2, 7, 8, dtype=torch.float64, requires_grad=True)
     kv = torch.randn(2, 7, 16, dtype=torch.float64, requires_grad=True)
     two, one = attention_bias(m, qkv, 2, 7), attention_bias(m, qkv, 1, 7)
-    assert torch.autograd.gradcheck(lambda a: _Attention.apply(a, None, two, 2), (qkv,))
-    assert torch.autograd.gradcheck(lambda a, b: _Attention.apply(a, b, two, 2), (q, kv))
-    assert torch.autograd.gradcheck(lambda a, b: _Attention.apply(a, b, one, 1), (q, kv))
+    # torch's Function.apply is untyped.
+    assert torch.autograd.gradcheck(lambda a: _Attention.apply(a, None, two, 2), (qkv,))  # type: ignore[no-untyped-call]
+    assert torch.autograd.gradcheck(lambda a, b: _Attention.apply(a, b, two, 2), (q, kv))  # type: ignore[no-untyped-call]
+    assert torch.autograd.gradcheck(lambda a, b: _Attention.apply(a, b, one, 1), (q, kv))  # type: ignore[no-untyped-call]
 
 
 def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -160,10 +161,11 @@ def _ddp_rank(rank: int, world: int, port: int, out: str) -> None:
     torch.manual_seed(0)
     core = build_model(config)
     ddp = torch.nn.parallel.DistributedDataParallel(core, find_unused_parameters=True)
-    core.loss(batch, bf16_forward(ddp, batch, compute_copies(ddp)))["total"].backward()
+    # Tensor.backward is untyped in torch's stubs.
+    core.loss(batch, bf16_forward(ddp, batch, compute_copies(ddp)))["total"].backward()  # type: ignore[no-untyped-call]
     synced = torch.cat([p.grad.flatten() for p in core.parameters() if p.grad is not None])
     core.zero_grad(set_to_none=True)
-    core.loss(batch, bf16_forward(core, batch, compute_copies(core)))["total"].backward()
+    core.loss(batch, bf16_forward(core, batch, compute_copies(core)))["total"].backward()  # type: ignore[no-untyped-call]
     own = torch.cat([p.grad.flatten() for p in core.parameters() if p.grad is not None])
     dist.all_reduce(own)
     torch.save({"synced": synced, "mean": own / world}, f"{out}-{rank}.pt")
@@ -176,13 +178,13 @@ def test_bf16_step_under_ddp_all_reduces_fp32_gradients(tmp_path: Path) -> None:
     gradients DDP leaves are the mean of the ranks' own bf16-step gradients."""
     import socket
 
-    import torch.multiprocessing as mp
+    from torch.multiprocessing.spawn import spawn  # where torch.multiprocessing.spawn is defined
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     out = str(tmp_path / "grads")
-    mp.spawn(_ddp_rank, args=(2, port, out), nprocs=2, join=True)
+    spawn(_ddp_rank, args=(2, port, out), nprocs=2, join=True)  # type: ignore[no-untyped-call]
     for rank in range(2):
         got = torch.load(f"{out}-{rank}.pt")
         assert torch.allclose(got["synced"], got["mean"], rtol=0, atol=1e-7)

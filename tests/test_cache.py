@@ -9,6 +9,9 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -16,7 +19,8 @@ from helpers import cache_files
 
 from ftgn.errors import CorruptShardError, VersionMismatchError
 from ftgn.pipeline.av1.sequence import read_sequence
-from ftgn.pipeline.cache.builder.driver import build_cache, plan_build
+from ftgn.pipeline.cache.builder.driver import BuildReport, build_cache
+from ftgn.pipeline.cache.builder.planning import plan_build
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.config import AugmentConfig, CacheConfig, SceneConfig
@@ -27,14 +31,16 @@ CFG = CacheConfig(scenes_per_shard=6, augment=AugmentConfig(variants=2))
 
 
 @pytest.fixture(scope="module")
-def built(synth_raw, tmp_path_factory):  # type: ignore[no-untyped-def]
+def built(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, BuildReport]:
     root = tmp_path_factory.mktemp("cache")
     report = build_cache(synth_raw, synth_raw / "map_files", root, workers=1, config=CFG)
     return root, report
 
 
 @pytest.mark.slow  # builds the synthetic cache end to end
-def test_round_trip_equals_in_memory_scene_and_city_coordinates(built, synth_raw) -> None:
+def test_round_trip_equals_in_memory_scene_and_city_coordinates(
+    built: tuple[Path, BuildReport], synth_raw: Path
+) -> None:
     root, report = built
     av1 = get_format("av1")
     maps = av1.open_maps(av1.map_files(synth_raw / "map_files"))
@@ -57,7 +63,7 @@ def test_round_trip_equals_in_memory_scene_and_city_coordinates(built, synth_raw
 
 
 @pytest.mark.slow  # builds the synthetic cache end to end
-def test_bytes_per_scene_and_manifest(built) -> None:
+def test_bytes_per_scene_and_manifest(built: tuple[Path, BuildReport]) -> None:
     root, report = built
     _, manifest = mf.resolve_version(root), mf.read_manifest(report.version_root)
     assert manifest["version_id"] == report.version_id
@@ -72,7 +78,9 @@ def test_bytes_per_scene_and_manifest(built) -> None:
 
 
 @pytest.mark.slow  # builds the synthetic cache end to end
-def test_same_bytes_for_any_worker_count(built, synth_raw, tmp_path) -> None:
+def test_same_bytes_for_any_worker_count(
+    built: tuple[Path, BuildReport], synth_raw: Path, tmp_path: Path
+) -> None:
     root, report = built
     other = build_cache(synth_raw, synth_raw / "map_files", tmp_path, workers=2, config=CFG)
     assert other.version_id == report.version_id
@@ -80,14 +88,14 @@ def test_same_bytes_for_any_worker_count(built, synth_raw, tmp_path) -> None:
 
 
 @pytest.mark.slow  # builds the synthetic cache end to end
-def test_rerun_reuses_everything(built, synth_raw) -> None:
+def test_rerun_reuses_everything(built: tuple[Path, BuildReport], synth_raw: Path) -> None:
     root, report = built
     again = build_cache(synth_raw, synth_raw / "map_files", root, workers=1, config=CFG)
     assert again.up_to_date and all(r.reused for r in again.results)
 
 
 @pytest.mark.slow  # builds the synthetic cache end to end
-def test_augmentation_variants_are_deterministic(built) -> None:
+def test_augmentation_variants_are_deterministic(built: tuple[Path, BuildReport]) -> None:
     root, _ = built
     cache = open_cache(root, "train")
     a, b = cache.augmentation(0, 0), cache.augmentation(0, 1)
@@ -99,7 +107,7 @@ def test_augmentation_variants_are_deterministic(built) -> None:
     assert np.all(a.offsets[short] == 0) and np.any(a.offsets[~short] != 0)
 
 
-def _augmentations(root) -> dict[str, list[tuple[float, np.ndarray]]]:  # type: ignore[no-untyped-def]
+def _augmentations(root: Path) -> dict[str, list[tuple[float, np.ndarray]]]:
     cache = open_cache(root, "train")
     out = {}
     for i in range(len(cache)):
@@ -110,7 +118,10 @@ def _augmentations(root) -> dict[str, list[tuple[float, np.ndarray]]]:  # type: 
 
 @pytest.mark.slow  # builds the synthetic cache three more times
 def test_augmentation_is_the_configs_not_the_code_versions(
-    built, synth_raw, tmp_path, monkeypatch
+    built: tuple[Path, BuildReport],
+    synth_raw: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """Issue #19: the draws derive from the augment config, scene id and variant, so a cache
     rebuilt by other code (another version id), with other shard sizes or more variants, trains
@@ -144,7 +155,9 @@ def test_augmentation_is_the_configs_not_the_code_versions(
 
 
 @pytest.mark.slow  # SIGKILL
-def test_resume_after_kill_matches_clean_build(built, synth_raw, tmp_path) -> None:
+def test_resume_after_kill_matches_clean_build(
+    built: tuple[Path, BuildReport], synth_raw: Path, tmp_path: Path
+) -> None:
     _, report = built
     cmd = [
         sys.executable, "-c", "from ftgn.cli.prep import main; main()", "build-cache",
@@ -180,16 +193,23 @@ def _config_variants() -> list[tuple[str, CacheConfig]]:
     for f in dataclasses.fields(CacheConfig):
         value = getattr(base, f.name)
         if dataclasses.is_dataclass(value):
+            # A field's value: an instance (is_dataclass narrows to "instance or class").
+            nested = cast(Any, value)
             for g in dataclasses.fields(value):
                 old = getattr(value, g.name)
-                new = {bool: (lambda v: not v), int: (lambda v: v + 1), float: (lambda v: v * 1.01 + 0.01),
-                       str: (lambda v: "agent" if v != "agent" else "all_agents"),
-                       tuple: (lambda v: (*v, "XYZ"))}[type(old)](old)  # fmt: skip
+                bump: dict[type, Callable[[Any], Any]] = {
+                    bool: (lambda v: not v),
+                    int: (lambda v: v + 1),
+                    float: (lambda v: v * 1.01 + 0.01),
+                    str: (lambda v: "agent" if v != "agent" else "all_agents"),
+                    tuple: (lambda v: (*v, "XYZ")),
+                }
+                new = bump[type(old)](old)
                 out.append(
                     (
                         f"{f.name}.{g.name}",
                         dataclasses.replace(
-                            base, **{f.name: dataclasses.replace(value, **{g.name: new})}
+                            base, **{f.name: dataclasses.replace(nested, **{g.name: new})}
                         ),
                     )
                 )
@@ -198,7 +218,7 @@ def _config_variants() -> list[tuple[str, CacheConfig]]:
     return out
 
 
-def test_any_config_field_or_input_byte_changes_version_id(tiny_root, tmp_path) -> None:
+def test_any_config_field_or_input_byte_changes_version_id(tiny_root: Path, tmp_path: Path) -> None:
     raw = tmp_path / "raw"
     shutil.copytree(tiny_root, raw)
     maps = raw / "map_files"
@@ -221,7 +241,7 @@ def test_any_config_field_or_input_byte_changes_version_id(tiny_root, tmp_path) 
     assert plan_build(raw, maps, tmp_path / "c", None, CacheConfig()).version_id in seen  # stable
 
 
-def test_new_version_explained_or_refused(tiny_root, tmp_path) -> None:
+def test_new_version_explained_or_refused(tiny_root: Path, tmp_path: Path) -> None:
     root = tmp_path / "cache"
     first = build_cache(tiny_root, tiny_root / "map_files", root, config=CacheConfig())
     changed = CacheConfig(scene=SceneConfig(edge_distance_m=2.5))
@@ -238,7 +258,7 @@ def test_new_version_explained_or_refused(tiny_root, tmp_path) -> None:
     assert open_cache(root, "train").version_id == second.version_id  # LATEST
 
 
-def test_quarantine_keeps_good_scenes(shared_data, tiny_root, tmp_path) -> None:
+def test_quarantine_keeps_good_scenes(shared_data: Path, tiny_root: Path, tmp_path: Path) -> None:
     raw = tmp_path / "raw"
     shutil.copytree(tiny_root, raw)
     clean = build_cache(
@@ -263,7 +283,7 @@ def test_quarantine_keeps_good_scenes(shared_data, tiny_root, tmp_path) -> None:
 
 
 @pytest.mark.slow  # builds the synthetic cache end to end
-def test_reader_refuses_corrupt_shard(built, tmp_path) -> None:
+def test_reader_refuses_corrupt_shard(built: tuple[Path, BuildReport], tmp_path: Path) -> None:
     _, report = built
     copy = tmp_path / "v"
     shutil.copytree(report.version_root, copy)
@@ -277,7 +297,7 @@ def test_reader_refuses_corrupt_shard(built, tmp_path) -> None:
     assert cache.scene(len(cache) - 1).scene_id  # other shards still read
 
 
-def test_shard_of_only_bad_files_is_empty_not_fatal(tiny_root, tmp_path) -> None:
+def test_shard_of_only_bad_files_is_empty_not_fatal(tiny_root: Path, tmp_path: Path) -> None:
     raw = tmp_path / "raw"
     shutil.copytree(tiny_root, raw)
     (raw / "train" / "data" / "999.csv").write_text("TIMESTAMP,TRACK_ID\n")

@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, get_args, get_origin, get_type_hints
@@ -71,7 +72,7 @@ def ckpt(cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return run / "last.pt"
 
 
-def invoke(tool: str, args: list[str]) -> Result:
+def invoke(tool: str, args: Sequence[str | Path]) -> Result:
     return CliRunner().invoke(APPS[tool], [str(a) for a in args])
 
 
@@ -254,8 +255,8 @@ def test_train_never_replaces_a_run_silently(cache: Path, tmp_path: Path) -> Non
     assert replaced.step == 1 and load_checkpoint(run / "last.pt")["step"] == 1
     assert not (run / "epoch-000.pt").exists()  # no stale file of the replaced run
     # The CLI passes the flag.
-    args = ["train", "--cache", cache, "--out", run, "--hidden", "16", "--max-steps", "1",
-            "--workers", "0", "--val-split", ""]  # fmt: skip
+    args: list[str | Path] = ["train", "--cache", cache, "--out", run, "--hidden", "16",
+                              "--max-steps", "1", "--workers", "0", "--val-split", ""]  # fmt: skip
     r = invoke("ftgn", args)
     assert r.exit_code == 2 and "holds a run already" in r.output
     assert invoke("ftgn", [*args, "--overwrite"]).exit_code == 0
@@ -316,8 +317,9 @@ def test_train_progress_off_a_terminal_is_plain_lines(
     interval with step, epoch, losses, scenes/s and ETA, and one per validation."""
     config = tmp_path / "c.json"
     config.write_text(json.dumps({"train": {"log_every": 1, "val_every": 1}}))
-    args = ["train", "--cache", cache, "--hidden", "16", "--batch-size", "4", "--max-steps", "3",
-            "--workers", "0", "--config", config, "--val-max-scenes", "2"]  # fmt: skip
+    args: list[str | Path] = ["train", "--cache", cache, "--hidden", "16", "--batch-size", "4",
+                              "--max-steps", "3", "--workers", "0", "--config", config,
+                              "--val-max-scenes", "2"]  # fmt: skip
     monkeypatch.setattr(terminal, "PLAIN_LOG_INTERVAL_S", 0.0)
     r = invoke("ftgn", [*args, "--out", tmp_path / "a"])
     assert r.exit_code == 0, r.output
@@ -364,8 +366,8 @@ def test_build_cache_progress_on_and_off_a_terminal(
 ) -> None:
     from ftgn.cli.prep import build_cache as cmd
 
-    args = ["build-cache", raw, "--maps", raw / "map_files", "--workers", "0",
-            "--scenes-per-shard", "4"]  # fmt: skip
+    args: list[str | Path] = ["build-cache", raw, "--maps", raw / "map_files", "--workers", "0",
+                              "--scenes-per-shard", "4"]  # fmt: skip
     monkeypatch.setattr(terminal, "PLAIN_LOG_INTERVAL_S", 0.0)
     r = invoke("ftgn-prep", [*args, "--cache", tmp_path / "plain"])
     assert r.exit_code == 0, r.output

@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import cast
 
 import pytest
 import torch
@@ -100,7 +101,7 @@ def assert_one_error_line(result: Result, code: int) -> None:
     assert result.exit_code == code, (result.exit_code, shown)
 
 
-def case(tool: str, *args: str, code: int, id: str):  # type: ignore[no-untyped-def]
+def case(tool: str, *args: str, code: int, id: str) -> pytest.ParameterSet:
     return pytest.param(tool, list(args), code, id=f"{tool} {id}")
 
 
@@ -344,7 +345,8 @@ def test_bad_command_lines_fail_in_one_line(
 
 
 def test_the_table_covers_every_command() -> None:
-    covered = {(tool, args[0]) for tool, args, _ in (c.values for c in CASES)}
+    values = (cast(tuple[str, list[str], int], c.values) for c in CASES)  # as case() makes them
+    covered = {(tool, args[0]) for tool, args, _ in values}
     for tool, app in APPS.items():
         commands = set(get_command(app).commands)  # type: ignore[attr-defined]
         assert commands <= {c for t, c in covered if t == tool}, (tool, commands)

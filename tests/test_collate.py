@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import cast
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from ftgn.errors import DataError
 from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import ModelConfig
 from ftgn.pipeline.augment import AugmentParams, apply_augmentation
-from ftgn.pipeline.vectors import vectorize
+from ftgn.pipeline.vectors import VectorSet, vectorize
 
 CONFIG = ModelConfig()
 
@@ -35,7 +36,7 @@ def test_shapes_and_masks(samples: list[Sample]) -> None:
     batch = collate(samples, CONFIG)
     b, n = len(samples), max(s.scene.num_nodes for s in samples)
     p = sum(s.scene.num_nodes for s in samples)
-    assert batch.vectors.shape == (p, 19, len(samples[0].vectors.values[0]))
+    assert batch.vectors.shape == (p, 19, len(cast(VectorSet, samples[0].vectors).values[0]))
     assert batch.vectors.dtype == torch.float32
     assert batch.vector_mask.shape == (p, 19)
     assert batch.node_mask.shape == batch.agent_mask.shape == batch.lane_mask.shape == (b, n)
@@ -88,7 +89,11 @@ def test_adjacency_is_the_union_of_each_window(samples: list[Sample], split: int
         )
     assert (adj == adj.transpose(0, 1, 3, 2)).all()
     pad = ~batch.node_mask.numpy()
-    assert not adj.any(axis=(1, 2))[pad].any() and not adj.any(axis=(1, 3))[pad].any()
+    # any() over some axes: an array (numpy's stubs say a bool or an array).
+    assert (
+        not cast(np.ndarray, adj.any(axis=(1, 2)))[pad].any()
+        and not cast(np.ndarray, adj.any(axis=(1, 3)))[pad].any()
+    )
 
 
 def test_future_and_frames(samples: list[Sample]) -> None:

@@ -6,9 +6,10 @@ import dataclasses
 import textwrap
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from functools import partial
 from pathlib import Path
+from typing import Any, TypeVar
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from torch.utils.data import DataLoader, get_worker_info
 import ftgn.modeling.data
 from ftgn.errors import ConfigError
 from ftgn.modeling.batch import Batch
-from ftgn.modeling.collate import collate
+from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.data import UNAUGMENTED, ShardStream, make_loader, plan_epoch
 from ftgn.modeling.model.model_config import ModelConfig
 from ftgn.pipeline.cache.builder.driver import build_cache
@@ -45,25 +46,28 @@ def cache(root: Path) -> CacheSplit:
     return CacheSplit(version, manifest, "train", max_cached_shards=64)
 
 
-def stream(cache: CacheSplit, **kw) -> ShardStream:  # type: ignore[no-untyped-def]
+def stream(cache: CacheSplit, **kw: Any) -> ShardStream:
     return ShardStream(cache, **{"seed": 7, "buffer_size": BUFFER, **kw})
 
 
-def ids(samples) -> list[str]:  # type: ignore[no-untyped-def]
+def ids(samples: Iterable[Sample]) -> list[str]:
     return [s.scene.scene_id for s in samples]
 
 
-def loader_ids(loader) -> list[str]:  # type: ignore[no-untyped-def]
+def loader_ids(loader: Iterable[Iterable[Sample]]) -> list[str]:
     return [s.scene.scene_id for batch in loader for s in batch]
 
 
-def epoch_ids(cache: CacheSplit, epoch: int = 0, **kw) -> list[str]:  # type: ignore[no-untyped-def]
+def epoch_ids(cache: CacheSplit, epoch: int = 0, **kw: Any) -> list[str]:
     s = stream(cache, **kw)
     s.set_epoch(epoch)
     return ids(s)
 
 
-def _identity(sample):  # type: ignore[no-untyped-def]
+T = TypeVar("T")
+
+
+def _identity(sample: T) -> T:
     return sample
 
 
@@ -106,7 +110,7 @@ def test_slow_worker_start_does_not_shift_its_chunks(
     worker must still begin at the iteration's start, not at the live position."""
     original = ShardStream.iter_chunks
 
-    def slow(self, *args, **kw):  # type: ignore[no-untyped-def]
+    def slow(self: ShardStream, *args: Any, **kw: Any) -> Iterator[Sample]:
         info = get_worker_info()
         if info is not None and info.id == 1:
             time.sleep(0.5)
@@ -347,8 +351,9 @@ def test_package_docstring_example_runs(root: Path) -> None:
     """The loop in ``ftgn.modeling.data``'s docstring imports only names that exist, and runs."""
     doc = ftgn.modeling.data.__doc__ or ""
     example = textwrap.dedent(doc.split("::\n", 1)[1])
-    names = {"root": root, "seed": 7, "rank": 0, "world": 1, "batch_size": 4, "num_workers": 0,
-             "model_config": ModelConfig(), "checkpoint": None, "epochs": 1}  # fmt: skip
+    names: dict[str, Any] = {"root": root, "seed": 7, "rank": 0, "world": 1, "batch_size": 4,
+                             "num_workers": 0, "model_config": ModelConfig(), "checkpoint": None,
+                             "epochs": 1}  # fmt: skip
     exec(compile(example, "ftgn.modeling.data docstring", "exec"), names)
     assert names["checkpoint"]["data"]["epoch"] == 0 and names["loader"].epoch == 1
     assert names["checkpoint"]["data"]["consumed"] == len(names["stream"])

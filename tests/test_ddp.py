@@ -22,7 +22,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from ftgn.modeling.collate import collate
+from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.data import ShardStream, make_loader
 from ftgn.modeling.model import ModelConfig, build_model
 from ftgn.modeling.run.log import tensorboard_available
@@ -30,6 +30,9 @@ from ftgn.modeling.train import TrainConfig, load_checkpoint, train
 from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
+
+# The run folder and, per rank, its batches of scene ids.
+DdpRun = tuple[Path, list[list[list[str]]]]
 
 pytestmark = pytest.mark.slow  # DDP: torchrun subprocesses: `make test`, not `make test-fast`
 
@@ -93,7 +96,7 @@ def cache_root(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
 
 
 @pytest.fixture(scope="module")
-def ddp_run(cache_root: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
+def ddp_run(cache_root: Path, tmp_path_factory: pytest.TempPathFactory) -> DdpRun:
     """One epoch on 2 ranks; (run folder, per-rank lists of batches of scene ids)."""
     work = tmp_path_factory.mktemp("ddp")
     (work / "driver.py").write_text(DRIVER)
@@ -103,7 +106,7 @@ def ddp_run(cache_root: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple
     return run, [json.loads((run / f"batches-{r}.json").read_text()) for r in range(WORLD)]
 
 
-def rank_batches(cache_root: Path, rank: int) -> list[list]:
+def rank_batches(cache_root: Path, rank: int) -> list[list[Sample]]:
     """The samples of each of one rank's batches, as ``train()`` streams them."""
     cache = open_cache(cache_root, "train")
     stream = ShardStream(cache, seed=TC.seed, rank=rank, world_size=WORLD, shuffle=True,
@@ -111,7 +114,9 @@ def rank_batches(cache_root: Path, rank: int) -> list[list]:
     return list(make_loader(stream, TC.batch_size // WORLD, 0))
 
 
-def test_ranks_stream_disjoint_equal_parts_that_cover_the_epoch(ddp_run, cache_root) -> None:  # type: ignore[no-untyped-def]
+def test_ranks_stream_disjoint_equal_parts_that_cover_the_epoch(
+    ddp_run: DdpRun, cache_root: Path
+) -> None:
     _, batches = ddp_run
     per_rank = [[i for b in rank for i in b] for rank in batches]
     assert [len(b) for b in batches[0]] == [len(b) for b in batches[1]]  # same steps, same sizes
@@ -120,7 +125,9 @@ def test_ranks_stream_disjoint_equal_parts_that_cover_the_epoch(ddp_run, cache_r
     assert sorted(per_rank[0] + per_rank[1]) == sorted(everything)
 
 
-def test_parameters_equal_one_process_on_the_same_global_batches(ddp_run, cache_root) -> None:  # type: ignore[no-untyped-def]
+def test_parameters_equal_one_process_on_the_same_global_batches(
+    ddp_run: DdpRun, cache_root: Path
+) -> None:
     run, batches = ddp_run
     parts = [rank_batches(cache_root, r) for r in range(WORLD)]
     for r in range(WORLD):  # the ranks streamed what the stream's plan says
@@ -138,7 +145,7 @@ def test_parameters_equal_one_process_on_the_same_global_batches(ddp_run, cache_
         loss = model.loss(batch, model(batch))["total"]
         global_losses.append(float(loss.detach()))
         optimizer.zero_grad(set_to_none=True)
-        loss.backward()
+        loss.backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
         for k, p in model.named_parameters():
             grad = torch.zeros_like(p) if p.grad is None else p.grad.abs()
             compared.setdefault(k, grad > NOISE_GRAD)
@@ -156,7 +163,7 @@ def test_parameters_equal_one_process_on_the_same_global_batches(ddp_run, cache_
     assert logged == pytest.approx(global_losses, rel=1e-4)
 
 
-def test_rank0_alone_writes_checkpoints_and_logs(ddp_run) -> None:  # type: ignore[no-untyped-def]
+def test_rank0_alone_writes_checkpoints_and_logs(ddp_run: DdpRun) -> None:
     run, _ = ddp_run
     names = sorted(p.name for p in run.iterdir() if not p.name.startswith(("batches-", "losses-")))
     events = [n for n in names if n.startswith("events.out.tfevents.")]
@@ -173,7 +180,7 @@ def test_rank0_alone_writes_checkpoints_and_logs(ddp_run) -> None:  # type: igno
     assert state["world_size"] == WORLD and state["rank"] == 0
 
 
-def test_cli_nproc_then_resume_in_one_process(cache_root, tmp_path) -> None:  # type: ignore[no-untyped-def]
+def test_cli_nproc_then_resume_in_one_process(cache_root: Path, tmp_path: Path) -> None:
     """``ftgn train --nproc 2`` (torchrun -m ftgn.cli.ftgn) stops mid-epoch; one process resumes."""
     run = tmp_path / "run"
     cmd = [str(Path(sys.executable).with_name("ftgn")), "train", "--cache", str(cache_root),

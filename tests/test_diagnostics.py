@@ -4,6 +4,8 @@ the official loop's collapse against the residual loop on an untrained model."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
+from typing import cast
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from ftgn.errors import ConfigError
 from ftgn.modeling.collate import collate
 from ftgn.modeling.diagnostics import node_spread, spread
 from ftgn.modeling.model import ModelConfig, build_model
+from ftgn.modeling.model.layers import SelfAttn
 
 
 def test_spread_of_known_scenes() -> None:
@@ -41,7 +44,7 @@ def test_node_spread_rows_and_zeroed_attention() -> None:
         config = ModelConfig(hidden=32, tg_residual=residual, fuse_time=False)
         torch.manual_seed(0)
         model = build_model(config)
-        for head in model.temporal.attn.heads:  # every attention output is 0
+        for head in cast(Iterable[SelfAttn], model.temporal.attn.heads):  # every output is 0
             torch.nn.init.zeros_(head.value.weight)
             torch.nn.init.zeros_(head.value.bias)
         batch = collate(samples, config)

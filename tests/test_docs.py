@@ -22,7 +22,7 @@ def bash_block(page: Path, heading: str) -> str:
     text = page.read_text()
     assert heading in text, f"{page.name} has no section {heading!r}"
     body = text.split(heading, 1)[1].split("\n## ", 1)[0]
-    blocks = re.findall(r"```bash\n(.*?)```", body, flags=re.S)
+    blocks: list[str] = re.findall(r"```bash\n(.*?)```", body, flags=re.S)
     assert blocks, f"{page.name}: no bash block under {heading!r}"
     return blocks[0]
 

@@ -11,8 +11,9 @@ import re
 import shutil
 import subprocess
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator, Sequence
 from pathlib import Path
+from typing import Any, cast
 
 import pytest
 from helpers import cache_files
@@ -23,7 +24,7 @@ from ftgn.errors import CacheError, ConfigError
 from ftgn.pipeline.cache.builder import engines
 from ftgn.pipeline.cache.builder.driver import BuildReport, build_cache
 from ftgn.pipeline.cache.builder.engines import run_local
-from ftgn.pipeline.cache.builder.planning import plan_build
+from ftgn.pipeline.cache.builder.planning import ShardTask, WorkerSpec, plan_build
 from ftgn.pipeline.cache.builder.shard_worker import ShardResult, worker_for
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
@@ -70,7 +71,7 @@ def runner(request: pytest.FixtureRequest) -> Callable[..., Iterator[ShardResult
 
 
 def test_same_bytes_version_and_quarantine(
-    runner, raw: Path, reference: BuildReport, tmp_path
+    runner: Callable[..., Iterator[ShardResult]], raw: Path, reference: BuildReport, tmp_path: Path
 ) -> None:
     seen: list[ShardResult] = []
     report = build_cache(raw, raw / "map_files", tmp_path, workers=2, config=CFG, runner=runner,
@@ -87,10 +88,11 @@ def test_same_bytes_version_and_quarantine(
 
 
 def test_resume_after_an_interrupted_build(
-    runner, raw: Path, reference: BuildReport, tmp_path
+    runner: Callable[..., Iterator[ShardResult]], raw: Path, reference: BuildReport, tmp_path: Path
 ) -> None:
-    def interrupted(*args, **kw):  # type: ignore[no-untyped-def]
-        results = runner(*args, **kw)
+    def interrupted(*args: Any, **kw: Any) -> Iterator[ShardResult]:
+        # Both engines' runners are generators.
+        results = cast(Generator[ShardResult, None, None], runner(*args, **kw))
         for _ in range(2):
             yield next(results)
         results.close()  # stops the engine with other shards in flight
@@ -106,7 +108,9 @@ def test_resume_after_an_interrupted_build(
     assert not list(resumed.version_root.rglob("*.incomplete-*"))
 
 
-def test_broken_map_quarantines_its_city_alike(runner, raw: Path, tmp_path) -> None:
+def test_broken_map_quarantines_its_city_alike(
+    runner: Callable[..., Iterator[ShardResult]], raw: Path, tmp_path: Path
+) -> None:
     """A truncated map: that city's scenes are quarantined, the other city's build, on any engine
     (an actor parses the maps when it starts and must not die of a broken one)."""
     broken = tmp_path / "raw"
@@ -121,7 +125,9 @@ def test_broken_map_quarantines_its_city_alike(runner, raw: Path, tmp_path) -> N
     assert cache_files(report.version_root) == cache_files(ref.version_root)
 
 
-def test_a_failed_shard_write_is_one_clear_error(runner, raw: Path, tmp_path) -> None:
+def test_a_failed_shard_write_is_one_clear_error(
+    runner: Callable[..., Iterator[ShardResult]], raw: Path, tmp_path: Path
+) -> None:
     """An error inside a worker (here: the version folder cannot be created) reaches the caller as
     the same typed error on every engine, without the engine's own wrapping."""
     (tmp_path / "not-a-folder").write_text("")
@@ -132,14 +138,16 @@ def test_a_failed_shard_write_is_one_clear_error(runner, raw: Path, tmp_path) ->
 
 
 def test_a_worker_of_other_code_refuses_and_a_rerun_resumes(
-    runner, raw: Path, reference: BuildReport, tmp_path
+    runner: Callable[..., Iterator[ShardResult]], raw: Path, reference: BuildReport, tmp_path: Path
 ) -> None:
     """ftgn edited while a build runs: the tasks after the second were planned by other code than
     the workers run. Each worker refuses them, on every engine; the build stops without a
     manifest, and a rerun keeps the shards built so far and builds the same bytes."""
     other = "0.0.0+planned-elsewhere"
 
-    def edited_midway(tasks, workers, spec):  # type: ignore[no-untyped-def]
+    def edited_midway(
+        tasks: Sequence[ShardTask], workers: int, spec: WorkerSpec
+    ) -> Iterator[ShardResult]:
         tasks = [
             t if k < 2 else dataclasses.replace(t, code_version=other) for k, t in enumerate(tasks)
         ]
@@ -158,7 +166,7 @@ def test_a_worker_of_other_code_refuses_and_a_rerun_resumes(
     assert cache_files(resumed.version_root) == cache_files(reference.version_root)
 
 
-def test_a_task_of_other_code_is_refused_in_process(raw: Path, tmp_path) -> None:
+def test_a_task_of_other_code_is_refused_in_process(raw: Path, tmp_path: Path) -> None:
     plan = plan_build(raw, raw / "map_files", tmp_path, ["val"], CFG)
     task = dataclasses.replace(plan.tasks[0], code_version="0.0.0+other")
     with pytest.raises(CacheError, match=r"planned with 0\.0\.0\+other"):
@@ -168,7 +176,7 @@ def test_a_task_of_other_code_is_refused_in_process(raw: Path, tmp_path) -> None
     assert not list(tmp_path.rglob("shard-*"))
 
 
-def test_more_actors_than_cpus_are_capped(ray_session: str, raw: Path, tmp_path) -> None:
+def test_more_actors_than_cpus_are_capped(ray_session: str, raw: Path, tmp_path: Path) -> None:
     plan = plan_build(raw, raw / "map_files", tmp_path, ["train"], CFG)
     results = list(engines.run_ray(plan.tasks, 2, plan.worker, actors=16))
     assert sorted(r.index for r in results) == [t.index for t in plan.tasks]
@@ -182,7 +190,7 @@ def test_other_code_version_on_a_node_is_refused() -> None:
 
 
 def test_cli_ray_engine_on_a_running_cluster(
-    ray_session: str, raw: Path, reference: BuildReport, tmp_path
+    ray_session: str, raw: Path, reference: BuildReport, tmp_path: Path
 ) -> None:
     """The installed entry point, in a fresh process, attaching to the module's cluster."""
     exe = Path(sys.executable).with_name("ftgn-prep")
@@ -198,7 +206,9 @@ def test_cli_ray_engine_on_a_running_cluster(
     assert cache_files(built) == cache_files(reference.version_root)
 
 
-def test_missing_ray_fails_with_the_install_command(monkeypatch, raw: Path, tmp_path) -> None:
+def test_missing_ray_fails_with_the_install_command(
+    monkeypatch: pytest.MonkeyPatch, raw: Path, tmp_path: Path
+) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # makes `import ray` raise ImportError
     with pytest.raises(ConfigError, match=r"pip install 'ftgn\[ray\]'"):
         engines.get_runner("ray")

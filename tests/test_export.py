@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -10,14 +11,18 @@ import pytest
 
 from ftgn.modeling.export import DATASET_NAME, read_forecasting_h5, write_forecasting_h5
 
+# The writer's inputs: per sequence id, the (K, T, 2) trajectories and the K probabilities.
+Trajs = dict[int | str, np.ndarray]
+Probs = dict[int | str, Any]  # arrays or lists of floats
 
-def _data(rng: np.random.Generator) -> tuple[dict, dict]:
-    trajs = {
+
+def _data(rng: np.random.Generator) -> tuple[Trajs, Probs]:
+    trajs: Trajs = {
         25: rng.normal(size=(6, 30, 2)) * 1000 + 2000,
         "3": rng.normal(size=(1, 30, 2)),
         7: rng.normal(size=(9, 30, 2)),
     }
-    probs = {k: rng.random(v.shape[0]) for k, v in trajs.items()}
+    probs: Probs = {k: rng.random(v.shape[0]) for k, v in trajs.items()}
     return trajs, probs
 
 
@@ -43,11 +48,11 @@ def test_round_trip_without_probabilities(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("with_probs", [True, False], ids=["probs", "no-probs"])
 def test_layout_matches_competition_format(tmp_path: Path, with_probs: bool) -> None:
-    trajs = {
+    trajs: Trajs = {
         11: np.arange(2 * 30 * 2, dtype=np.float64).reshape(2, 30, 2) + 0.1,
         4: -np.ones((1, 30, 2)),
     }
-    probs = {11: [0.75, 0.25], 4: [1.0]} if with_probs else None
+    probs: Probs | None = {11: [0.75, 0.25], 4: [1.0]} if with_probs else None
     path = write_forecasting_h5(tmp_path, trajs, probs)
     assert path.name == "argoverse_forecasting_baseline.h5"
     with h5py.File(path, "r") as hf:
@@ -91,7 +96,7 @@ def test_overwrite_is_atomic_and_bad_input_leaves_old_file(tmp_path: Path) -> No
     ],
     ids=["empty", "non-integer-id", "negative-id", "zero-k", "prob-count", "missing-probs"],
 )
-def test_rejects_bad_input(tmp_path: Path, trajs: dict, probs: dict | None) -> None:
+def test_rejects_bad_input(tmp_path: Path, trajs: Trajs, probs: Probs | None) -> None:
     with pytest.raises(ValueError):
         write_forecasting_h5(tmp_path, trajs, probs)
     assert list(tmp_path.iterdir()) == []

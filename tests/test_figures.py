@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pytest
 from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
+from matplotlib.legend import Legend
 from matplotlib.lines import Line2D
 
 from ftgn.pipeline.cache.builder.driver import build_cache
@@ -34,13 +35,15 @@ def val(built: Path) -> CacheSplit:
 
 def _hex(colours: Any) -> set[str]:
     """Opaque colours as hex, alpha dropped; fully transparent ones (``facecolors='none'``) out."""
-    rgba = np.atleast_2d(np.asarray(colours, dtype=float)) if len(colours) else np.zeros((0, 4))
+    rgba: np.ndarray = (
+        np.atleast_2d(np.asarray(colours, dtype=float)) if len(colours) else np.zeros((0, 4))
+    )
     return {to_hex(c[:3]) for c in rgba if c.shape[0] < 4 or c[3] > 0}
 
 
 def _legend(fig: Figure) -> dict[str, set[str]]:
     """Legend label → the colours its handle shows (line, marker face and edge)."""
-    legend = fig.axes[0].get_legend()
+    legend = cast(Legend, fig.axes[0].get_legend())  # the figures draw one
     out: dict[str, set[str]] = {}
     for handle, text in zip(legend.legend_handles, legend.get_texts(), strict=True):
         assert isinstance(handle, Line2D)
@@ -99,13 +102,13 @@ def test_histogram_panels_name_their_quantity_unit_and_splits(built: Path) -> No
         assert ax.get_xlabel() and ax.get_ylabel() == "scenes"
     assert "(m/s)" in panels[4].get_xlabel() and "(m)" in panels[5].get_xlabel()
     for ax, per_split in zip(panels, ("agents", "lanes", "vectors", "edges"), strict=False):
-        legend = [t.get_text() for t in ax.get_legend().get_texts()]
+        legend = [t.get_text() for t in cast(Legend, ax.get_legend()).get_texts()]
         assert [t.split(":")[0] for t in legend] == list(stats["splits"]), legend
         for text, split in zip(legend, stats["splits"], strict=True):
             d = stats["splits"][split]["per_scene"][per_split]
             assert text == f"{split}: {d['count']} scenes, median {d['median']:.1f}"
     # The test split has no future: the displacement panel names only the splits that have one.
-    disp = [t.get_text().split(":")[0] for t in panels[5].get_legend().get_texts()]
+    disp = [t.get_text().split(":")[0] for t in cast(Legend, panels[5].get_legend()).get_texts()]
     assert disp == [
         s for s in stats["splits"] if stats["splits"][s]["future_displacement_m"]["count"]
     ]

@@ -8,6 +8,7 @@ import importlib.util
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import polars as pl
@@ -294,10 +295,10 @@ def test_rerun_of_a_finished_build_keeps_its_index(
     """A build never hashes the inputs a second time for its index: the plan's hashes serve, also
     when a rerun finds the version complete but its index damaged."""
     root = Path(shutil.copytree(built, tmp_path / "cache"))
-    calls = []
+    calls: list[int] = []
     original = indexer.input_hashes
 
-    def counting(*a, **k):  # type: ignore[no-untyped-def]
+    def counting(*a: Any, **k: Any) -> dict[str, str]:
         calls.append(1)
         return original(*a, **k)
 

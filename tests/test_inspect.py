@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import cast
 
 import pytest
 import typer
@@ -60,7 +61,8 @@ def test_too_short_file_fails_with_its_quarantine_reason(
     shutil.copy(shared_data / "av1" / "too_short_0.csv", bad)
     root = tmp_path / "cache"
     build_cache(raw, raw / "map_files", root, splits=["val"], workers=1, config=CacheConfig())
-    (entry,) = json.loads((mf.resolve_version(root) / mf.MANIFEST).read_text())["quarantine"]
+    version = cast(Path, mf.resolve_version(root))  # a local cache: a Path
+    (entry,) = json.loads((version / mf.MANIFEST).read_text())["quarantine"]
     r = runner.invoke(app(), ["inspect", str(bad)])
     assert r.exit_code == 1
     assert r.output.strip() == f"error: {entry['reason']}"

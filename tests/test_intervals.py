@@ -52,7 +52,8 @@ def test_seeds_widen_the_interval() -> None:
 
 def test_seed_summary_and_compare_models() -> None:
     s = seed_summary(np.array([[1.0, 3.0], [3.0, 5.0]]))  # per-seed means 2 and 4
-    assert (s.mean, s.sd, s.seeds) == (3.0, pytest.approx(np.sqrt(2.0)), 2)
+    # pytest.approx equals a float at run time; mypy sees no overlap between the tuples.
+    assert (s.mean, s.sd, s.seeds) == (3.0, pytest.approx(np.sqrt(2.0)), 2)  # type: ignore[comparison-overlap]
     assert seed_summary(np.array([[1.0, 3.0]])).sd == 0.0
     rng = np.random.default_rng(3)
     base = [{"minFDE": rng.normal(3, 1, 50), "MR": rng.integers(0, 2, 50).astype(float)}

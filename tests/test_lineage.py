@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 from pathlib import Path
+from typing import Any, cast
 
 import fsspec
 import h5py
@@ -51,7 +52,7 @@ def test_cli_view_tree_and_diff(root: Path) -> None:
     code, out = prep("versions", "--cache", str(root), "--tree")
     assert code == 0, out
     lines = out.splitlines()
-    version = mf.resolve_version(root)
+    version = cast(Path, mf.resolve_version(root))  # a local cache: a Path
     depth = {n: next(i for i, line in enumerate(lines) if f" {n} " in f" {line} ")
              for n in (version.name, "trainval", "debug")}  # fmt: skip
     assert depth[version.name] < depth["trainval"] < depth["debug"]
@@ -151,16 +152,12 @@ def test_readme_python_example_runs(root: Path, tmp_path: Path) -> None:
     readme = (Path(__file__).parents[1] / "docs" / "concepts.md").read_text()
     block = readme.split("- From Python, with polars:\n\n```python\n", 1)[1].split("```", 1)[0]
     copy = Path(shutil.copytree(root, tmp_path / "cache"))
-    names: dict[str, object] = {}
+    names: dict[str, Any] = {}
     exec(compile(block.replace('"ROOT', f'"{copy}'), "README", "exec"), names)
-    assert len(names["trainval"]) == 36  # type: ignore[arg-type]
+    assert len(names["trainval"]) == 36
     assert (
         names["turning"].height
-        == scene_index(copy)
-        .filter(  # type: ignore[attr-defined]
-            pl.col("agent_turns") & (pl.col("city") == "PIT")
-        )
-        .height
+        == scene_index(copy).filter(pl.col("agent_turns") & (pl.col("city") == "PIT")).height
     )
 
 
@@ -168,7 +165,7 @@ def test_a_view_reads_from_a_url(root: Path) -> None:
     code, out = prep("view", "--cache", str(root), "--name", "half", "--sample", "0.5")
     assert code == 0, out
     fs = fsspec.filesystem("memory")
-    version = mf.resolve_version(root)
+    version = cast(Path, mf.resolve_version(root))  # a local cache: a Path
     fs.put(str(version), f"/views-bucket/cache/{version.name}", recursive=True)
     fs.put(str(root / "half"), "/views-bucket/cache/half", recursive=True)
     try:

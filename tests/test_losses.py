@@ -14,7 +14,8 @@ from ftgn.errors import DataError
 from ftgn.modeling.batch import Batch
 from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import ModelConfig, ModelOutput
-from ftgn.modeling.model.losses import best_mode, ftgn_loss, score_logits
+from ftgn.modeling.model.losses import best_mode, ftgn_loss
+from ftgn.modeling.model.output import score_logits
 
 K, T = 6, 30
 
@@ -77,7 +78,8 @@ def test_gradient_reaches_only_the_best_trajectory(batch: Batch) -> None:
     out = _output(batch, seed=2)
     traj = out.trajectories.clone().requires_grad_(True)
     out = dataclasses.replace(out, trajectories=traj, goals=traj[:, :, -1])
-    ftgn_loss(out, batch, ModelConfig())["total"].backward()
+    # Tensor.backward is untyped in torch's stubs.
+    ftgn_loss(out, batch, ModelConfig())["total"].backward()  # type: ignore[no-untyped-call]
     k = best_mode(out.goals, batch.future_xy)
     assert traj.grad is not None
     touched = traj.grad.abs().sum(dim=(2, 3)) > 0
@@ -89,7 +91,7 @@ def test_needs_a_future(batch: Batch) -> None:
     s = make_sample(rng)
     blind = collate([Sample(s.scene, s.vectorized(), np.zeros((0, 2), np.float32))], ModelConfig())
     out = _output(batch)
-    out = ModelOutput(*(t[:1] for t in (out.trajectories, out.logits, out.probabilities)),
+    out = ModelOutput(out.trajectories[:1], out.logits[:1], out.probabilities[:1],
                       out.goals[:1], None)  # fmt: skip
     with pytest.raises(DataError, match="future"):
         ftgn_loss(out, blind, ModelConfig())

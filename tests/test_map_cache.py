@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -41,7 +42,7 @@ def maps(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     return folder
 
 
-def counting_parser(calls: list[str]):  # type: ignore[no-untyped-def]
+def counting_parser(calls: list[str]) -> Callable[[Path, str], LaneTable]:
     def parse(path: Path, city: str) -> LaneTable:
         calls.append(city)
         return read_vector_map(path, city)
@@ -114,7 +115,9 @@ def test_default_location_is_the_user_cache(
     assert map_cache.cache_dir() == tmp_path / "ftgn" / "maps"
 
 
-def test_unwritable_cache_still_parses(maps: Path, tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_unwritable_cache_still_parses(
+    maps: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
     monkeypatch.setenv(map_cache.CACHE_ENV, str(blocker / "cache"))

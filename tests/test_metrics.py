@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -22,19 +23,21 @@ from ftgn.modeling.metrics import (
 LN20 = math.log(20.0)  # -ln(0.05), the clip of the p-metrics
 
 
-def _gt(t: int = 30) -> np.ndarray:
+def _gt(t: int = 30) -> npt.NDArray[np.float64]:
     steps = np.arange(t, dtype=np.float64)
     return np.stack([steps, 2.0 * steps], axis=1)
 
 
-def const(dx: float, dy: float, t: int = 30) -> np.ndarray:
+def const(dx: float, dy: float, t: int = 30) -> npt.NDArray[np.float64]:
     """Constant offset from the gt: ADE = FDE = |d|."""
-    return _gt(t) + np.array([dx, dy])
+    out: npt.NDArray[np.float64] = _gt(t) + np.array([dx, dy])
+    return out
 
 
-def ramp(dx: float, dy: float, t: int = 30) -> np.ndarray:
+def ramp(dx: float, dy: float, t: int = 30) -> npt.NDArray[np.float64]:
     """Offset growing linearly to d at the last step: FDE = |d|, ADE = |d| (t + 1) / (2 t)."""
-    return _gt(t) + (np.arange(1, t + 1) / t)[:, None] * np.array([dx, dy])
+    out: npt.NDArray[np.float64] = _gt(t) + (np.arange(1, t + 1) / t)[:, None] * np.array([dx, dy])
+    return out
 
 
 def probs_metrics(ade: float, fde: float, p: float, thr: float = 2.0) -> dict[str, float]:
@@ -158,7 +161,9 @@ def _gt_for(trajs: list[np.ndarray]) -> np.ndarray:
     return _gt(trajs[0].shape[0])
 
 
-def _run(impl: str, trajs: list[np.ndarray], probs: list[float] | None, kw: dict[str, Any]):
+def _run(
+    impl: str, trajs: list[np.ndarray], probs: list[float] | None, kw: dict[str, Any]
+) -> dict[str, float]:
     gt = _gt_for(trajs)
     if impl == "dict":
         return forecasting_metrics(
@@ -289,9 +294,9 @@ def test_accumulator_leaves_out_unseen_keys_and_rejects_unknown() -> None:
 
 
 def reference_per_scene(
-    preds: Mapping[Any, Sequence[np.ndarray]],
+    preds: Mapping[Any, Sequence[np.ndarray] | np.ndarray],
     gts: Mapping[Any, np.ndarray],
-    probs: Mapping[Any, Sequence[float]] | None,
+    probs: Mapping[Any, Sequence[float] | np.ndarray] | None,
     max_guesses: int,
     horizon: int,
     miss_threshold: float,
@@ -399,7 +404,7 @@ def test_forecasting_metrics_matches_reference(params: dict[str, Any]) -> None:
         "horizon": params["horizon"],
         "miss_threshold_m": params["threshold"],
     }
-    p_map = probs if params["with_probs"] else None
+    p_map = cast(dict[str, np.ndarray], probs) if params["with_probs"] else None  # no None
     got = forecasting_metrics(preds, gts, p_map, **kw)
     want = _means(
         reference_per_scene(
@@ -424,7 +429,7 @@ def test_batch_metrics_matches_reference(params: dict[str, Any], k: int) -> None
     scenes = [_make_scene(rng, k, t, params["with_probs"]) for _ in range(params["n_scenes"])]
     traj = np.stack([s[0] for s in scenes])
     gt = np.stack([s[1] for s in scenes])
-    p = np.stack([s[2] for s in scenes]) if params["with_probs"] else None
+    p = np.stack([cast(np.ndarray, s[2]) for s in scenes]) if params["with_probs"] else None
     kw = {
         "max_guesses": params["max_guesses"],
         "horizon": params["horizon"],

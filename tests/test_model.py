@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterable
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -17,6 +19,8 @@ from ftgn.modeling.batch import Batch
 from ftgn.modeling.collate import Sample, collate
 from ftgn.modeling.model import FTGN, TABLE1_ROWS, ModelConfig, build_model, count_parameters
 from ftgn.modeling.model.buckets import size_buckets
+from ftgn.modeling.model.goals import GoalHead
+from ftgn.modeling.model.layers import SelfAttn
 from ftgn.modeling.model.temporal import NodeIndex
 from ftgn.modeling.model.vectornet import SubGraph
 from ftgn.pipeline.vectors import VECTOR_COLUMNS
@@ -58,14 +62,14 @@ def _model(config: ModelConfig, seed: int = 0) -> FTGN:
     ],
     ids=["full", "no-key-bias", "tg-only", "tg+scene", "tg+seq", "agent", "context"],
 )
-def test_parameter_count(switches: dict[str, object], expected: int) -> None:
+def test_parameter_count(switches: dict[str, Any], expected: int) -> None:
     assert count_parameters(build_model(dataclasses.replace(FULL, **switches))) == expected
 
 
 def test_module_parameter_counts() -> None:
     m = build_model(FULL)
-    t, c, h = m.temporal, m.context, m.head
-    counts = {
+    t, c, h = m.temporal, m.context, cast(GoalHead, m.head)  # FULL has the goal head
+    counts: dict[str, tuple[torch.nn.Module | list[torch.nn.Module], int]] = {
         "subgraph": (m.vectornet.subgraph, 25_152),
         "global graph": (m.vectornet.global_graph, 49_536),
         "temporal attention": (t.attn, 49_536),
@@ -77,8 +81,8 @@ def test_module_parameter_counts() -> None:
         "scene GRU": (t.scene_gru, 99_072),
         "time fuser + encoding": ([t.time_fuser, t.time_encode], 49_920),
         "goal heads": (h, 909_379),
-        "agent proposer": (h.agent_proposer, 52_614),
-        "map proposer": (h.map_proposer, 18_310),
+        "agent proposer": (cast(torch.nn.Module, h.agent_proposer), 52_614),  # both sources
+        "map proposer": (cast(torch.nn.Module, h.map_proposer), 18_310),
         "point subgraph": ([h.point_feature.agent_decoder, h.point_feature.point_layers], 272_512),
         "goal cross-attn": (h.point_feature.goal_attn, 49_536),
         "endpoint decoder": (h.point_feature.decoder, 378_112),
@@ -149,7 +153,7 @@ def test_size_buckets_change_nothing() -> None:
         torch.testing.assert_close(getattr(split, name), getattr(whole, name), atol=1e-5, rtol=1e-5)
     loss_split = model.loss(batch, split)["total"]
     torch.testing.assert_close(loss_split, plain.loss(batch, whole)["total"])
-    loss_split.backward()
+    loss_split.backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     assert all(p.grad is not None for n, p in model.named_parameters() if "key.bias" not in n)
 
 
@@ -175,14 +179,14 @@ def test_recompute_memory_gives_the_same_gradients_for_less_memory() -> None:
     loss_recomputed, bytes_recomputed = _saved_bytes(recomputed, batch)
     assert bytes_recomputed < 0.8 * bytes_held
     assert torch.equal(loss_held, loss_recomputed)
-    loss_held.backward()
-    loss_recomputed.backward()
+    loss_held.backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
+    loss_recomputed.backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     grads = dict(recomputed.named_parameters())
     for name, p in held.named_parameters():
         if p.grad is None:
             assert grads[name].grad is None, name
         else:
-            assert torch.equal(p.grad, grads[name].grad), name
+            assert torch.equal(p.grad, cast(torch.Tensor, grads[name].grad)), name
     with torch.no_grad():  # inference: nothing to hold, nothing recomputed
         out = recomputed(batch)
     torch.testing.assert_close(out.trajectories, held(batch).trajectories, atol=0, rtol=0)
@@ -230,7 +234,7 @@ def test_table1_row_trains(row: int, tiny: list[Sample]) -> None:
     terms = model.loss(batch, out)
     assert set(terms) == {"traj", "goal", "score", "total"}
     assert all(torch.isfinite(v) for v in terms.values())
-    terms["total"].backward()
+    terms["total"].backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     used = {name for name, _ in model.named_parameters() if not _unused(config, name)}
     for name, p in model.named_parameters():
         if name in used:
@@ -346,7 +350,7 @@ def test_tg_residual_keeps_the_input(residual: bool, tiny: list[Sample]) -> None
     zeroes every node while ``tg_residual`` passes X^VN through (layer-normalized)."""
     config = dataclasses.replace(FULL, tg_residual=residual, fuse_time=False)
     model = _model(config)
-    for head in model.temporal.attn.heads:
+    for head in cast(Iterable[SelfAttn], model.temporal.attn.heads):
         torch.nn.init.zeros_(head.value.weight)
         torch.nn.init.zeros_(head.value.bias)
     batch = collate(tiny, config)
@@ -367,7 +371,7 @@ def test_dual_attention_is_two_independent_heads() -> None:
     mask = torch.rand(2, 1, 7, 7) > 0.5
     mask[..., 0] = True
     parts = []
-    for head in attn.heads:
+    for head in cast(Iterable[SelfAttn], attn.heads):
         q, k, v = head.query(x), F.linear(x, head.key.weight), head.value(x)
         s = (q / 8.0) @ k.transpose(-1, -2) - 10000.0 * (~mask[:, 0]).float()
         parts.append(s.softmax(-1) @ v)
@@ -389,6 +393,6 @@ def test_scene_without_lanes_stays_finite() -> None:
     batch = collate(samples, FULL)
     out = model(batch)
     terms = model.loss(batch, out)
-    terms["total"].backward()
+    terms["total"].backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     assert torch.isfinite(out.trajectories).all() and torch.isfinite(terms["total"])
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -81,7 +81,10 @@ def test_the_mapping_covers_the_official_model_exactly() -> None:
     assert renamed == OFFICIAL["keys"]
     assert len(renamed) == OFFICIAL["tensors"] == 164
     assert sum(int(np.prod(s)) for s in renamed.values()) == OFFICIAL["parameters"]
-    assert all(ftgn_name(official) == k for official, k in zip(renamed, ours, strict=True))
+    # Each key has an official name (renamed equals the official keys, above).
+    assert all(
+        ftgn_name(cast(str, official)) == k for official, k in zip(renamed, ours, strict=True)
+    )
 
 
 @pytest.mark.parametrize(

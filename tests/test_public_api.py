@@ -63,7 +63,7 @@ def readme_example() -> str:
     text = README.read_text()
     assert SECTION in text, f"{README} has no section {SECTION!r}"
     body = text.split(SECTION, 1)[1].split("\n## ", 1)[0]
-    blocks = re.findall(r"```python\n(.*?)```", body, flags=re.S)
+    blocks: list[str] = re.findall(r"```python\n(.*?)```", body, flags=re.S)
     assert blocks, "the section has no python block"
     return blocks[0]
 

@@ -12,6 +12,7 @@ one rule: data rows count from 1 in file order.
 from __future__ import annotations
 
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -20,10 +21,10 @@ from conformance_cases import Case, make_case
 from scene_checks import check_edges
 
 from ftgn.errors import ConfigError, FtgnError, InputError, MapError
-from ftgn.pipeline.cache.builder.driver import build_cache
+from ftgn.pipeline.cache.builder.driver import BuildReport, build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.verify.check import verify_cache
-from ftgn.pipeline.config import SceneConfig
+from ftgn.pipeline.config import SceneConfig, format_scene_config
 from ftgn.pipeline.format_registry import naming_file
 from ftgn.pipeline.records import AgentKind, RawSequence, SceneRecord
 
@@ -49,7 +50,9 @@ def scenes(case: Case) -> list[tuple[str, Path, RawSequence, SceneRecord]]:
 # ----------------------------------------------------------------------------- invariants
 
 
-def test_reader_orders_tracks_agent_av_others(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+def test_reader_orders_tracks_agent_av_others(
+    case: Case, scenes: list[tuple[str, Path, RawSequence, SceneRecord]]
+) -> None:
     for split, _, raw, _ in scenes:
         cfg = case.scene.for_split(split)
         assert raw.track_kind[0] == AgentKind.AGENT and raw.track_kind[1] == AgentKind.AV
@@ -63,7 +66,9 @@ def test_reader_orders_tracks_agent_av_others(case: Case, scenes) -> None:  # ty
         assert types.shape == cats.shape == (len(raw.track_ids),)
 
 
-def test_agent_at_origin_heading_plus_y(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+def test_agent_at_origin_heading_plus_y(
+    case: Case, scenes: list[tuple[str, Path, RawSequence, SceneRecord]]
+) -> None:
     for split, _, _, s in scenes:
         cfg = case.scene.for_split(split)
         agent = s.agent_points(0).astype(np.float64)
@@ -76,7 +81,9 @@ def test_agent_at_origin_heading_plus_y(case: Case, scenes) -> None:  # type: ig
         assert s.future_xy.shape == (cfg.future_steps, 2)
 
 
-def test_inverse_transform_recovers_city_after_float32(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+def test_inverse_transform_recovers_city_after_float32(
+    case: Case, scenes: list[tuple[str, Path, RawSequence, SceneRecord]]
+) -> None:
     for split, _, raw, s in scenes:
         cfg = case.scene.for_split(split)
         agent_city = raw.city_xy[raw.track_offsets[0] : raw.track_offsets[1]]
@@ -93,7 +100,9 @@ def test_inverse_transform_recovers_city_after_float32(case: Case, scenes) -> No
             assert np.abs(s.to_city(pts) - rows[frames < cfg.obs_steps]).max() <= 1e-5
 
 
-def test_agents_in_reader_order_with_two_observed_points(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+def test_agents_in_reader_order_with_two_observed_points(
+    case: Case, scenes: list[tuple[str, Path, RawSequence, SceneRecord]]
+) -> None:
     for split, _, raw, s in scenes:
         obs = case.scene.for_split(split).obs_steps
         n_obs = np.bincount(
@@ -108,7 +117,9 @@ def test_agents_in_reader_order_with_two_observed_points(case: Case, scenes) -> 
         assert s.agent_object_type.shape == s.agent_category.shape == (s.num_agents,)
 
 
-def test_lanes_sorted_with_bounded_points(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+def test_lanes_sorted_with_bounded_points(
+    case: Case, scenes: list[tuple[str, Path, RawSequence, SceneRecord]]
+) -> None:
     for _, _, _, s in scenes:
         assert s.num_lanes > 0 and np.all(np.diff(s.lane_id) > 0)
         counts = np.diff(s.lane_offsets)
@@ -118,7 +129,9 @@ def test_lanes_sorted_with_bounded_points(case: Case, scenes) -> None:  # type: 
         assert set(s.lane_intersection.tolist()) | set(s.lane_traffic_control.tolist()) <= {-1, 1}
 
 
-def test_edges_match_brute_force(case: Case, scenes) -> None:  # type: ignore[no-untyped-def]
+def test_edges_match_brute_force(
+    case: Case, scenes: list[tuple[str, Path, RawSequence, SceneRecord]]
+) -> None:
     assert case.scene.edge_distance_m == SceneConfig().edge_distance_m  # check_edges' threshold
     for _, _, _, s in scenes[:3]:
         check_edges(s)
@@ -149,7 +162,7 @@ def _good_bytes(case: Case) -> bytes:
     return case.inputs()[0][1].read_bytes()
 
 
-BAD = {
+BAD: dict[str, Callable[[Case], bytes]] = {
     "empty": lambda case: b"",
     "truncated": lambda case: _good_bytes(case)[: len(_good_bytes(case)) // 2],
     "missing-column": lambda case: case.drop_column(_good_bytes(case)),
@@ -185,12 +198,15 @@ def test_rows_count_from_one_in_file_order(case: Case, index: int, tmp_path: Pat
         assert f"(line {index + 2})" in str(info.value)
 
 
+RELEASE_STEPS = {"av1": (20, 30), "av2": (50, 60)}
+"""Observed and future steps at 10 Hz as the releases define them: 2 s + 3 s, 5 s + 6 s."""
+
+
 def test_default_scene_config_is_the_format_constants(case: Case) -> None:
     fmt = case.fmt
-    assert fmt.default_scene_config() == case.scene
+    assert fmt.default_scene_config() == case.scene == format_scene_config(fmt.name)
     got = (case.scene.obs_steps, case.scene.future_steps, case.scene.frame_rate_hz)
-    assert got == (fmt.obs_steps, fmt.future_steps, fmt.frame_rate_hz)
-    assert case.scene.cities == fmt.cities
+    assert got == (*RELEASE_STEPS[fmt.name], 10.0)
 
 
 def test_naming_file_names_only_errors_without_a_path(tmp_path: Path) -> None:
@@ -219,8 +235,12 @@ def test_inputs_are_read_before_their_maps_are_looked_for(case: Case, tmp_path: 
         assert info.value.path is not None and str(lone.parent) in str(info.value)
 
 
+# The raw folder, the bad input of each kind, the report of its build.
+Quarantined = tuple[Path, dict[str, Path], BuildReport]
+
+
 @pytest.fixture(scope="module")
-def quarantined(case: Case, tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+def quarantined(case: Case, tmp_path_factory: pytest.TempPathFactory) -> Quarantined:
     """A copy of the case's raw folder plus one bad input of each kind, built."""
     root = tmp_path_factory.mktemp(f"{case.name}-bad")
     raw = root / "raw"
@@ -233,7 +253,9 @@ def quarantined(case: Case, tmp_path_factory: pytest.TempPathFactory):  # type: 
 
 
 @pytest.mark.slow  # builds a cache per reader
-def test_build_cache_quarantines_bad_inputs_and_keeps_the_rest(case: Case, quarantined) -> None:  # type: ignore[no-untyped-def]
+def test_build_cache_quarantines_bad_inputs_and_keeps_the_rest(
+    case: Case, quarantined: Quarantined
+) -> None:
     raw, bad, report = quarantined
     got = {q["file"]: q for q in report.quarantined}
     assert sorted(got) == sorted(p.relative_to(raw).as_posix() for p in bad.values())

@@ -14,6 +14,7 @@ import pickle
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any, cast
 
 import pytest
 import torch
@@ -44,7 +45,7 @@ def built(tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("corrupt") / "cache"
     build_cache(tiny_root, tiny_root / "map_files", root, workers=1, config=CFG)
     assert verify_cache(root) == []
-    return mf.resolve_version(root)
+    return cast(Path, mf.resolve_version(root))  # a local cache: a Path
 
 
 @pytest.fixture
@@ -122,15 +123,16 @@ def test_training_refuses_a_corrupt_cache(version: Path, tmp_path: Path) -> None
 # --------------------------------------------------------------------------- edited manifests
 
 
-def edit_manifest(version: Path, edit: Callable[[dict], None]) -> None:
+def edit_manifest(version: Path, edit: Callable[[dict[str, Any]], None]) -> None:
     path = version / mf.MANIFEST
     m = json.loads(path.read_text())
     edit(m)
     path.write_text(json.dumps(m))
 
 
-def shard_entry(m: dict) -> dict:
-    return m["splits"]["train"]["shards"][0]
+def shard_entry(m: dict[str, Any]) -> dict[str, Any]:
+    entry: dict[str, Any] = m["splits"]["train"]["shards"][0]
+    return entry
 
 
 @pytest.mark.parametrize(
@@ -146,7 +148,7 @@ def shard_entry(m: dict) -> dict:
     ids=["dotdot-path", "absolute-path", "other-split-path", "schema-version", "shard-schema-version", "foreign-schema"],
 )  # fmt: skip
 def test_edited_manifest_is_refused(
-    version: Path, edit: Callable[[dict], None], expected: str
+    version: Path, edit: Callable[[dict[str, Any]], None], expected: str
 ) -> None:
     edit_manifest(version, edit)
     with pytest.raises(CacheError, match=expected):
@@ -165,7 +167,9 @@ def test_edited_manifest_is_refused(
     ],
     ids=["splits-not-a-mapping", "shards-not-a-list", "path-not-a-string", "no-arrays"],
 )
-def test_ill_typed_manifest_is_a_cache_error(version: Path, edit: Callable[[dict], None]) -> None:
+def test_ill_typed_manifest_is_a_cache_error(
+    version: Path, edit: Callable[[dict[str, Any]], None]
+) -> None:
     edit_manifest(version, edit)
     with pytest.raises(CacheError):
         open_cache(version, "train")

@@ -182,7 +182,7 @@ def resume_and_compare(raw: Path, root: Path, clean: dict[str, bytes]) -> None:
     assert verify_cache(root) == []
 
 
-def run_driver(raw: Path, out: Path, point: KillPoint, **extra: object) -> subprocess.Popen:
+def run_driver(raw: Path, out: Path, point: KillPoint, **extra: object) -> subprocess.Popen[str]:
     spec = {**dataclasses.asdict(point), "raw": str(raw), "out": str(out),
             "scenes_per_shard": CFG.scenes_per_shard, "variants": CFG.augment.variants, **extra}  # fmt: skip
     return subprocess.Popen(

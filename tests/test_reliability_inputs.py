@@ -21,6 +21,7 @@ import re
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -36,7 +37,7 @@ from ftgn.pipeline.records import SceneRecord
 runner = CliRunner()
 
 
-def build(raw: Path, out: Path) -> dict:
+def build(raw: Path, out: Path) -> dict[str, Any]:
     """``ftgn-prep build-cache`` in-process; the manifest of the version it built."""
     r = runner.invoke(
         app, ["build-cache", str(raw), "--maps", str(raw / "map_files"), "--cache", str(out),
@@ -154,6 +155,6 @@ def test_lane_less_scene_trains(tmp_path: Path) -> None:
         config,
     )
     loss = model.loss(batch, model(batch))["total"]
-    loss.backward()
+    loss.backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
     assert torch.isfinite(loss)
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any, cast
 
 import fsspec
 import pytest
@@ -22,6 +24,8 @@ from ftgn.pipeline.config import AugmentConfig, CacheConfig
 
 CFG = CacheConfig(scenes_per_shard=8, augment=AugmentConfig(variants=2))
 _bucket = itertools.count()
+# The in-memory filesystem (fsspec is untyped), the cache root's path on it, the local version.
+Uploaded = tuple[Any, str, Path]
 
 
 @pytest.fixture(scope="module")
@@ -32,11 +36,11 @@ def built(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture
-def uploaded(built: Path):  # type: ignore[no-untyped-def]
+def uploaded(built: Path) -> Iterator[Uploaded]:
     """The built cache root copied into fsspec's in-memory filesystem (as to a bucket)."""
     fs = fsspec.filesystem("memory")
     base = f"/bucket-{next(_bucket)}/cache"
-    version = mf.resolve_version(built)
+    version = cast(Path, mf.resolve_version(built))  # a local cache: a Path
     fs.put(str(version), f"{base}/{version.name}", recursive=True)
     fs.pipe(f"{base}/{mf.LATEST}", (built / mf.LATEST).read_bytes())
     yield fs, base, version
@@ -80,7 +84,9 @@ def test_file_url_reads_like_the_path(built: Path) -> None:
 
 
 @pytest.mark.slow  # builds a cache through the CLI
-def test_cli_builds_at_a_file_url_and_refuses_s3(synth_raw: Path, built: Path, tmp_path) -> None:
+def test_cli_builds_at_a_file_url_and_refuses_s3(
+    synth_raw: Path, built: Path, tmp_path: Path
+) -> None:
     runner = CliRunner()
     args = ["build-cache", str(synth_raw), "--maps", str(synth_raw / "map_files"),
             "--split", "train", "--split", "val", "--scenes-per-shard", "8",
@@ -92,7 +98,7 @@ def test_cli_builds_at_a_file_url_and_refuses_s3(synth_raw: Path, built: Path, t
     assert res.exit_code == 2 and "no atomic rename" in res.output
 
 
-def test_remote_checksums_equal_local_ones(uploaded) -> None:  # type: ignore[no-untyped-def]
+def test_remote_checksums_equal_local_ones(uploaded: Uploaded) -> None:
     _, base, version = uploaded
     manifest = mf.read_manifest(version)
     shards = [s["path"] for info in manifest["splits"].values() for s in info["shards"]]
@@ -102,7 +108,7 @@ def test_remote_checksums_equal_local_ones(uploaded) -> None:  # type: ignore[no
 
 
 @pytest.mark.parametrize("split", ["train", "val"])
-def test_memory_url_reads_the_same_scenes(uploaded, built: Path, split: str) -> None:  # type: ignore[no-untyped-def]
+def test_memory_url_reads_the_same_scenes(uploaded: Uploaded, built: Path, split: str) -> None:
     _, base, _ = uploaded
     local, remote = open_cache(built, split), open_cache(f"memory://{base}", split)
     assert isinstance(remote.root, str) and remote.version_id == local.version_id
@@ -111,7 +117,7 @@ def test_memory_url_reads_the_same_scenes(uploaded, built: Path, split: str) -> 
     assert remote.augmentation(0, 1).scale == local.augmentation(0, 1).scale
 
 
-def test_stream_over_a_memory_url_matches_local(uploaded, built: Path) -> None:  # type: ignore[no-untyped-def]
+def test_stream_over_a_memory_url_matches_local(uploaded: Uploaded, built: Path) -> None:
     _, base, _ = uploaded
     streams = [
         ShardStream(open_cache(where, "train"), seed=3, rank=1, world_size=2, augment=True)
@@ -124,7 +130,7 @@ def test_stream_over_a_memory_url_matches_local(uploaded, built: Path) -> None: 
     )
 
 
-def test_remote_corruption_and_missing_versions_are_refused(uploaded) -> None:  # type: ignore[no-untyped-def]
+def test_remote_corruption_and_missing_versions_are_refused(uploaded: Uploaded) -> None:
     fs, base, version = uploaded
     cache = open_cache(f"memory://{base}", "train")
     (chunk,) = fs.find(f"{base}/{version.name}/{cache.shards[0].path}/agent_xy/c")
@@ -144,7 +150,7 @@ def test_remote_corruption_and_missing_versions_are_refused(uploaded) -> None:  
 
 
 @pytest.mark.slow  # trains, then evaluates and predicts through the CLI
-def test_ftgn_eval_and_predict_read_a_url(uploaded, built: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_ftgn_eval_and_predict_read_a_url(uploaded: Uploaded, built: Path, tmp_path: Path) -> None:
     """``ftgn eval`` / ``predict`` on a memory:// root give what they give on the local root."""
     import json
 
@@ -176,7 +182,7 @@ def test_ftgn_eval_and_predict_read_a_url(uploaded, built: Path, tmp_path: Path)
         assert all((a[k][()] == b[k][()]).all() for k in a)
 
 
-def test_prep_commands_read_a_url(uploaded, built: Path, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+def test_prep_commands_read_a_url(uploaded: Uploaded, built: Path, tmp_path: Path) -> None:
     """``ftgn-prep verify``, ``stats``, ``render`` and ``versions`` on a memory:// root say what they
     say on the local root."""
     import json

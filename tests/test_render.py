@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -66,7 +67,9 @@ def test_png_with_predictions_and_variant(val: CacheSplit, tmp_path: Path) -> No
     ],
     ids=["t-past-obs", "t-negative", "pred-shape", "prob-count"],
 )
-def test_bad_arguments(val: CacheSplit, tmp_path: Path, kwargs: dict, message: str) -> None:
+def test_bad_arguments(
+    val: CacheSplit, tmp_path: Path, kwargs: dict[str, Any], message: str
+) -> None:
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
         render_scene(val.scene(0), tmp_path / "x.png", **kwargs)
 

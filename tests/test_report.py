@@ -11,7 +11,7 @@ import shutil
 import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -147,7 +147,7 @@ class Tables(HTMLParser):
         elif tag == "tr" and self.tables:
             self.tables[-1].append([])
         elif tag == "td":
-            self._cell = [a["data-v"]] if a.get("data-v") is not None else []
+            self._cell = [cast(str, a["data-v"])] if a.get("data-v") is not None else []
         elif tag == "img":
             self.images.append(str(a["src"]))
 

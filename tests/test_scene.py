@@ -5,8 +5,11 @@ from __future__ import annotations
 import subprocess
 import sys
 from dataclasses import replace
+from pathlib import Path
+from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -17,15 +20,16 @@ from ftgn.pipeline.config import SceneConfig
 from ftgn.pipeline.format_registry import get_format
 from ftgn.pipeline.graph import temporal_edges
 from ftgn.pipeline.maps import LaneIndex
-from ftgn.pipeline.records import AgentKind, LaneTable, RawSequence, rotation_matrix
+from ftgn.pipeline.records import AgentKind, LaneTable, RawSequence, SceneRecord, rotation_matrix
 from ftgn.pipeline.scene import build_scene, normalize
 from ftgn.pipeline.vectors import AGENT_COL, LANE_COL, vectorize
 
 CFG = SceneConfig()
+TinyScene = tuple[RawSequence, LaneIndex, SceneRecord]
 
 
 @pytest.fixture(scope="module")
-def tiny_scene(tiny_root, tiny_maps):
+def tiny_scene(tiny_root: Path, tiny_maps: Path) -> TinyScene:
     raw = read_sequence(tiny_root / "train" / "data" / "101.csv", "train", CFG)
     av1 = get_format("av1")
     index = av1.open_maps(av1.map_files(tiny_maps))["MIA"]
@@ -48,7 +52,7 @@ def test_scene_stages_and_map_store_know_no_format() -> None:
 # ----------------------------------------------------------------------------- invariants
 
 
-def test_agent_at_origin_heading_plus_y(tiny_scene) -> None:
+def test_agent_at_origin_heading_plus_y(tiny_scene: TinyScene) -> None:
     _, _, s = tiny_scene
     agent = s.agent_points(0)
     assert agent.shape == (20, 2)
@@ -58,7 +62,7 @@ def test_agent_at_origin_heading_plus_y(tiny_scene) -> None:
     assert s.future_xy.shape == (30, 2) and s.future_xy[-1, 1] > 0
 
 
-def test_inverse_transform_recovers_city(tiny_scene) -> None:
+def test_inverse_transform_recovers_city(tiny_scene: TinyScene) -> None:
     raw, _, s = tiny_scene
     seq = normalize(raw, CFG)
     back = s.to_city(seq.agent_xy)
@@ -68,7 +72,7 @@ def test_inverse_transform_recovers_city(tiny_scene) -> None:
     assert np.abs(s.to_city(s.future_xy) - agent_city[20:]).max() < 1e-5
 
 
-def test_agent_order_and_dropped_single_point_track(tiny_scene) -> None:
+def test_agent_order_and_dropped_single_point_track(tiny_scene: TinyScene) -> None:
     raw, _, s = tiny_scene
     assert s.agent_kind.tolist() == [
         AgentKind.AGENT,
@@ -81,7 +85,7 @@ def test_agent_order_and_dropped_single_point_track(tiny_scene) -> None:
     assert np.diff(s.agent_offsets).tolist() == [20, 20, 16, 2]
 
 
-def test_vectors_chain_and_layout(tiny_scene) -> None:
+def test_vectors_chain_and_layout(tiny_scene: TinyScene) -> None:
     _, _, s = tiny_scene
     v = vectorize(s)
     off = v.polyline_offsets
@@ -106,7 +110,7 @@ def test_vectors_chain_and_layout(tiny_scene) -> None:
     assert np.array_equal(wide[:, 127], v.values[:, LANE_COL["start_x"]])
 
 
-def test_lanes_sorted_by_id_with_attributes(tiny_scene) -> None:
+def test_lanes_sorted_by_id_with_attributes(tiny_scene: TinyScene) -> None:
     _, _index, s = tiny_scene
     assert np.all(np.diff(s.lane_id) > 0)
     assert set(s.lane_intersection.tolist()) <= {-1, 1}
@@ -117,12 +121,13 @@ def test_lanes_sorted_by_id_with_attributes(tiny_scene) -> None:
 def boxes_hit(b: np.ndarray, xy: np.ndarray, r: float) -> np.ndarray:
     """(C,) the lane query's definition, over every box and every point at once."""
     x, y = xy[:, :1], xy[:, 1:]
-    return ((b[:, 0] <= x + r) & (b[:, 2] >= x - r) & (b[:, 1] <= y + r) & (b[:, 3] >= y - r)).any(
-        0
-    )
+    hit: np.ndarray = (
+        (b[:, 0] <= x + r) & (b[:, 2] >= x - r) & (b[:, 1] <= y + r) & (b[:, 3] >= y - r)
+    ).any(0)
+    return hit
 
 
-def test_lane_query_matches_brute_force(tiny_scene) -> None:
+def test_lane_query_matches_brute_force(tiny_scene: TinyScene) -> None:
     raw, index, s = tiny_scene
     seq = normalize(raw, CFG)
     hit = boxes_hit(index.bboxes, seq.agent_city_xy, CFG.lane_query_radius_m)
@@ -139,7 +144,7 @@ def test_lane_query_matches_brute_force(tiny_scene) -> None:
     on_edge=st.floats(0.0, 1.0),
 )
 def test_lane_query_two_passes_equal_one(
-    tiny_scene, seed: int, points: int, radius: float, on_edge: float
+    tiny_scene: TinyScene, seed: int, points: int, radius: float, on_edge: float
 ) -> None:
     """The query's sample-then-rest passes give what one pass over every point gives, with
     points placed exactly on the edge of a box's ±radius square (the comparisons' boundary)."""
@@ -161,7 +166,7 @@ def test_lane_query_two_passes_equal_one(
 # ----------------------------------------------------------------------------- edges
 
 
-def test_edges_match_brute_force(tiny_scene) -> None:
+def test_edges_match_brute_force(tiny_scene: TinyScene) -> None:
     check_edges(tiny_scene[2])
 
 
@@ -169,12 +174,12 @@ def test_edges_match_brute_force(tiny_scene) -> None:
 
 
 @st.composite
-def scenario(draw):  # type: ignore[no-untyped-def]
+def scenario(draw: st.DrawFn) -> tuple[RawSequence, LaneTable]:
     """A random sequence and a map whose lanes all lie within 45 m of the AGENT's path, so the
     axis-aligned lane query selects all of them in any rotated frame."""
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     n_others = draw(st.integers(0, 5))
-    t = np.arange(50) * 0.1
+    t = cast(npt.NDArray[np.float64], np.arange(50) * 0.1)
     heading = rng.uniform(-np.pi, np.pi)
     speed = draw(st.floats(0.5, 15.0))
     yaw_rate = rng.uniform(-0.2, 0.2)
@@ -224,7 +229,9 @@ def scenario(draw):  # type: ignore[no-untyped-def]
     return raw, table
 
 
-def transformed(raw: RawSequence, table: LaneTable, theta: float, shift: np.ndarray):  # type: ignore[no-untyped-def]
+def transformed(
+    raw: RawSequence, table: LaneTable, theta: float, shift: np.ndarray
+) -> tuple[RawSequence, LaneTable]:
     r = rotation_matrix(theta)
     return (
         replace(raw, city_xy=raw.city_xy @ r.T + shift),
@@ -234,7 +241,9 @@ def transformed(raw: RawSequence, table: LaneTable, theta: float, shift: np.ndar
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenario(), st.floats(-np.pi, np.pi), st.tuples(st.floats(-500, 500), st.floats(-500, 500)))
-def test_rigid_transform_gives_same_scene(data, theta, shift) -> None:
+def test_rigid_transform_gives_same_scene(
+    data: tuple[RawSequence, LaneTable], theta: float, shift: tuple[float, float]
+) -> None:
     raw, table = data
     a = build_scene(raw, LaneIndex.build(table), "train", CFG)
     raw2, table2 = transformed(raw, table, theta, np.array(shift))
@@ -252,7 +261,9 @@ def test_rigid_transform_gives_same_scene(data, theta, shift) -> None:
 
 @settings(max_examples=25, deadline=None)
 @given(scenario(), st.integers(0, 3))
-def test_quarter_turns_keep_lane_selection_on_real_maps(data, quarter) -> None:
+def test_quarter_turns_keep_lane_selection_on_real_maps(
+    data: tuple[RawSequence, LaneTable], quarter: int
+) -> None:
     """With arbitrary lanes the axis-aligned query is invariant under 90° turns only."""
     raw, table = data
     a = build_scene(raw, LaneIndex.build(table), "train", replace(CFG, lane_query_radius_m=5.0))
@@ -271,8 +282,12 @@ def test_edges_function_directly_handles_no_lanes() -> None:
     assert list(zip(src.tolist(), dst.tolist(), strict=True)) == [(0, 0), (0, 1), (0, 0), (0, 1)]
 
 
+# Agent points, lane waypoints, lane offsets.
+PointsAndLanes = tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.int32]]
+
+
 @st.composite
-def points_and_lanes(draw):  # type: ignore[no-untyped-def]
+def points_and_lanes(draw: st.DrawFn) -> PointsAndLanes:
     """Agent points and lane waypoints on and around the grid cells of the pair search, many at
     distances within a rounding error of ``edge_distance_m``."""
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
@@ -297,7 +312,7 @@ def points_and_lanes(draw):  # type: ignore[no-untyped-def]
 
 @settings(max_examples=200, deadline=None)
 @given(points_and_lanes())
-def test_agent_lane_pairs_are_the_brute_force_pairs(case) -> None:  # type: ignore[no-untyped-def]
+def test_agent_lane_pairs_are_the_brute_force_pairs(case: PointsAndLanes) -> None:
     """The grid search finds exactly the (point, lane) pairs of the all-pairs test
     ``dx**2 + dy**2 < d**2``, also at distances within a rounding error of d."""
     from ftgn.pipeline.graph import _agent_lane_pairs

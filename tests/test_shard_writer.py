@@ -9,7 +9,7 @@ real shards, an empty one and one 64x larger, at compression levels 1, 5 and 9.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -129,7 +129,7 @@ def test_zarr_reads_what_it_wrote(
     group = zarr.open_group(str(tmp_path / "s"), mode="r", zarr_format=3)
     assert dict(group.attrs) == attrs
     for name in ARRAYS:
-        got = np.asarray(group[name][...])
+        got = np.asarray(cast("zarr.Array[Any]", group[name])[...])  # an array, not a subgroup
         assert got.dtype == np.dtype(ARRAYS[name]["dtype"]) and np.array_equal(
             got, columns[name]
         ), name

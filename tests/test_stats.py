@@ -6,6 +6,7 @@ import json
 import shutil
 from collections import Counter
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -34,7 +35,7 @@ def built(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def result(built: Path) -> dict:
+def result(built: Path) -> dict[str, Any]:
     return cache_stats(built)
 
 
@@ -57,7 +58,7 @@ def walk(scene: SceneRecord) -> dict[str, float]:
 
 
 @pytest.mark.parametrize("split", ["train", "val", "test"])
-def test_stats_equal_a_scene_walk(built: Path, result: dict, split: str) -> None:
+def test_stats_equal_a_scene_walk(built: Path, result: dict[str, Any], split: str) -> None:
     cache = open_cache(built, split)
     scenes = list(cache)
     got = result["splits"][split]
@@ -80,14 +81,14 @@ def test_stats_equal_a_scene_walk(built: Path, result: dict, split: str) -> None
     disk = sum(
         f.stat().st_size
         for s in cache.shards
-        for f in (cache.root / s.path).rglob("*")
+        for f in (cast(Path, cache.root) / s.path).rglob("*")  # a local cache
         if f.is_file()
     )
     assert got["bytes"] == disk
     assert got["bytes_per_scene"] == pytest.approx(disk / len(scenes))
 
 
-def test_quarantine_counts(result: dict) -> None:
+def test_quarantine_counts(result: dict[str, Any]) -> None:
     assert result["quarantine"] == {
         "total": 2,
         "by_kind": {"CsvFormatError": 2},
@@ -109,7 +110,7 @@ def app() -> typer.Typer:
     return a
 
 
-def test_cli_json_parses(built: Path, result: dict, tmp_path: Path) -> None:
+def test_cli_json_parses(built: Path, result: dict[str, Any], tmp_path: Path) -> None:
     png = tmp_path / "hist.png"
     out = CliRunner().invoke(app(), ["stats", "--cache", str(built), "--json", "--png", str(png)])
     assert out.exit_code == 0, out.output

@@ -13,6 +13,7 @@ import json
 import shutil
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import fsspec
 import numpy as np
@@ -29,6 +30,9 @@ from ftgn.pipeline.cache.store.shard_layout import ARRAYS
 from ftgn.pipeline.cache.summary.stats import cache_stats
 from ftgn.pipeline.cache.verify.check import check_cache, verify_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
+
+if TYPE_CHECKING:
+    import zarr
 
 TREE = {
     "a.txt": b"alpha",
@@ -147,7 +151,10 @@ def test_child_parent_and_names(make_store: MakeStore, tree: Path) -> None:
 def test_zarr_group_opens_read_only(make_store: MakeStore, built: Path) -> None:
     version = make_store(built).child(version_name(built))
     group = version.open_group(SHARD)
-    assert group.attrs["schema"] == "ftgn-shard" and group["lane_xy"].shape[1] == 2
+    assert (
+        group.attrs["schema"] == "ftgn-shard"
+        and cast("zarr.Array[Any]", group["lane_xy"]).shape[1] == 2  # an array, not a subgroup
+    )
     with pytest.raises(Exception):  # noqa: B017 - zarr's own read-only error
         group.create_array("x", shape=(1,), dtype="int8")
 

@@ -6,8 +6,10 @@ import math
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any, TypedDict
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from ftgn.errors import ConfigError
@@ -32,6 +34,15 @@ MAP_NAMES = {
 TRACK_ID = re.compile(r"^[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}$")
 WAY_HEAD = ["has_traffic_control", "turn_direction", "is_intersection"]
 WAY_HEAD += ["l_neighbor_id", "r_neighbor_id"]
+
+
+class Lane(TypedDict):
+    """One way of a map file, as the test reads it back."""
+
+    tags: dict[str, str]
+    pred: list[int]
+    succ: list[int]
+    xy: npt.NDArray[np.float64]
 
 
 @pytest.fixture(scope="module")
@@ -184,13 +195,14 @@ def test_map_xml_structure(dataset: tuple[Path, SynthSummary, list[int]], city: 
     nodes = {
         n.attrib["id"]: (float(n.attrib["x"]), float(n.attrib["y"])) for n in root.iter("node")
     }
-    lanes: dict[int, dict[str, object]] = {}
+    lanes: dict[int, Lane] = {}
     for way in root.iter("way"):
         order = [(c.tag, c.attrib.get("k")) for c in way]
         head = [k for _, k in order[:5]]
         assert head == WAY_HEAD
         rest = [("nd" if tag == "nd" else k) for tag, k in order[5:]]
-        assert rest == sorted(rest, key=["nd", "predecessor", "successor"].index)
+        rank: list[str | None] = ["nd", "predecessor", "successor"]
+        assert rest == sorted(rest, key=rank.index)
         tags = {c.attrib["k"]: c.attrib["v"] for c in way if c.tag == "tag"}
         assert tags["has_traffic_control"] in ("True", "False")
         assert tags["is_intersection"] in ("True", "False")
@@ -233,18 +245,19 @@ def test_city_network_is_deterministic() -> None:
 
 def test_agent_behaviour_is_rich(dataset: tuple[Path, SynthSummary, list[int]]) -> None:
     out, _, _ = dataset
-    mean_speed, turned = [], []
+    mean_speeds: list[np.floating[Any]] = []
+    turned: list[bool] = []
     for path in full_files(out):
         xy = agent_xy(read_rows(path))
         speed = np.hypot(*np.diff(xy, axis=0).T) / 0.1
-        mean_speed.append(np.mean(speed))
+        mean_speeds.append(np.mean(speed))
         a, b = xy[10] - xy[0], xy[49] - xy[39]
         if min(np.hypot(*a), np.hypot(*b)) > 2.0:
             cos = np.dot(a, b) / (np.hypot(*a) * np.hypot(*b))
             turned.append(math.degrees(math.acos(np.clip(cos, -1, 1))) > 30)
         else:
             turned.append(False)
-    mean_speed = np.array(mean_speed)
+    mean_speed = np.array(mean_speeds)
     assert np.mean(mean_speed > 1.5) > 0.7  # most AGENTs move
     assert mean_speed.max() > 9.0 and mean_speed.std() > 2.0
     assert np.mean(turned) >= 0.1  # some turn at intersections

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any, cast
 
 import h5py
 import pytest
@@ -15,10 +16,11 @@ from typer.testing import CliRunner
 from ftgn.cli.ftgn import app
 from ftgn.cli.ftgn.config_files import build_configs, replace
 from ftgn.errors import ConfigError, VersionMismatchError
-from ftgn.modeling.model import TABLE1_ROWS, ModelConfig
+from ftgn.modeling.model import FTGN, TABLE1_ROWS, ModelConfig
+from ftgn.modeling.model.layers import MLPBlock
 from ftgn.modeling.progress import Reporter, StepInfo
 from ftgn.modeling.steps import SceneSteps
-from ftgn.modeling.train import TrainConfig, load_checkpoint, train
+from ftgn.modeling.train import TrainConfig, TrainResult, load_checkpoint, train
 from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.config import AugmentConfig, CacheConfig
@@ -28,7 +30,7 @@ TC = TrainConfig(epochs=2, batch_size=8, num_workers=0, log_every=1, val_every=1
 
 
 @pytest.fixture(scope="module")
-def cache_root(synth_raw, tmp_path_factory) -> Path:
+def cache_root(synth_raw: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("cache")
     build_cache(synth_raw, synth_raw / "map_files", root,
                 config=CacheConfig(scenes_per_shard=8, augment=AugmentConfig(variants=2)))  # fmt: skip
@@ -36,19 +38,19 @@ def cache_root(synth_raw, tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def other_version(tiny_root, tmp_path_factory) -> Path:
+def other_version(tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A cache of another dataset version (the tiny fixture's scenes)."""
     root = tmp_path_factory.mktemp("other")
     build_cache(tiny_root, tiny_root / "map_files", root, config=CacheConfig())
     return root
 
 
-def _train(cache_root: Path, run: Path, **kw):  # type: ignore[no-untyped-def]
+def _train(cache_root: Path, run: Path, **kw: Any) -> TrainResult:
     return train(cache_root=cache_root, split="train", val_split="val", run_dir=run,
                  model_config=SMALL, train_config=kw.pop("tc", TC), **kw)  # fmt: skip
 
 
-def test_checkpoint_describes_itself(cache_root, tmp_path) -> None:
+def test_checkpoint_describes_itself(cache_root: Path, tmp_path: Path) -> None:
     result = _train(cache_root, tmp_path / "run", tc=TrainConfig(**{**TC.__dict__, "max_steps": 3}))
     assert result.step == 3 and not result.finished
     ckpt = load_checkpoint(tmp_path / "run" / "last.pt")
@@ -60,7 +62,7 @@ def test_checkpoint_describes_itself(cache_root, tmp_path) -> None:
 
 
 @pytest.mark.slow  # trains 2 epochs, twice
-def test_resume_continues_the_same_run(cache_root, tmp_path) -> None:
+def test_resume_continues_the_same_run(cache_root: Path, tmp_path: Path) -> None:
     straight = _train(cache_root, tmp_path / "a")
     assert straight.finished and straight.epoch == 2
     first = _train(cache_root, tmp_path / "b", tc=TrainConfig(**{**TC.__dict__, "max_steps": 5}))
@@ -73,7 +75,7 @@ def test_resume_continues_the_same_run(cache_root, tmp_path) -> None:
         assert torch.equal(a[k], b[k]), k
 
 
-def test_recomputing_the_memory_trains_the_same_weights(cache_root, tmp_path) -> None:
+def test_recomputing_the_memory_trains_the_same_weights(cache_root: Path, tmp_path: Path) -> None:
     held = TrainConfig(**{**TC.__dict__, "max_steps": 3, "val_every": 9})
     _train(cache_root, tmp_path / "held", tc=held)
     _train(cache_root, tmp_path / "recomputed", tc=replace(held, recompute_memory=True))
@@ -84,7 +86,9 @@ def test_recomputing_the_memory_trains_the_same_weights(cache_root, tmp_path) ->
         assert torch.equal(a["model"][k], b["model"][k]), k
 
 
-def test_refuses_other_dataset_version(cache_root, tmp_path, other_version) -> None:
+def test_refuses_other_dataset_version(
+    cache_root: Path, tmp_path: Path, other_version: Path
+) -> None:
     _train(cache_root, tmp_path / "run", tc=TrainConfig(**{**TC.__dict__, "max_steps": 1}))
     other = other_version
     with pytest.raises(VersionMismatchError, match="allow-other-version"):
@@ -102,7 +106,7 @@ def test_refuses_other_dataset_version(cache_root, tmp_path, other_version) -> N
 
 
 @pytest.fixture(scope="module")
-def one_step(cache_root, tmp_path_factory) -> Path:
+def one_step(cache_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The checkpoint of a one-step run (read only)."""
     run = tmp_path_factory.mktemp("one_step")
     _train(cache_root, run, tc=TrainConfig(**{**TC.__dict__, "max_steps": 1, "val_every": 9}))
@@ -142,7 +146,7 @@ def test_model_steps_come_from_the_cache_unless_the_file_sets_them(tmp_path: Pat
 
 
 @pytest.mark.slow  # trains 2 epochs, twice
-def test_log_lines_are_means_of_their_steps(cache_root, tmp_path) -> None:
+def test_log_lines_are_means_of_their_steps(cache_root: Path, tmp_path: Path) -> None:
     """Each log line is the mean of the steps since the previous one, also across epoch ends."""
 
     class Logged(Reporter):
@@ -168,13 +172,13 @@ def test_log_lines_are_means_of_their_steps(cache_root, tmp_path) -> None:
         assert line.scenes_per_s > 0
 
 
-def test_bf16_autocast_trains_fp32_weights(cache_root, tmp_path) -> None:
+def test_bf16_autocast_trains_fp32_weights(cache_root: Path, tmp_path: Path) -> None:
     dtypes: list[torch.dtype] = []
 
-    def watch(model, step: int) -> None:  # type: ignore[no-untyped-def]
+    def watch(model: FTGN, step: int) -> None:
         if step == 1:  # from step 2 on, record what a linear computes in (training only;
             # validation runs in fp32)
-            model.vectornet.subgraph.layers[1].linear.register_forward_hook(
+            cast(MLPBlock, model.vectornet.subgraph.layers[1]).linear.register_forward_hook(
                 lambda mod, args, out: dtypes.append(out.dtype) if mod.training else None
             )
 
@@ -189,7 +193,7 @@ def test_bf16_autocast_trains_fp32_weights(cache_root, tmp_path) -> None:
         TrainConfig(precision="fp16")  # type: ignore[arg-type]
 
 
-def test_cli_train_eval_predict_render(cache_root, tmp_path) -> None:
+def test_cli_train_eval_predict_render(cache_root: Path, tmp_path: Path) -> None:
     runner = CliRunner()
     run = tmp_path / "run"
     res = runner.invoke(app, ["train", "--cache", str(cache_root), "--out", str(run), "--hidden", "32",
@@ -228,7 +232,7 @@ def test_cli_train_eval_predict_render(cache_root, tmp_path) -> None:
     assert res.exit_code != 0 and "--cache needs --checkpoint" in res.output
 
 
-def test_cli_errors_are_one_line(tmp_path) -> None:
+def test_cli_errors_are_one_line(tmp_path: Path) -> None:
     res = CliRunner().invoke(
         app, ["eval", "--checkpoint", str(tmp_path / "missing.pt"), "--cache", str(tmp_path)]
     )

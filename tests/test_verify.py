@@ -6,6 +6,7 @@ import json
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -40,7 +41,7 @@ def cache(built: Path, tmp_path: Path) -> Path:
 
 
 def version(root: Path) -> Path:
-    return mf.resolve_version(root)
+    return cast(Path, mf.resolve_version(root))  # a local cache: a Path
 
 
 def _chunk(array_dir: Path) -> Path:
@@ -92,7 +93,7 @@ def test_deleted_shard_is_named(cache: Path) -> None:
     assert verify_cache(cache) == [f"{SHARD}: shard folder missing"]
 
 
-def edit_manifest(root: Path, edit: Callable[[dict], None]) -> None:
+def edit_manifest(root: Path, edit: Callable[[dict[str, Any]], None]) -> None:
     path = version(root) / mf.MANIFEST
     m = json.loads(path.read_text())
     edit(m)
@@ -118,7 +119,9 @@ def edit_manifest(root: Path, edit: Callable[[dict], None]) -> None:
     ],
     ids=["dotdot-path", "absolute-path", "schema-version", "shard-schema-version", "missing-key"],
 )
-def test_bad_manifest_is_refused(cache: Path, edit: Callable[[dict], None], expected: str) -> None:
+def test_bad_manifest_is_refused(
+    cache: Path, edit: Callable[[dict[str, Any]], None], expected: str
+) -> None:
     edit_manifest(cache, edit)
     problems = verify_cache(cache)
     assert len(problems) == 1 and expected in problems[0], problems

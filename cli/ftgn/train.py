@@ -107,8 +107,10 @@ def train(
     precision: Annotated[
         str | None,
         typer.Option(
-            help="fp32; bf16 (autocast, for GPUs and bf16 CPUs); fp64 (the same metrics on "
-            "every CPU kind, slower: make demo; README 'make demo').",
+            help="fp32; bf16 (forward and backward on bf16 copies of the fp32 weights, "
+            "optimizer and checkpoints fp32: for GPUs and CPUs with bf16 instructions; "
+            "docs/training.md 'Precision'); fp64 (the same metrics on every CPU kind, slower: "
+            "make demo).",
             show_default=TC.precision,
         ),
     ] = None,

@@ -11,15 +11,11 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
-from typing import ClassVar
 
 from ftgn.errors import ConfigError
 from ftgn.pipeline.av1.sequence import read_sequence
 from ftgn.pipeline.av1.vector_map import VectorMaps, find_map_files
 from ftgn.pipeline.config import (
-    AV1_CITIES,
-    AV1_FUTURE_STEPS,
-    AV1_OBS_STEPS,
     MAX_LANE_POINTS,
     SceneConfig,
 )
@@ -54,9 +50,6 @@ def find_maps_folder(path: Path) -> Path:
 @dataclass(frozen=True)
 class Av1Format(FormatStages):
     name: str = "av1"
-    obs_steps: ClassVar[int] = AV1_OBS_STEPS
-    future_steps: ClassVar[int] = AV1_FUTURE_STEPS
-    cities: ClassVar[tuple[str, ...]] = AV1_CITIES
 
     def discover(self, raw: Path, splits: Sequence[str] | None) -> dict[str, list[Path]]:
         return discover_splits(

@@ -9,13 +9,9 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import ClassVar
 
 from ftgn.pipeline.av2.map import map_file_for, read_lane_table
 from ftgn.pipeline.config import (
-    AV2_CITIES,
-    AV2_FUTURE_STEPS,
-    AV2_OBS_STEPS,
     MAX_LANE_POINTS,
     SceneConfig,
 )
@@ -34,9 +30,6 @@ def _scenario_files(folder: Path) -> list[Path]:
 @dataclass(frozen=True)
 class Av2Format(FormatStages):
     name: str = "av2"
-    obs_steps: ClassVar[int] = AV2_OBS_STEPS
-    future_steps: ClassVar[int] = AV2_FUTURE_STEPS
-    cities: ClassVar[tuple[str, ...]] = AV2_CITIES
 
     def discover(self, raw: Path, splits: Sequence[str] | None) -> dict[str, list[Path]]:
         return discover_splits(

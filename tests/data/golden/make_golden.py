@@ -19,6 +19,7 @@ import sys
 import tarfile
 import tempfile
 from pathlib import Path
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -42,6 +43,7 @@ from golden_lib import (
     unpack_inputs,
 )
 
+from ftgn.modeling.collate import Sample
 from ftgn.modeling.kernel_settings import kernel_settings, setting_environ
 
 SHARED = Path(__file__).resolve().parents[4] / "shared" / "data"
@@ -78,14 +80,15 @@ def write_av2_digest() -> None:
     (GOLDEN / "av2_digest.json").write_text(json.dumps(digest, indent=1, sort_keys=True) + "\n")
 
 
-def golden_scenes_samples() -> list:  # type: ignore[type-arg]
+def golden_scenes_samples() -> list[Sample]:
     with tempfile.TemporaryDirectory() as tmp:
         return golden_samples(build_av1_scenes(unpack_inputs(Path(tmp))))
 
 
 def dump_float32(path: Path) -> None:
     """This process's float32 outputs (run in a child under one kernel setting)."""
-    np.savez(path, **float_outputs(golden_scenes_samples(), torch.float32))
+    # Any: mypy checks the values of a ** dict against np.savez's allow_pickle (a bool) too.
+    np.savez(path, **cast(dict[str, Any], float_outputs(golden_scenes_samples(), torch.float32)))
 
 
 def cpu_model() -> str:
@@ -104,7 +107,7 @@ def write_float64() -> None:
     every kernel setting (absolute, and per element for :data:`RELATIVE_KEYS`). The committed
     float32 fixture, another CPU kind's, stays out: its own test checks it against these."""
     reference = float_outputs(golden_scenes_samples(), torch.float64)
-    np.savez_compressed(GOLDEN / "model64.npz", **reference)
+    np.savez_compressed(GOLDEN / "model64.npz", **cast(dict[str, Any], reference))
     runs: dict[str, dict[str, np.ndarray]] = {}  # the committed model.npz stays out: its test
     script = Path(__file__).resolve()
     with tempfile.TemporaryDirectory() as tmp:
@@ -156,14 +159,14 @@ def main() -> None:
         for i, s in enumerate(scenes)
         for k, v in scene_arrays(s, lane_labels=False).items()
     }
-    np.savez_compressed(GOLDEN / "scenes.npz", **arrays)
+    np.savez_compressed(GOLDEN / "scenes.npz", **cast(dict[str, Any], arrays))
     samples = golden_samples(scenes)
     batch = batch_arrays(samples, MODEL_CONFIGS["row7"])
-    np.savez_compressed(GOLDEN / "batch.npz", **batch)
+    np.savez_compressed(GOLDEN / "batch.npz", **cast(dict[str, Any], batch))
     model = {
         f"{name}/{k}": v for name in MODEL_CONFIGS for k, v in model_outputs(name, samples).items()
     }
-    np.savez_compressed(GOLDEN / "model.npz", **model)
+    np.savez_compressed(GOLDEN / "model.npz", **cast(dict[str, Any], model))
     write_float64()
     if SHARED.is_dir():
         write_av2_digest()
