@@ -92,23 +92,25 @@ def test_ctrl_c_handler_is_restored() -> None:
     process for good)."""
     from ftgn.modeling.run.stop_request import StopRequest
 
-    before = signal.getsignal(signal.SIGINT)
-    with StopRequest() as stop:
-        assert signal.getsignal(signal.SIGINT) != before
-        os.kill(os.getpid(), signal.SIGINT)  # the first: a request, no exception
-        time.sleep(0.01)
-        assert stop.requested
-        with pytest.raises(KeyboardInterrupt):  # the second: at once
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.5)
-    assert signal.getsignal(signal.SIGINT) == before
-    # A process started with SIGINT ignored (nohup, a background job) keeps ignoring it.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    outer = signal.getsignal(signal.SIGINT)  # SIG_IGN where pytest runs as a background job
+    before = signal.default_int_handler  # an interactive process's
+    signal.signal(signal.SIGINT, before)
     try:
+        with StopRequest() as stop:
+            assert signal.getsignal(signal.SIGINT) != before
+            os.kill(os.getpid(), signal.SIGINT)  # the first: a request, no exception
+            time.sleep(0.01)
+            assert stop.requested
+            with pytest.raises(KeyboardInterrupt):  # the second: at once
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(0.5)
+        assert signal.getsignal(signal.SIGINT) == before
+        # A process started with SIGINT ignored (nohup, a background job) keeps ignoring it.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         with StopRequest():
             assert signal.getsignal(signal.SIGINT) == signal.SIG_IGN
     finally:
-        signal.signal(signal.SIGINT, before)
+        signal.signal(signal.SIGINT, outer)
 
 
 def test_resume_keeps_the_runs_settings_and_refuses_a_contradiction(

@@ -18,6 +18,19 @@ def under_torchrun() -> bool:
     return "LOCAL_RANK" in os.environ
 
 
+def launched_rank() -> int:
+    """This process's global rank as torchrun set it (0 when torchrun did not start it)."""
+    return int(os.environ.get("RANK", "0"))
+
+
+def local_ranks(default: int) -> int:
+    """How many ranks torchrun started when it started them all on this machine (a relaunch by
+    ``--nproc``, whose argv has lost the option), else ``default``."""
+    if under_torchrun() and os.environ.get("WORLD_SIZE") == os.environ.get("LOCAL_WORLD_SIZE"):
+        return int(os.environ.get("LOCAL_WORLD_SIZE", default))
+    return default
+
+
 def without_option(argv: Sequence[str], name: str) -> list[str]:
     """``argv`` without ``name VALUE`` and ``name=VALUE``."""
     out, skip = [], False

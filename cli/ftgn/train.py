@@ -3,7 +3,6 @@ off one; it ends with the command that resumes the run."""
 
 from __future__ import annotations
 
-import os
 import shlex
 from pathlib import Path
 from typing import Annotated
@@ -212,12 +211,9 @@ def train(
             )
     finally:
         reporter.stop()
-    if int(os.environ.get("RANK", "0")) != 0:
+    if launch.launched_rank() != 0:
         return
-    if launch.under_torchrun() and os.environ.get("WORLD_SIZE") == os.environ.get(
-        "LOCAL_WORLD_SIZE"
-    ):  # relaunched by --nproc (argv has lost it): this machine's ranks
-        nproc = int(os.environ.get("LOCAL_WORLD_SIZE", nproc))
+    nproc = launch.local_ranks(nproc)
     where = f"at epoch {result.epoch}, step {result.step}; checkpoint {out / 'last.pt'}"
     if result.finished:
         console.print(f"[green]finished[/] {where}", highlight=False, soft_wrap=True)
@@ -236,7 +232,7 @@ def planned_init(path: Path, modules: str, model_cfg: ModelConfig) -> InitPlan:
     wanted = parse_modules(modules)
     with naming_checkpoint(path):
         plan = plan_init(load_checkpoint(path), path, build_model(model_cfg), wanted)
-    if int(os.environ.get("RANK", "0")) == 0:
+    if launch.launched_rank() == 0:
         console.print(plan.summary() + "; per tensor in RUN/init_report.json",
                       highlight=False, soft_wrap=True, markup=False)  # fmt: skip
     return plan
