@@ -19,6 +19,8 @@ from ftgn.pipeline.cache.builder.driver import build_cache
 from ftgn.pipeline.cache.read.split_reader import open_cache
 from ftgn.pipeline.cache.store import manifest as mf
 from ftgn.pipeline.config import (
+    FORMAT_SCENE_FIELDS,
+    INPUT_FORMATS,
     AugmentConfig,
     CacheConfig,
     SceneConfig,
@@ -112,7 +114,8 @@ def test_a_manifest_config_that_is_not_a_cache_config_is_a_cache_error(
 
 
 def test_cache_config_takes_the_scene_defaults_of_its_format() -> None:
-    for name in ("av1", "av2"):
+    assert tuple(FORMAT_SCENE_FIELDS) == INPUT_FORMATS  # every format has its defaults, once
+    for name in INPUT_FORMATS:
         assert CacheConfig(format=name).scene == format_scene_config(name)
         assert format_scene_config(name) == get_format(name).default_scene_config()
     assert CacheConfig(format="av2").scene == av2_scene_config()
