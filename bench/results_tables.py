@@ -230,6 +230,31 @@ def bf16_accuracy() -> str:
     return "\n".join(lines) + "\n"
 
 
+def bf16_step() -> str:
+    """``python -m bench.bf16_step``: the bf16 and the fp32 training step on the same batches,
+    interleaved, next to issue #32's target and the official step."""
+    data = load("bf16_step.json")
+    spread, target, official = data["spread"], data["target_s"], data["official_step_s"]
+    nodes = sorted(data["nodes"])
+    lines = [f"`{data['command']}`, {data['date'][:10]}, on {machine_line(data['machine'])}; "
+             f"profile {data['profile']}, dataset version `{data['dataset_version'][:16]}`; "
+             f"the full model (width {data['hidden']}), batch {data['batch_size']}, "
+             f"{data['threads']} threads, forward + backward + Adam; {data['steps']} steps of "
+             f"each precision after 2 untimed, N = {nodes[0]}–{nodes[-1]} nodes per batch:", "",
+             "| precision | min (s) | median (s) | max (s) | vs official step |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    for p in ("fp32", "bf16"):
+        t = spread[p]
+        lines.append(f"| {p} | {t['min_s']:.2f} | {t['median_s']:.2f} | {t['max_s']:.2f} | "
+                     f"{official / t['median_s']:.1f}× |")  # fmt: skip
+    b, f = spread["bf16"]["median_s"], spread["fp32"]["median_s"]
+    verdict = "met" if b <= target else "not met"
+    lines += ["", f"bf16 / fp32 median: {b / f:.2f}. Target ≤ {target} s (issue #32): {verdict}. "
+              f"Official step: {official} s (`OFFICIAL_STEP_S` of bench/model_bench.py: the "
+              "official code, batch 64, on this CPU kind, issue #32)."]  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
     "demo-table": demo_table,
     "demo-kernels": demo_kernels,
@@ -239,6 +264,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "table1-demo-ref7": table1("table1_demo_ref7.json", means=False),
     "growth-dense": growth_dense,
     "bf16-accuracy": bf16_accuracy,
+    "bf16-step": bf16_step,
 }
 
 
