@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import shutil
@@ -175,7 +176,8 @@ def test_resume_after_kill_matches_clean_build(
         if vroot.is_dir() and list(vroot.glob("*/shard-*.zarr")):
             break
         time.sleep(0.002)
-    os.killpg(proc.pid, signal.SIGKILL)
+    with contextlib.suppress(ProcessLookupError):  # a build that finished has no group left
+        os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     if (vroot / mf.MANIFEST).exists():
         pytest.skip("the build finished before it could be interrupted")

@@ -13,6 +13,7 @@ before SIGKILL of a ``ftgn-prep build-cache`` subprocess.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import json
@@ -244,7 +245,8 @@ def test_sigkill_at_random_time_then_resume(
         time.sleep(0.002)
     time.sleep(delay_s)
     finished_first = proc.poll() is not None
-    os.killpg(proc.pid, signal.SIGKILL)
+    with contextlib.suppress(ProcessLookupError):  # a build that finished has no group left
+        os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     shards = len(list(root.glob("v-*/*/shard-*.zarr")))
     manifest = bool(list(root.glob("v-*/" + mf.MANIFEST)))
