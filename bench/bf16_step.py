@@ -1,8 +1,8 @@
 """The bf16 training step against fp32 (issue #32, part 1), as a results file the docs render.
 
 One process trains two models of the same initial weights on the same batches, a step of each
-in turn (``bench.model_bench.STEP``: a busy machine slows both alike): the full model at width
-128, batch 64, 2 threads, on the dense profile. It writes ``results/bf16_step.json`` with
+in turn (``bench.model_bench.STEP``: a busy machine slows both alike): the full model at its
+default width, batch 64, 2 threads, on the dense profile (the file records what STEP ran). It writes ``results/bf16_step.json`` with
 the min/median/max of both precisions (the first 2 steps left out), the target (≤ 1.0 s) and
 the official step it is compared with. On a CPU without bf16 instructions it writes nothing
 and says so: torch would emulate bf16 there.
@@ -44,8 +44,8 @@ def main() -> None:
         "date": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": machine_record(),
         "dataset_version": open_cache(root, "train").version_id,
-        "profile": "dense", "synth_scenes": args.scenes, "batch_size": 64, "threads": 2,
-        "hidden": 128, "steps": args.steps, "bf16_flags": flags,
+        "profile": "dense", "synth_scenes": args.scenes, "batch_size": r["batch_size"],
+        "threads": r["threads"], "hidden": r["hidden"], "steps": args.steps, "bf16_flags": flags,
         "spread": r["spread"], "nodes": r["nodes"],
         "target_s": model_bench.BF16_TARGETS["dense"], "official_step_s": model_bench.OFFICIAL_STEP_S,
     }  # fmt: skip

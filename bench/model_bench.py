@@ -140,6 +140,7 @@ if device.type == "cpu" and precisions == ["fp32"] and not recompute:  # the ari
     flops, rate = count_flops(one_step), matmul_rate()
 print(json.dumps({"median_s": q(0.5), "p25_s": q(0.25), "p75_s": q(0.75), "first_s": times[precisions[0]][0], "params": count_parameters(model),
                   "nodes": [int(b.max_nodes) for b in batches[2:]], "rss_mb": rss_mb, "spread": spread,
+                  "batch_size": batch_size, "threads": torch.get_num_threads(), "hidden": cfg.hidden,
                   "flops": flops, "matmul_flop_s": rate, "counted_step_s": times[precisions[0]][2], "counted_nodes": int(batches[2].max_nodes)}))
 """
 

@@ -49,8 +49,8 @@ class TrainConfig:
     precision: Literal["fp32", "bf16", "fp64"] = "fp32"
     """bf16: forward and backward on bf16 copies of the fp32 weights, made once a step
     (:mod:`ftgn.modeling.model.bf16`); the weights, gradients, loss, optimizer, checkpoints
-    and validation stay fp32. Fast on GPUs and on CPUs with bf16 instructions
-    (``avx512_bf16``, ``amx_bf16``); elsewhere torch emulates bf16, far slower than fp32.
+    and validation stay fp32. For CPUs with bf16 instructions (``avx512_bf16``, ``amx_bf16``;
+    elsewhere torch emulates bf16 arithmetic) and GPUs (not yet measured on one).
     fp64: weights, batches and optimizer in float64, so that the same run gives the same
     metrics on every CPU kind (float32 rounding differs between kernel sets, and 200 steps
     grow it to a few percent of minFDE; in float64 it stays near 1e-10); ``make demo`` trains so."""
